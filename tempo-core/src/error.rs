@@ -1,0 +1,178 @@
+//! The one error type of the workspace.
+
+use std::path::PathBuf;
+
+/// A boxed error from a backend, a file format or a remote peer, kept as `source()`.
+pub type BoxError = Box<dyn std::error::Error + Send + Sync + 'static>;
+
+/// `Result` with [`Error`] as the default error type.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// Everything that can go wrong in tempowam. Every message says what is wrong and what to do.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// A configuration value is outside its allowed range.
+    #[error("invalid config: `{field}` {reason}; fix the value in your config file or flags")]
+    Config {
+        /// Dotted path of the field, for example `tempo.delta.min`.
+        field: String,
+        /// What is wrong and which values are allowed.
+        reason: String,
+    },
+    /// A TOML file could not be parsed (this includes unknown keys).
+    #[error("cannot parse config {origin}: {source}")]
+    ConfigParse {
+        /// Where the text came from (a path or `<string>`).
+        origin: String,
+        /// The parser's error, which names the line and key.
+        #[source]
+        source: toml::de::Error,
+    },
+    /// Two parts do not agree on a dimension (action dim, state dim, horizon).
+    #[error("{what}: expected {expected}, got {got}; {hint}")]
+    Shape {
+        /// What was being checked.
+        what: String,
+        /// The size the receiver needs.
+        expected: usize,
+        /// The size it was given.
+        got: usize,
+        /// What to do about it.
+        hint: &'static str,
+    },
+    /// A chunk, a state or a model output holds NaN or infinity.
+    #[error(
+        "{what} holds a non-finite value ({value}) at index {index}; check the model's normalisation and inputs"
+    )]
+    NonFinite {
+        /// Which tensor.
+        what: String,
+        /// Flat index of the first bad value.
+        index: usize,
+        /// The value itself.
+        value: f32,
+    },
+    /// A model returned a chunk with no actions.
+    #[error("the model returned an empty action chunk; a chunk needs horizon >= 1 and action_dim >= 1")]
+    EmptyChunk,
+    /// A progress monitor returned a value outside [0, 1] or NaN.
+    #[error(
+        "the progress monitor returned {value} at decision {decision}; estimates must be finite and in [0, 1] (end the network with a sigmoid)"
+    )]
+    MonitorOutput {
+        /// The value returned.
+        value: f32,
+        /// Decision index within the episode.
+        decision: usize,
+    },
+    /// A task's mean demonstration length is zero, negative or not finite.
+    #[error(
+        "task `{task}` has T_bar = {value}; T_bar must be a positive, finite mean demonstration length in env steps"
+    )]
+    InvalidTBar {
+        /// Task id.
+        task: String,
+        /// The value found.
+        value: f32,
+    },
+    /// The model cannot provide something the execution scheme needs.
+    #[error("scheme `{scheme}` needs {need}, which model `{model}` does not provide; pick another scheme or model")]
+    Capability {
+        /// The scheme's name.
+        scheme: String,
+        /// The model's name.
+        model: String,
+        /// What is missing.
+        need: String,
+    },
+    /// A persisted calibration file exists but cannot be read or parsed. The file is left untouched.
+    #[error(
+        "cannot use calibration file {}: {source}; the file was left as it is: fix or delete it to start afresh", path.display()
+    )]
+    CalibrationFile {
+        /// The file.
+        path: PathBuf,
+        /// Why it failed.
+        #[source]
+        source: BoxError,
+    },
+    /// A file could not be read or written.
+    #[error("{action} {}: {source}", path.display())]
+    Io {
+        /// What was being done (`cannot write`, `cannot read`).
+        action: &'static str,
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A model runtime or other backend failed; its own error is the source.
+    #[error("{backend} failed: {source}")]
+    Backend {
+        /// The backend's name (`ort`, `tch`, `burn`, `remote`).
+        backend: &'static str,
+        /// The backend's error.
+        #[source]
+        source: BoxError,
+    },
+    /// A config names a backend that this build does not contain.
+    #[error("backend `{backend}` is not compiled in: rebuild with `--features {feature}`")]
+    FeatureDisabled {
+        /// The backend named in the config.
+        backend: &'static str,
+        /// The cargo feature that enables it.
+        feature: &'static str,
+    },
+    /// A worker thread or remote peer that served a model went away.
+    #[error("{what} disconnected; restart it (the episode in progress cannot continue)")]
+    Disconnected {
+        /// Which worker or peer.
+        what: String,
+    },
+}
+
+impl Error {
+    /// A config error for `field`.
+    pub fn config(field: impl Into<String>, reason: impl Into<String>) -> Self {
+        Error::Config { field: field.into(), reason: reason.into() }
+    }
+
+    /// A backend error that keeps the native error as `source()`.
+    pub fn backend(backend: &'static str, source: impl Into<BoxError>) -> Self {
+        Error::Backend { backend, source: source.into() }
+    }
+
+    /// An I/O error on `path`.
+    pub fn io(action: &'static str, path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io { action, path: path.into(), source }
+    }
+}
+
+/// Returns [`Error::NonFinite`] for the first NaN or infinity in `values`.
+pub fn check_finite(what: &str, values: &[f32]) -> Result<()> {
+    match values.iter().position(|v| !v.is_finite()) {
+        None => Ok(()),
+        Some(index) => Err(Error::NonFinite { what: what.to_owned(), index, value: values[index] }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn check_finite_names_the_first_bad_index() {
+        assert!(check_finite("x", &[0.0, 1.0]).is_ok());
+        let err = check_finite("chunk", &[0.0, f32::INFINITY, f32::NAN]).unwrap_err();
+        assert!(matches!(err, Error::NonFinite { index: 1, .. }));
+        assert!(err.to_string().contains("chunk holds a non-finite value (inf) at index 1"));
+    }
+
+    #[test]
+    fn feature_disabled_says_how_to_rebuild() {
+        let err = Error::FeatureDisabled { backend: "tch", feature: "tch" };
+        assert_eq!(err.to_string(), "backend `tch` is not compiled in: rebuild with `--features tch`");
+    }
+}

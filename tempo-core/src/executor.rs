@@ -1,0 +1,311 @@
+//! The executor: runs episodes, one WAM call per chunk request, with the scheme deciding how much of
+//! each chunk runs.
+
+use std::time::Duration;
+
+use crate::chunk::ChunkOutput;
+use crate::clock::{Clock, SystemClock};
+use crate::environment::{Environment, Stage};
+use crate::error::{Error, Result};
+use crate::model::{InferRequest, WorldActionModel};
+use crate::report::{ChunkEnd, ChunkRecord, DecisionRecord, EpisodeReport, StopReason, TraceWriter};
+use crate::scheme::{ChunkContext, Decision, DecisionContext, ExecutionScheme};
+use crate::spec::TaskInfo;
+
+/// The seed of call `call` of the episode seeded `seed` (SplitMix64 of the pair), so that model noise
+/// replays with the episode.
+pub fn call_seed(seed: u64, call: usize) -> u64 {
+    let mut z = seed ^ (call as u64).wrapping_add(1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Builds an [`Executor`]; see [`Executor::builder`].
+pub struct ExecutorBuilder<M, S> {
+    model: M,
+    scheme: S,
+    clock: Box<dyn Clock>,
+    max_steps: Option<usize>,
+    trace: Option<TraceWriter>,
+}
+
+impl<M: WorldActionModel> ExecutorBuilder<M, ()> {
+    /// Sets the execution scheme (required).
+    pub fn scheme<S: ExecutionScheme>(self, scheme: S) -> ExecutorBuilder<M, S> {
+        ExecutorBuilder { model: self.model, scheme, clock: self.clock, max_steps: self.max_steps, trace: self.trace }
+    }
+}
+
+impl<M, S> ExecutorBuilder<M, S> {
+    /// Overrides the environment's step limit.
+    pub fn max_steps(mut self, max_steps: usize) -> Self {
+        self.max_steps = Some(max_steps);
+        self
+    }
+
+    /// Sets the clock used for timing model calls and decisions (default: [`SystemClock`]).
+    pub fn clock(mut self, clock: impl Clock + 'static) -> Self {
+        self.clock = Box::new(clock);
+        self
+    }
+
+    /// Appends every episode to a JSONL trace.
+    pub fn trace(mut self, trace: TraceWriter) -> Self {
+        self.trace = Some(trace);
+        self
+    }
+}
+
+impl<M: WorldActionModel, S: ExecutionScheme> ExecutorBuilder<M, S> {
+    /// Checks the model's spec and the scheme against it.
+    pub fn build(self) -> Result<Executor<M, S>> {
+        let spec = self.model.spec();
+        spec.validate()?;
+        self.scheme.check(spec)?;
+        if self.max_steps == Some(0) {
+            return Err(Error::config("executor.max_steps", "= 0: must be >= 1"));
+        }
+        Ok(Executor {
+            model: self.model,
+            scheme: self.scheme,
+            clock: self.clock,
+            max_steps: self.max_steps,
+            trace: self.trace,
+            task: TaskInfo::new("", "", "", 1.0),
+        })
+    }
+}
+
+/// Runs episodes of an [`Environment`] with a [`WorldActionModel`] under an [`ExecutionScheme`].
+///
+/// Per chunk: one model call; the scheme's prefix runs unconditionally; then, if the scheme monitors
+/// the chunk, slices of `n_t = min(slice, remaining)` are decided one at a time until the scheme
+/// replans or the chunk is used up. The episode ends on `done` or at the step limit. Stepping
+/// allocates nothing once the report's buffers have grown (reuse them with
+/// [`run_episode_into`](Self::run_episode_into)).
+pub struct Executor<M, S> {
+    model: M,
+    scheme: S,
+    clock: Box<dyn Clock>,
+    max_steps: Option<usize>,
+    trace: Option<TraceWriter>,
+    task: TaskInfo,
+}
+
+impl<M: WorldActionModel> Executor<M, ()> {
+    /// Starts a builder: `Executor::builder(model).scheme(s).build()?`.
+    pub fn builder(model: M) -> ExecutorBuilder<M, ()> {
+        ExecutorBuilder { model, scheme: (), clock: Box::new(SystemClock::default()), max_steps: None, trace: None }
+    }
+}
+
+/// Per-episode counters.
+struct Progress {
+    u: usize,
+    max_steps: usize,
+    total_reward: f32,
+    stop: Option<StopReason>,
+    stage: Stage,
+}
+
+impl Progress {
+    /// Executes actions `from..to` of `out`; returns how many ran (fewer when the episode ends).
+    fn execute<E: Environment + ?Sized>(&mut self, env: &mut E, out: &ChunkOutput, from: usize, to: usize) -> Result<usize> {
+        let mut ran = 0;
+        for i in from..to {
+            if self.u >= self.max_steps {
+                self.stop = Some(StopReason::StepLimit);
+                break;
+            }
+            let o = env.step(out.actions.action(i))?;
+            self.u += 1;
+            ran += 1;
+            self.total_reward += o.reward;
+            self.stage = o.stage;
+            if o.done || o.success {
+                self.stop = Some(if o.success { StopReason::Success } else { StopReason::Failure });
+                break;
+            }
+        }
+        if self.stop.is_none() && self.u >= self.max_steps {
+            self.stop = Some(StopReason::StepLimit);
+        }
+        Ok(ran)
+    }
+}
+
+impl<M: WorldActionModel, S: ExecutionScheme> Executor<M, S> {
+    /// The model.
+    pub fn model(&self) -> &M {
+        &self.model
+    }
+
+    /// The model, mutably.
+    pub fn model_mut(&mut self) -> &mut M {
+        &mut self.model
+    }
+
+    /// The scheme.
+    pub fn scheme(&self) -> &S {
+        &self.scheme
+    }
+
+    /// The scheme, mutably (calibration state lives there).
+    pub fn scheme_mut(&mut self) -> &mut S {
+        &mut self.scheme
+    }
+
+    /// Runs one episode seeded `seed`.
+    pub fn run_episode<E: Environment + ?Sized>(&mut self, env: &mut E, seed: u64) -> Result<EpisodeReport> {
+        let mut report = EpisodeReport::default();
+        self.run_episode_into(env, seed, &mut report)?;
+        Ok(report)
+    }
+
+    /// Runs one episode into `report`, reusing its buffers.
+    pub fn run_episode_into<E: Environment + ?Sized>(
+        &mut self,
+        env: &mut E,
+        seed: u64,
+        report: &mut EpisodeReport,
+    ) -> Result<()> {
+        env.reset(seed)?;
+        let spec = env.spec();
+        let action_dim = self.model.spec().action_dim;
+        if spec.action_dim != action_dim {
+            return Err(Error::Shape {
+                what: format!("action dim of environment task `{}` vs model `{}`", spec.task.task, self.model.spec().name),
+                expected: spec.action_dim,
+                got: action_dim,
+                hint: "use a model trained for this environment's action space",
+            });
+        }
+        spec.task.validate()?;
+        let t = &mut self.task;
+        t.task.clone_from(&spec.task.task);
+        t.instruction.clone_from(&spec.task.instruction);
+        t.setting.clone_from(&spec.task.setting);
+        t.t_bar = spec.task.t_bar;
+        let max_steps = self.max_steps.unwrap_or(spec.max_steps);
+
+        reset_report(report, self.scheme.name(), &self.model.spec().name, &self.task, seed);
+        self.model.reset();
+        self.scheme.on_episode_start(&self.task)?;
+        let needs = self.scheme.needs();
+        let mut p = Progress { u: 0, max_steps, total_reward: 0.0, stop: None, stage: Stage::easy("start") };
+        let (mut model_time, mut decide_time) = (Duration::ZERO, Duration::ZERO);
+        let mut t = 0;
+
+        while p.stop.is_none() {
+            if p.u >= max_steps {
+                p.stop = Some(StopReason::StepLimit);
+                break;
+            }
+            let call = report.calls;
+            let req = InferRequest::new(env.observation(), &self.task, call_seed(seed, call))
+                .with_samples(needs.samples)
+                .with_attention(needs.attention);
+            let t0 = self.clock.now();
+            let out = self.model.infer(&req)?;
+            model_time += self.clock.now().saturating_sub(t0);
+            report.calls += 1;
+            out.validate(self.model.spec())?;
+            if out.num_samples() < needs.samples || (needs.attention && out.attention.is_none()) {
+                return Err(Error::Capability {
+                    scheme: self.scheme.name().into(),
+                    model: self.model.spec().name.clone(),
+                    need: format!(
+                        "{} samples{} in every output (got {} samples)",
+                        needs.samples,
+                        if needs.attention { " and the attention map" } else { "" },
+                        out.num_samples()
+                    ),
+                });
+            }
+            let horizon = out.actions.horizon();
+            let t0 = self.clock.now();
+            let cx = ChunkContext { output: &out, obs: env.observation(), task: &self.task, u: p.u, call };
+            let plan = self.scheme.plan_chunk(&cx)?;
+            decide_time += self.clock.now().saturating_sub(t0);
+            let prefix = plan.prefix.clamp(1, horizon);
+            let u_call = p.u;
+            let mut i = p.execute(env, &out, 0, prefix)?;
+            let mut end = ChunkEnd::Exhausted;
+            if let Some(slice) = plan.slice.filter(|_| p.stop.is_none()) {
+                let slice = slice.max(1);
+                while i < horizon {
+                    let n_t = slice.min(horizon - i);
+                    let t0 = self.clock.now();
+                    let cx = DecisionContext {
+                        obs: env.observation(),
+                        task: &self.task,
+                        output: &out,
+                        remaining: out.actions.steps(i, horizon),
+                        n_t,
+                        u: p.u,
+                        t,
+                    };
+                    let outcome = self.scheme.decide(&cx)?;
+                    decide_time += self.clock.now().saturating_sub(t0);
+                    report.decisions.push(DecisionRecord {
+                        call,
+                        t,
+                        u: p.u,
+                        n_t,
+                        decision: outcome.decision,
+                        stage: p.stage.clone(),
+                        signals: outcome.signals,
+                    });
+                    t += 1;
+                    if outcome.decision != Decision::Continue {
+                        end = ChunkEnd::Replan;
+                        break;
+                    }
+                    i += p.execute(env, &out, i, i + n_t)?;
+                    if p.stop.is_some() {
+                        break;
+                    }
+                }
+            }
+            if p.stop.is_some() {
+                end = ChunkEnd::EpisodeEnd;
+            }
+            report.chunks.push(ChunkRecord { call, u: u_call, horizon, prefix, executed: i, end });
+        }
+
+        let stop = p.stop.unwrap_or(StopReason::StepLimit);
+        report.success = stop == StopReason::Success;
+        report.stop = stop;
+        report.steps = p.u;
+        report.total_reward = p.total_reward;
+        report.model_seconds = model_time.as_secs_f64();
+        report.decide_seconds = decide_time.as_secs_f64();
+        self.scheme.on_episode_end(report.success)?;
+        if let Some(trace) = &mut self.trace {
+            trace.write(report)?;
+        }
+        Ok(())
+    }
+}
+
+fn reset_report(r: &mut EpisodeReport, scheme: &str, model: &str, task: &TaskInfo, seed: u64) {
+    fn set(s: &mut String, v: &str) {
+        s.clear();
+        s.push_str(v);
+    }
+    set(&mut r.scheme, scheme);
+    set(&mut r.model, model);
+    set(&mut r.task, &task.task);
+    set(&mut r.setting, &task.setting);
+    r.seed = seed;
+    r.success = false;
+    r.stop = StopReason::StepLimit;
+    r.steps = 0;
+    r.calls = 0;
+    r.total_reward = 0.0;
+    r.model_seconds = 0.0;
+    r.decide_seconds = 0.0;
+    r.chunks.clear();
+    r.decisions.clear();
+}

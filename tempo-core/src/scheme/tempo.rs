@@ -1,0 +1,265 @@
+//! The TempoWAM scheme: `n_p` unconditional actions, then a monitored decision per slice.
+
+use super::{ChunkContext, ChunkPlan, Decision, DecisionContext, DecisionOutcome, ExecutionScheme, Signals};
+use crate::calibrate::{Calibrator, CalibratorRole};
+use crate::error::{Error, Result};
+use crate::monitor::{MonitorQuery, ProgressMonitor};
+use crate::rate::{RateContext, RateRule};
+use crate::spec::{ModelSpec, TaskInfo};
+
+/// TempoWAM (paper Sec. "Method"): a [`ProgressMonitor`] estimates the progress a slice would reach,
+/// a [`RateRule`] turns it into the raw ratio `r~_t`, the [`Calibrator`]s give
+/// `kappa_final = kappa * delta'`, and the slice runs if `r~_t / kappa_final >= threshold` (1).
+///
+/// ```
+/// use tempo_core::{AepRate, EmaKappa, DeltaCalibrator, DeltaParams, KappaTable, SharedDeltaBook,
+///                  TempoScheme, fn_monitor, Calibrator};
+/// let monitor = fn_monitor(|q| Ok(((q.u + q.n_t) as f32 / q.task.t_bar).min(1.0)));
+/// let calibrators: Vec<Box<dyn Calibrator>> = vec![
+///     Box::new(EmaKappa::new(KappaTable::default(), 0.5)),
+///     Box::new(DeltaCalibrator::new(DeltaParams::default(), SharedDeltaBook::in_memory())),
+/// ];
+/// let scheme = TempoScheme::new(monitor, AepRate::default(), calibrators).with_n_p(10);
+/// # let _ = scheme;
+/// ```
+pub struct TempoScheme {
+    monitor: Box<dyn ProgressMonitor>,
+    rule: Box<dyn RateRule>,
+    calibrators: Vec<Box<dyn Calibrator>>,
+    n_p: usize,
+    threshold: f32,
+    name: String,
+    v_prev: Option<f32>,
+    t_bar: f32,
+}
+
+impl TempoScheme {
+    /// A scheme with the paper's defaults (`n_p = 10`, threshold 1), named `tempowam`.
+    pub fn new(
+        monitor: impl ProgressMonitor + 'static,
+        rule: impl RateRule + 'static,
+        calibrators: Vec<Box<dyn Calibrator>>,
+    ) -> Self {
+        TempoScheme {
+            monitor: Box::new(monitor),
+            rule: Box::new(rule),
+            calibrators,
+            n_p: 10,
+            threshold: 1.0,
+            name: "tempowam".into(),
+            v_prev: None,
+            t_bar: 1.0,
+        }
+    }
+
+    /// Sets the unconditional prefix and maximum slice length `n_p` (10 in simulation, 4 on real robots).
+    pub fn with_n_p(mut self, n_p: usize) -> Self {
+        self.n_p = n_p;
+        self
+    }
+
+    /// Sets the continue threshold on the calibrated ratio (1 in the paper).
+    pub fn with_threshold(mut self, threshold: f32) -> Self {
+        self.threshold = threshold;
+        self
+    }
+
+    /// Sets the name used in reports.
+    pub fn with_name(mut self, name: impl Into<String>) -> Self {
+        self.name = name.into();
+        self
+    }
+
+    /// `n_p`.
+    pub fn n_p(&self) -> usize {
+        self.n_p
+    }
+}
+
+impl ExecutionScheme for TempoScheme {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn check(&self, spec: &ModelSpec) -> Result<()> {
+        if self.n_p == 0 || self.n_p >= spec.horizon {
+            return Err(Error::config(
+                "tempo.n_p",
+                format!("= {}: must be in 1..{} (below the horizon of model `{}`)", self.n_p, spec.horizon, spec.name),
+            ));
+        }
+        if !(self.threshold.is_finite() && self.threshold > 0.0) {
+            return Err(Error::config("tempo.threshold", format!("= {}: must be positive", self.threshold)));
+        }
+        Ok(())
+    }
+
+    fn on_episode_start(&mut self, task: &TaskInfo) -> Result<()> {
+        task.validate()?;
+        self.t_bar = task.t_bar;
+        self.v_prev = None;
+        self.monitor.reset();
+        for c in &mut self.calibrators {
+            c.on_episode_start(task)?;
+        }
+        Ok(())
+    }
+
+    fn plan_chunk(&mut self, _cx: &ChunkContext<'_>) -> Result<ChunkPlan> {
+        Ok(ChunkPlan::monitored(self.n_p))
+    }
+
+    fn decide(&mut self, cx: &DecisionContext<'_>) -> Result<DecisionOutcome> {
+        let action_dim = cx.output.actions.action_dim();
+        let q = MonitorQuery::new(cx.obs, cx.task, cx.remaining, action_dim, cx.n_t, self.v_prev, cx.t, cx.u)
+            .with_features(cx.output.features.as_deref());
+        let v_t = self.monitor.estimate(&q)?;
+        if !(v_t.is_finite() && (0.0..=1.0).contains(&v_t)) {
+            return Err(Error::MonitorOutput { value: v_t, decision: cx.t });
+        }
+        let v_prev = self.v_prev.unwrap_or(0.0);
+        let rates = self.rule.rates(&RateContext { v_prev, v_t, n_t: cx.n_t, u: cx.u, t_bar: self.t_bar });
+        if !rates.raw_ratio.is_finite() {
+            return Err(Error::NonFinite { what: "raw ratio of the rate rule".into(), index: cx.t, value: rates.raw_ratio });
+        }
+        let (mut kappa, mut delta) = (1.0f32, 1.0f32);
+        for c in &self.calibrators {
+            match c.role() {
+                CalibratorRole::Kappa => kappa *= c.factor(),
+                _ => delta *= c.factor(),
+            }
+        }
+        let kappa_final = kappa * delta;
+        if !(kappa_final.is_finite() && kappa_final > 0.0) {
+            return Err(Error::config(
+                "tempo calibrators",
+                format!("give kappa = {kappa}, delta' = {delta}: the product must be positive and finite"),
+            ));
+        }
+        let ratio = rates.raw_ratio / kappa_final;
+        let decision = if ratio >= self.threshold { Decision::Continue } else { Decision::Replan };
+        for c in &mut self.calibrators {
+            c.observe(rates.raw_ratio);
+        }
+        self.v_prev = Some(v_t);
+        let signals = Signals {
+            v_prev,
+            v_t,
+            rho_cur: rates.rho_cur,
+            rho_need: rates.rho_need,
+            raw_ratio: rates.raw_ratio,
+            kappa,
+            delta,
+            ratio,
+        };
+        Ok(DecisionOutcome { decision, signals })
+    }
+
+    fn on_episode_end(&mut self, success: bool) -> Result<()> {
+        for c in &mut self.calibrators {
+            c.on_episode_end(success)?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::calibrate::{EmaKappa, KappaTable};
+    use crate::chunk::{ActionChunk, ChunkOutput};
+    use crate::monitor::fn_monitor;
+    use crate::observation::Observation;
+    use crate::rate::AepRate;
+
+    /// A calibrator with a fixed factor.
+    struct Fixed(f32, CalibratorRole);
+    impl Calibrator for Fixed {
+        fn role(&self) -> CalibratorRole {
+            self.1
+        }
+        fn factor(&self) -> f32 {
+            self.0
+        }
+    }
+
+    fn decide_with(v: f32, calibrators: Vec<Box<dyn Calibrator>>) -> Result<DecisionOutcome> {
+        let mut s = TempoScheme::new(fn_monitor(move |_| Ok(v)), AepRate::default(), calibrators);
+        let task = TaskInfo::new("t", "", "clean", 100.0);
+        s.on_episode_start(&task).unwrap();
+        let obs = Observation::new(vec![0.0], "t", "");
+        let out = ChunkOutput::new(ActionChunk::new(vec![0.0; 32], 32, 1).unwrap());
+        // First decision at u = 10 with n_t = 10: rho_need = max(1 / 90, 0.002) = 1/90.
+        let cx = DecisionContext { obs: &obs, task: &task, output: &out, remaining: out.actions.steps(10, 32), n_t: 10, u: 10, t: 0 };
+        s.decide(&cx)
+    }
+
+    #[test]
+    fn calibrated_ratio_exactly_one_continues() {
+        // v = 0.1: rho_cur = 0.01, r~ = 0.01 * 90 = 0.9; kappa 0.9 x delta' 1 -> r = 1 -> continue.
+        let d = decide_with(0.1, vec![Box::new(Fixed(0.9, CalibratorRole::Kappa))]).unwrap();
+        assert!((d.signals.raw_ratio - 0.9).abs() < 1e-6);
+        assert_eq!(d.signals.ratio, 1.0);
+        assert_eq!(d.decision, Decision::Continue);
+        // Slightly more calibration pushes it below 1 -> replan.
+        let d = decide_with(0.1, vec![Box::new(Fixed(0.9, CalibratorRole::Kappa)), Box::new(Fixed(1.01, CalibratorRole::Scale))])
+            .unwrap();
+        assert!(d.signals.ratio < 1.0);
+        assert_eq!((d.signals.kappa, d.signals.delta), (0.9, 1.01));
+        assert_eq!(d.decision, Decision::Replan);
+    }
+
+    #[test]
+    fn kappa_times_delta_divides_the_raw_ratio() {
+        // v = 0.2: r~ = 0.02 * 90 = 1.8; kappa 1.5 x delta' 0.8 = 1.2 -> r = 1.5.
+        let d = decide_with(0.2, vec![Box::new(Fixed(1.5, CalibratorRole::Kappa)), Box::new(Fixed(0.8, CalibratorRole::Scale))])
+            .unwrap();
+        assert!((d.signals.ratio - 1.5).abs() < 1e-5, "{}", d.signals.ratio);
+        assert_eq!(d.decision, Decision::Continue);
+    }
+
+    #[test]
+    fn bad_monitor_values_are_typed_errors() {
+        for v in [f32::NAN, -0.1, 1.5, f32::INFINITY] {
+            let err = decide_with(v, vec![]).unwrap_err();
+            assert!(matches!(err, Error::MonitorOutput { decision: 0, .. }), "{err}");
+        }
+        let err = decide_with(0.5, vec![Box::new(Fixed(0.0, CalibratorRole::Scale))]).unwrap_err();
+        assert!(matches!(err, Error::Config { .. }), "{err}");
+    }
+
+    #[test]
+    fn v_prev_carries_across_decisions_whether_the_slice_ran_or_not() {
+        let mut seen = Vec::new();
+        let values = [0.3f32, 0.25, 0.5];
+        let mut i = 0;
+        let monitor = fn_monitor(move |q| {
+            let v = values[i];
+            i += 1;
+            Ok(v + 0.0 * q.v_prev.unwrap_or(0.0))
+        });
+        let mut s = TempoScheme::new(monitor, AepRate::default(), vec![Box::new(EmaKappa::new(KappaTable::default(), 0.5))]);
+        let task = TaskInfo::new("t", "", "clean", 100.0);
+        s.on_episode_start(&task).unwrap();
+        let obs = Observation::new(vec![0.0], "t", "");
+        let out = ChunkOutput::new(ActionChunk::new(vec![0.0; 32], 32, 1).unwrap());
+        for t in 0..3 {
+            let cx = DecisionContext { obs: &obs, task: &task, output: &out, remaining: out.actions.steps(10, 32), n_t: 10, u: 10, t };
+            seen.push(s.decide(&cx).unwrap().signals);
+        }
+        assert_eq!(seen[0].v_prev, 0.0);
+        assert_eq!(seen[1].v_prev, 0.3);
+        assert!(seen[1].raw_ratio < 0.0, "progress went backward");
+        assert_eq!(seen[2].v_prev, 0.25);
+        // EMA: kappa_0 = 1, r~_0 = 0.03 * 90 = 2.7 -> kappa_1 = 1.85.
+        assert!((seen[1].kappa - 1.85).abs() < 1e-5, "{}", seen[1].kappa);
+    }
+
+    #[test]
+    fn n_p_must_be_below_the_horizon() {
+        let s = TempoScheme::new(fn_monitor(|_| Ok(0.0)), AepRate::default(), vec![]).with_n_p(32);
+        let err = s.check(&ModelSpec::new("m", 2, 32, 24)).unwrap_err();
+        assert!(err.to_string().contains("tempo.n_p"), "{err}");
+        assert!(s.with_n_p(10).check(&ModelSpec::new("m", 2, 32, 24)).is_ok());
+    }
+}
