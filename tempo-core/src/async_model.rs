@@ -149,8 +149,17 @@ impl Future for Pending {
 }
 
 enum Job {
-    Infer { obs: Observation, task: TaskInfo, num_samples: usize, attention: bool, seed: u64, reply: Reply },
+    Infer(Box<InferJob>),
     Reset,
+}
+
+struct InferJob {
+    obs: Observation,
+    task: TaskInfo,
+    num_samples: usize,
+    attention: bool,
+    seed: u64,
+    reply: Reply,
 }
 
 /// A blocking model moved onto a worker thread and used through [`AsyncWorldActionModel`].
@@ -173,7 +182,8 @@ impl ThreadedModel {
                 for job in rx {
                     match job {
                         Job::Reset => model.reset(),
-                        Job::Infer { obs, task, num_samples, attention, seed, reply } => {
+                        Job::Infer(job) => {
+                            let InferJob { obs, task, num_samples, attention, seed, reply } = *job;
                             let req = InferRequest { obs: &obs, task: &task, num_samples, attention, seed };
                             reply.send(model.infer(&req));
                         }
@@ -202,14 +212,14 @@ impl AsyncWorldActionModel for ThreadedModel {
 
     async fn infer(&mut self, req: &InferRequest<'_>) -> Result<ChunkOutput> {
         let slot = Arc::new(Mutex::new(Slot::default()));
-        self.send(Job::Infer {
+        self.send(Job::Infer(Box::new(InferJob {
             obs: req.obs.clone(),
             task: req.task.clone(),
             num_samples: req.num_samples,
             attention: req.attention,
             seed: req.seed,
             reply: Reply(slot.clone()),
-        })?;
+        })))?;
         Pending { slot, what: self.what() }.await
     }
 

@@ -108,7 +108,11 @@ impl AttentionMap {
         }
         check_finite("attention map", &weights)?;
         if let Some(index) = weights.iter().position(|w| *w < 0.0) {
-            return Err(Error::NonFinite { what: "attention map (negative weight)".into(), index, value: weights[index] });
+            return Err(Error::NonFinite {
+                what: "attention map (negative weight)".into(),
+                index,
+                value: weights[index],
+            });
         }
         Ok(AttentionMap { size, weights })
     }
@@ -234,9 +238,18 @@ mod tests {
         assert_eq!(c.action(1), &[3.0, 4.0]);
         assert_eq!(c.steps(1, 3), &[3.0, 4.0, 5.0, 6.0]);
         assert!(matches!(ActionChunk::new(vec![], 0, 2), Err(Error::EmptyChunk)));
-        assert!(matches!(ActionChunk::new(vec![1.0; 5], 3, 2), Err(Error::Shape { expected: 6, got: 5, .. })));
-        assert!(matches!(ActionChunk::new(vec![1.0, f32::NAN], 1, 2), Err(Error::NonFinite { index: 1, .. })));
-        assert!(matches!(ActionChunk::new(vec![f32::INFINITY, 0.0], 2, 1), Err(Error::NonFinite { index: 0, .. })));
+        assert!(matches!(
+            ActionChunk::new(vec![1.0; 5], 3, 2),
+            Err(Error::Shape { expected: 6, got: 5, .. })
+        ));
+        assert!(matches!(
+            ActionChunk::new(vec![1.0, f32::NAN], 1, 2),
+            Err(Error::NonFinite { index: 1, .. })
+        ));
+        assert!(matches!(
+            ActionChunk::new(vec![f32::INFINITY, 0.0], 2, 1),
+            Err(Error::NonFinite { index: 0, .. })
+        ));
     }
 
     #[test]

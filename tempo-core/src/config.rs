@@ -76,7 +76,10 @@ impl TempoConfig {
             return Err(Error::config("tempo.rho_floor", format!("= {}: must be in (0, 1]", self.rho_floor)));
         }
         if !(0.0..=1.0).contains(&self.ema_lambda) {
-            return Err(Error::config("tempo.ema_lambda", format!("= {}: must be in [0, 1]", self.ema_lambda)));
+            return Err(Error::config(
+                "tempo.ema_lambda",
+                format!("= {}: must be in [0, 1]", self.ema_lambda),
+            ));
         }
         positive("tempo.kappa_floor", self.kappa_floor)?;
         self.delta.validate("tempo.delta")
@@ -102,7 +105,11 @@ impl TempoConfig {
 }
 
 fn positive(field: &str, v: f32) -> Result<()> {
-    if v.is_finite() && v > 0.0 { Ok(()) } else { Err(Error::config(field, format!("= {v}: must be positive and finite"))) }
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::config(field, format!("= {v}: must be positive and finite")))
+    }
 }
 
 /// Fixed-k execution.
@@ -155,8 +162,8 @@ pub struct Config {
 impl Config {
     /// Parses TOML (unknown keys are errors) and validates it. `origin` names the source in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
-        let cfg: Config =
-            toml::from_str(text).map_err(|source| Error::ConfigParse { origin: origin.to_owned(), source })?;
+        let cfg: Config = toml::from_str(text)
+            .map_err(|source| Error::ConfigParse { origin: origin.to_owned(), source })?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -192,7 +199,10 @@ mod tests {
         assert_eq!(c.tempo.n_p, 10);
         assert_eq!(c.tempo.ema_lambda, 0.5);
         assert_eq!(c.tempo.rho_floor, 0.2);
-        assert_eq!(c.tempo.delta, DeltaParams { init: 0.8, target: 0.95, eta: 0.05, min: 0.4, max: 1.0, beta: 0.9 });
+        assert_eq!(
+            c.tempo.delta,
+            DeltaParams { init: 0.8, target: 0.95, eta: 0.05, min: 0.4, max: 1.0, beta: 0.9 }
+        );
         assert_eq!(c.fixed.k, 24);
     }
 

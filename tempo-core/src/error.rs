@@ -77,7 +77,9 @@ pub enum Error {
         value: f32,
     },
     /// The model cannot provide something the execution scheme needs.
-    #[error("scheme `{scheme}` needs {need}, which model `{model}` does not provide; pick another scheme or model")]
+    #[error(
+        "scheme `{scheme}` needs {need}, which model `{model}` does not provide; pick another scheme or model"
+    )]
     Capability {
         /// The scheme's name.
         scheme: String,

@@ -33,7 +33,13 @@ pub struct ExecutorBuilder<M, S> {
 impl<M: WorldActionModel> ExecutorBuilder<M, ()> {
     /// Sets the execution scheme (required).
     pub fn scheme<S: ExecutionScheme>(self, scheme: S) -> ExecutorBuilder<M, S> {
-        ExecutorBuilder { model: self.model, scheme, clock: self.clock, max_steps: self.max_steps, trace: self.trace }
+        ExecutorBuilder {
+            model: self.model,
+            scheme,
+            clock: self.clock,
+            max_steps: self.max_steps,
+            trace: self.trace,
+        }
     }
 }
 
@@ -96,7 +102,13 @@ pub struct Executor<M, S> {
 impl<M: WorldActionModel> Executor<M, ()> {
     /// Starts a builder: `Executor::builder(model).scheme(s).build()?`.
     pub fn builder(model: M) -> ExecutorBuilder<M, ()> {
-        ExecutorBuilder { model, scheme: (), clock: Box::new(SystemClock::default()), max_steps: None, trace: None }
+        ExecutorBuilder {
+            model,
+            scheme: (),
+            clock: Box::new(SystemClock::default()),
+            max_steps: None,
+            trace: None,
+        }
     }
 }
 
@@ -111,7 +123,13 @@ struct Progress {
 
 impl Progress {
     /// Executes actions `from..to` of `out`; returns how many ran (fewer when the episode ends).
-    fn execute<E: Environment + ?Sized>(&mut self, env: &mut E, out: &ChunkOutput, from: usize, to: usize) -> Result<usize> {
+    fn execute<E: Environment + ?Sized>(
+        &mut self,
+        env: &mut E,
+        out: &ChunkOutput,
+        from: usize,
+        to: usize,
+    ) -> Result<usize> {
         let mut ran = 0;
         for i in from..to {
             if self.u >= self.max_steps {
@@ -175,7 +193,11 @@ impl<M: WorldActionModel, S: ExecutionScheme> Executor<M, S> {
         let action_dim = self.model.spec().action_dim;
         if spec.action_dim != action_dim {
             return Err(Error::Shape {
-                what: format!("action dim of environment task `{}` vs model `{}`", spec.task.task, self.model.spec().name),
+                what: format!(
+                    "action dim of environment task `{}` vs model `{}`",
+                    spec.task.task,
+                    self.model.spec().name
+                ),
                 expected: spec.action_dim,
                 got: action_dim,
                 hint: "use a model trained for this environment's action space",

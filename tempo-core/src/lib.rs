@@ -65,15 +65,17 @@ pub use model::{BoxModel, InferRequest, WorldActionModel};
 pub use monitor::{ConstantMonitor, FnMonitor, MonitorQuery, ProgressMonitor, fn_monitor};
 pub use observation::{Image, Observation};
 pub use rate::{AepRate, RateContext, RateRule, Rates};
-pub use report::{ChunkEnd, ChunkRecord, DecisionRecord, EpisodeReport, StopReason, TraceWriter, write_trace};
+pub use report::{
+    ChunkEnd, ChunkRecord, DecisionRecord, EpisodeReport, StopReason, TraceWriter, write_trace,
+};
 pub use scheme::{
-    BoxScheme, ChunkContext, ChunkPlan, Decision, DecisionContext, DecisionOutcome, ExecutionScheme, FixedScheme,
-    SchemeNeeds, Signals, TempoScheme,
+    BoxScheme, ChunkContext, ChunkPlan, Decision, DecisionContext, DecisionOutcome, ExecutionScheme,
+    FixedScheme, SchemeNeeds, Signals, TempoScheme,
 };
 pub use spec::{EnvSpec, ModelSpec, TaskInfo};
 
 /// Every component trait stays usable as `dyn`.
-#[allow(dead_code)]
+#[allow(dead_code, clippy::too_many_arguments)]
 fn _object_safe(
     _: &dyn WorldActionModel,
     _: &dyn AsyncWorldActionModel,

@@ -55,14 +55,15 @@ impl Summary {
         let mut keys: Vec<(String, String, String)> = Vec::new();
         let mut accs: Vec<Acc> = Vec::new();
         for r in reports {
-            let idx = match keys.iter().position(|(s, t, e)| *s == r.scheme && *t == r.task && *e == r.setting) {
-                Some(i) => i,
-                None => {
-                    keys.push((r.scheme.clone(), r.task.clone(), r.setting.clone()));
-                    accs.push(Acc::default());
-                    keys.len() - 1
-                }
-            };
+            let idx =
+                match keys.iter().position(|(s, t, e)| *s == r.scheme && *t == r.task && *e == r.setting) {
+                    Some(i) => i,
+                    None => {
+                        keys.push((r.scheme.clone(), r.task.clone(), r.setting.clone()));
+                        accs.push(Acc::default());
+                        keys.len() - 1
+                    }
+                };
             let a = &mut accs[idx];
             a.n += 1;
             a.calls_all += r.calls as f64;
@@ -176,7 +177,8 @@ mod tests {
 
     #[test]
     fn sr_calls_and_steps_by_hand() {
-        let reports = [ep("fixed", "a", true, 4, 90), ep("fixed", "a", false, 10, 200), ep("fixed", "a", true, 6, 110)];
+        let reports =
+            [ep("fixed", "a", true, 4, 90), ep("fixed", "a", false, 10, 200), ep("fixed", "a", true, 6, 110)];
         let s = Summary::from_reports(&reports);
         let r = s.row("fixed", "a", "clean").unwrap();
         assert_eq!((r.episodes, r.successes), (3, 2));

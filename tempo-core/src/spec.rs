@@ -92,7 +92,12 @@ pub struct TaskInfo {
 
 impl TaskInfo {
     /// A task description.
-    pub fn new(task: impl Into<String>, instruction: impl Into<String>, setting: impl Into<String>, t_bar: f32) -> Self {
+    pub fn new(
+        task: impl Into<String>,
+        instruction: impl Into<String>,
+        setting: impl Into<String>,
+        t_bar: f32,
+    ) -> Self {
         TaskInfo { task: task.into(), instruction: instruction.into(), setting: setting.into(), t_bar }
     }
 

@@ -52,7 +52,13 @@ impl DeltaParams {
         in_range("beta", self.beta, 0.0, 1.0, "in [0, 1]")?;
         in_range("min", self.min, f32::MIN_POSITIVE, f32::MAX, "positive")?;
         in_range("max", self.max, self.min, f32::MAX, &format!("finite and >= min ({})", self.min))?;
-        in_range("init", self.init, self.min, self.max, &format!("in [min, max] = [{}, {}]", self.min, self.max))
+        in_range(
+            "init",
+            self.init,
+            self.min,
+            self.max,
+            &format!("in [min, max] = [{}, {}]", self.min, self.max),
+        )
     }
 
     /// One episode's update: `s_hat <- beta s_hat + (1 - beta) success`, then
@@ -60,7 +66,8 @@ impl DeltaParams {
     pub fn update(&self, entry: &mut DeltaEntry, success: bool) {
         let s = if success { 1.0 } else { 0.0 };
         entry.s_hat = self.beta * entry.s_hat + (1.0 - self.beta) * s;
-        entry.delta = (entry.delta - self.eta * (entry.s_hat - self.target) / self.target).clamp(self.min, self.max);
+        entry.delta =
+            (entry.delta - self.eta * (entry.s_hat - self.target) / self.target).clamp(self.min, self.max);
         entry.episodes += 1;
     }
 

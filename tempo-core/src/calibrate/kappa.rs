@@ -21,7 +21,11 @@ pub fn fit_kappa_episode(points: &[(usize, f32)], t_bar: f32) -> Result<f32> {
     let (mut vx, mut xx) = (0.0f64, 0.0f64);
     for &(u, v) in points {
         if !v.is_finite() {
-            return Err(Error::NonFinite { what: "monitor estimate in a kappa fit".into(), index: u, value: v });
+            return Err(Error::NonFinite {
+                what: "monitor estimate in a kappa fit".into(),
+                index: u,
+                value: v,
+            });
         }
         let x = u as f64 / t_bar as f64;
         vx += v as f64 * x;
@@ -46,14 +50,17 @@ pub fn median(values: &[f32]) -> Option<f32> {
 
 /// `kappa_task = median(kappa_ep)` over a task's demonstration episodes.
 pub fn kappa_task(kappa_eps: &[f32]) -> Result<f32> {
-    let k = median(kappa_eps)
-        .ok_or_else(|| Error::config("calibration", "kappa_task needs at least one finite per-episode kappa"))?;
+    let k = median(kappa_eps).ok_or_else(|| {
+        Error::config("calibration", "kappa_task needs at least one finite per-episode kappa")
+    })?;
     if k > 0.0 {
         Ok(k)
     } else {
         Err(Error::config(
             "calibration",
-            format!("kappa_task = {k} is not positive: the monitor's estimates do not grow along the demonstrations; retrain it"),
+            format!(
+                "kappa_task = {k} is not positive: the monitor's estimates do not grow along the demonstrations; retrain it"
+            ),
         ))
     }
 }
@@ -101,7 +108,11 @@ impl KappaTable {
 }
 
 fn check_kappa(k: f32) -> Result<()> {
-    if k.is_finite() && k > 0.0 { Ok(()) } else { Err(Error::config("kappa", format!("{k} must be positive and finite"))) }
+    if k.is_finite() && k > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::config("kappa", format!("{k} must be positive and finite")))
+    }
 }
 
 /// The offline factor alone, constant through the episode (an ablation: no online adaptation).

@@ -33,7 +33,10 @@ impl ExecutionScheme for FixedScheme {
         if self.k == 0 || self.k > spec.horizon {
             return Err(Error::config(
                 "fixed.k",
-                format!("= {}: must be in 1..={} (the horizon of model `{}`)", self.k, spec.horizon, spec.name),
+                format!(
+                    "= {}: must be in 1..={} (the horizon of model `{}`)",
+                    self.k, spec.horizon, spec.name
+                ),
             ));
         }
         Ok(())

@@ -48,9 +48,13 @@ impl SchemeNeeds {
 
     /// Fails with [`Error::Capability`] when `spec` cannot provide these.
     pub fn check(&self, scheme: &str, spec: &ModelSpec) -> Result<()> {
-        let missing = |need: String| Error::Capability { scheme: scheme.into(), model: spec.name.clone(), need };
+        let missing =
+            |need: String| Error::Capability { scheme: scheme.into(), model: spec.name.clone(), need };
         if self.samples > spec.max_samples {
-            return Err(missing(format!("{} samples per call (the model gives {})", self.samples, spec.max_samples)));
+            return Err(missing(format!(
+                "{} samples per call (the model gives {})",
+                self.samples, spec.max_samples
+            )));
         }
         if self.attention && !spec.attention {
             return Err(missing("the action self-attention map".into()));

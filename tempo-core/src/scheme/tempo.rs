@@ -85,7 +85,10 @@ impl ExecutionScheme for TempoScheme {
         if self.n_p == 0 || self.n_p >= spec.horizon {
             return Err(Error::config(
                 "tempo.n_p",
-                format!("= {}: must be in 1..{} (below the horizon of model `{}`)", self.n_p, spec.horizon, spec.name),
+                format!(
+                    "= {}: must be in 1..{} (below the horizon of model `{}`)",
+                    self.n_p, spec.horizon, spec.name
+                ),
             ));
         }
         if !(self.threshold.is_finite() && self.threshold > 0.0) {
@@ -120,7 +123,11 @@ impl ExecutionScheme for TempoScheme {
         let v_prev = self.v_prev.unwrap_or(0.0);
         let rates = self.rule.rates(&RateContext { v_prev, v_t, n_t: cx.n_t, u: cx.u, t_bar: self.t_bar });
         if !rates.raw_ratio.is_finite() {
-            return Err(Error::NonFinite { what: "raw ratio of the rate rule".into(), index: cx.t, value: rates.raw_ratio });
+            return Err(Error::NonFinite {
+                what: "raw ratio of the rate rule".into(),
+                index: cx.t,
+                value: rates.raw_ratio,
+            });
         }
         let (mut kappa, mut delta) = (1.0f32, 1.0f32);
         for c in &self.calibrators {
@@ -190,7 +197,15 @@ mod tests {
         let obs = Observation::new(vec![0.0], "t", "");
         let out = ChunkOutput::new(ActionChunk::new(vec![0.0; 32], 32, 1).unwrap());
         // First decision at u = 10 with n_t = 10: rho_need = max(1 / 90, 0.002) = 1/90.
-        let cx = DecisionContext { obs: &obs, task: &task, output: &out, remaining: out.actions.steps(10, 32), n_t: 10, u: 10, t: 0 };
+        let cx = DecisionContext {
+            obs: &obs,
+            task: &task,
+            output: &out,
+            remaining: out.actions.steps(10, 32),
+            n_t: 10,
+            u: 10,
+            t: 0,
+        };
         s.decide(&cx)
     }
 
@@ -202,8 +217,11 @@ mod tests {
         assert_eq!(d.signals.ratio, 1.0);
         assert_eq!(d.decision, Decision::Continue);
         // Slightly more calibration pushes it below 1 -> replan.
-        let d = decide_with(0.1, vec![Box::new(Fixed(0.9, CalibratorRole::Kappa)), Box::new(Fixed(1.01, CalibratorRole::Scale))])
-            .unwrap();
+        let d = decide_with(
+            0.1,
+            vec![Box::new(Fixed(0.9, CalibratorRole::Kappa)), Box::new(Fixed(1.01, CalibratorRole::Scale))],
+        )
+        .unwrap();
         assert!(d.signals.ratio < 1.0);
         assert_eq!((d.signals.kappa, d.signals.delta), (0.9, 1.01));
         assert_eq!(d.decision, Decision::Replan);
@@ -212,8 +230,11 @@ mod tests {
     #[test]
     fn kappa_times_delta_divides_the_raw_ratio() {
         // v = 0.2: r~ = 0.02 * 90 = 1.8; kappa 1.5 x delta' 0.8 = 1.2 -> r = 1.5.
-        let d = decide_with(0.2, vec![Box::new(Fixed(1.5, CalibratorRole::Kappa)), Box::new(Fixed(0.8, CalibratorRole::Scale))])
-            .unwrap();
+        let d = decide_with(
+            0.2,
+            vec![Box::new(Fixed(1.5, CalibratorRole::Kappa)), Box::new(Fixed(0.8, CalibratorRole::Scale))],
+        )
+        .unwrap();
         assert!((d.signals.ratio - 1.5).abs() < 1e-5, "{}", d.signals.ratio);
         assert_eq!(d.decision, Decision::Continue);
     }
@@ -238,13 +259,25 @@ mod tests {
             i += 1;
             Ok(v + 0.0 * q.v_prev.unwrap_or(0.0))
         });
-        let mut s = TempoScheme::new(monitor, AepRate::default(), vec![Box::new(EmaKappa::new(KappaTable::default(), 0.5))]);
+        let mut s = TempoScheme::new(
+            monitor,
+            AepRate::default(),
+            vec![Box::new(EmaKappa::new(KappaTable::default(), 0.5))],
+        );
         let task = TaskInfo::new("t", "", "clean", 100.0);
         s.on_episode_start(&task).unwrap();
         let obs = Observation::new(vec![0.0], "t", "");
         let out = ChunkOutput::new(ActionChunk::new(vec![0.0; 32], 32, 1).unwrap());
         for t in 0..3 {
-            let cx = DecisionContext { obs: &obs, task: &task, output: &out, remaining: out.actions.steps(10, 32), n_t: 10, u: 10, t };
+            let cx = DecisionContext {
+                obs: &obs,
+                task: &task,
+                output: &out,
+                remaining: out.actions.steps(10, 32),
+                n_t: 10,
+                u: 10,
+                t,
+            };
             seen.push(s.decide(&cx).unwrap().signals);
         }
         assert_eq!(seen[0].v_prev, 0.0);

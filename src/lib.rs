@@ -1,0 +1,18 @@
+//! # tempowam
+//!
+//! Adaptive execution for World Action Models (WAMs): a progress monitor and an adaptive execution
+//! policy decide, slice by slice, whether the rest of a chunk is still worth running. This crate is
+//! the `tempo` command line and a facade over the workspace:
+//!
+//! | crate | what it holds |
+//! |---|---|
+//! | [`tempo_core`] | types, traits, executor, TempoWAM scheme, calibrators, metrics, config (no native deps) |
+//! | [`tempo_backends`] | model runtimes behind features: `burn`, `burn-wgpu`, `tch`, `ort` |
+//! | [`tempo_adapters`] | model families, environments (`mujoco`, `renderer`), datasets, `remote` models |
+
+pub use tempo_adapters;
+pub use tempo_backends;
+pub use tempo_core;
+
+pub mod demo;
+mod pool;
