@@ -197,9 +197,14 @@ impl Calibrator for DeltaCalibrator {
 
     fn on_episode_end(&mut self, success: bool) -> Result<()> {
         let mut book = self.book.lock();
-        let entry = book.tasks.entry(self.task.clone()).or_insert_with(|| self.params.fresh());
-        self.params.update(entry, success);
-        self.current = entry.delta;
+        // `get_mut` first: `entry` would need an owned key, an allocation per episode.
+        if !book.tasks.contains_key(&self.task) {
+            book.tasks.insert(self.task.clone(), self.params.fresh());
+        }
+        if let Some(entry) = book.tasks.get_mut(&self.task) {
+            self.params.update(entry, success);
+            self.current = entry.delta;
+        }
         match &self.book.path {
             Some(path) => book.save(path),
             None => Ok(()),

@@ -79,6 +79,13 @@ pub struct ChunkContext<'a> {
     pub call: usize,
 }
 
+impl<'a> ChunkContext<'a> {
+    /// A context (the executor builds these; scheme tests and ports build them by hand).
+    pub fn new(output: &'a ChunkOutput, obs: &'a Observation, task: &'a TaskInfo, u: usize, call: usize) -> Self {
+        ChunkContext { output, obs, task, u, call }
+    }
+}
+
 /// How a chunk runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[non_exhaustive]
@@ -119,6 +126,21 @@ pub struct DecisionContext<'a> {
     pub u: usize,
     /// Decision index in the episode.
     pub t: usize,
+}
+
+impl<'a> DecisionContext<'a> {
+    /// A context (the executor builds these; scheme tests and benchmarks build them by hand).
+    pub fn new(
+        obs: &'a Observation,
+        task: &'a TaskInfo,
+        output: &'a ChunkOutput,
+        remaining: &'a [f32],
+        n_t: usize,
+        u: usize,
+        t: usize,
+    ) -> Self {
+        DecisionContext { obs, task, output, remaining, n_t, u, t }
+    }
 }
 
 /// Continue with the candidate slice, or discard the rest of the chunk and call the model again.

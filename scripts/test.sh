@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Every check CI runs: set-up, formatting, lints, all tests (unit, property, golden, integration,
+# doc tests), and the examples as smoke tests.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+./scripts/setup.sh
+
+step() { echo; echo "== $*"; }
+
+step "cargo fmt --check"
+cargo fmt --all --check
+
+step "cargo clippy (all targets, warnings are errors)"
+cargo clippy --workspace --all-targets --locked -- -D warnings
+
+step "cargo test (workspace)"
+cargo test --workspace --locked
+
+step "tempo-core builds without its test doubles and with no native crate"
+cargo check -p tempo-core --locked
+if cargo tree -p tempo-core --edges normal --prefix none | grep -E '^(tch|ort|burn|mujoco)[ -]'; then
+    echo "tempo-core must not depend on a native library crate" >&2
+    exit 1
+fi
+
+step "examples (smoke tests)"
+cargo run --locked --example quickstart -- 5
+
+echo; echo "all checks passed"
