@@ -15,7 +15,11 @@ fn main() -> anyhow::Result<()> {
         // The usual execution layer: 24 of every 32 actions, then a new WAM call.
         let mut fixed = Executor::builder(MockWam::for_env(&env)).scheme(FixedScheme::new(24)).build()?;
         // TempoWAM: 10 actions, then one monitored decision per slice of up to 10.
-        let tempo = Config::default().tempo.build(env.oracle(), KappaTable::default(), SharedDeltaBook::in_memory())?;
+        let tempo = Config::default().tempo.build(
+            env.oracle(),
+            KappaTable::default(),
+            SharedDeltaBook::in_memory(),
+        )?;
         let mut adaptive = Executor::builder(MockWam::for_env(&env)).scheme(tempo).build()?;
 
         for seed in 0..episodes {

@@ -16,8 +16,33 @@ rust_minor=$(echo "$rust_version" | cut -d. -f2)
     || die "rustc $rust_version is too old: tempowam needs 1.95 or newer (rustup update)"
 
 mkdir -p .deps
-# Native pieces join here as the features that need them land, each as its own idempotent step
-# (skip when the pinned file is already in .deps/, else fetch from PyPI or Debian):
-#   MuJoCo 3.17.0 (feature `mujoco`), libtorch 2.13.0 (`tch`), onnxruntime 1.31.1 (`ort`),
-#   Mesa lavapipe Vulkan (`burn-wgpu` on CPU).
-echo "setup: rustc $rust_version, $(python3 --version); nothing native needed by the default features"
+
+# MuJoCo 3.17.0 (feature `mujoco`, on by default in the `tempo` binary): the shared library from the
+# PyPI wheel `mujoco==3.17.0` (no Python import), into .deps/mujoco with a libmujoco.so symlink.
+MUJOCO_VERSION=3.17.0
+mj_dir=.deps/mujoco
+if [ ! -f "$mj_dir/libmujoco.so.$MUJOCO_VERSION" ] || [ ! -L "$mj_dir/libmujoco.so" ]; then
+    echo "setup: installing MuJoCo $MUJOCO_VERSION into $mj_dir (from PyPI)"
+    tmp=$(mktemp -d)
+    trap 'rm -rf "$tmp"' EXIT
+    python3 -m pip download --quiet --no-deps --only-binary=:all: "mujoco==$MUJOCO_VERSION" -d "$tmp" \
+        || die "cannot download the mujoco==$MUJOCO_VERSION wheel from PyPI (pip download failed)"
+    mkdir -p "$mj_dir"
+    python3 - "$tmp" "$mj_dir" "$MUJOCO_VERSION" <<'PY'
+import glob, os, sys, zipfile
+tmp, out, version = sys.argv[1:]
+wheel = glob.glob(os.path.join(tmp, "mujoco-*.whl"))[0]
+name = f"libmujoco.so.{version}"
+with zipfile.ZipFile(wheel) as z:
+    data = z.read(f"mujoco/{name}")
+part = os.path.join(out, name + ".part")
+with open(part, "wb") as f:
+    f.write(data)
+os.replace(part, os.path.join(out, name))
+PY
+    ln -sfn "libmujoco.so.$MUJOCO_VERSION" "$mj_dir/libmujoco.so"
+fi
+
+# Native pieces of later features join here, each as its own idempotent step:
+#   libtorch 2.13.0 (`tch`), onnxruntime 1.31.1 (`ort`), Mesa lavapipe Vulkan (`burn-wgpu` on CPU).
+echo "setup: rustc $rust_version, $(python3 --version), MuJoCo $MUJOCO_VERSION in $mj_dir"

@@ -137,12 +137,17 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoResult> {
         write_atomic(&dir.join("summary.json"), summary.to_json().as_bytes())?;
         write_atomic(&dir.join("summary.md"), summary.to_markdown().as_bytes())?;
         let resolved = format!(
-            "# tempo demo: resolved configuration\n# command: tempo demo --episodes {} --seed {} --threads {}\n\n[demo]\nepisodes = {}\nseed = {}\n\n{}",
+            "# tempo demo: resolved configuration (loadable with --config)\n\
+             # command: tempo demo --episodes {} --seed {}   (threads do not change results; this run used {})\n\
+             # seeds: {}..{}; T_bar from expert seeds {}..{}; wall time {:.2} s\n\n{}",
             opts.episodes,
             opts.seed,
             opts.threads,
-            opts.episodes,
             opts.seed,
+            last,
+            DEMO_SEEDS.start,
+            DEMO_SEEDS.end,
+            wall_seconds,
             opts.config.to_toml()
         );
         write_atomic(&dir.join("config.toml"), resolved.as_bytes())?;

@@ -8,8 +8,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use tempo_core::testing::{MockWam, ToyEnv, ToyTask};
 use tempo_core::{
-    ChunkOutput, Config, EpisodeReport, Executor, InferRequest, KappaTable, ModelSpec, Result, SharedDeltaBook,
-    WorldActionModel,
+    ChunkOutput, Config, EpisodeReport, Executor, InferRequest, KappaTable, ModelSpec, Result,
+    SharedDeltaBook, WorldActionModel,
 };
 
 struct Counting;
@@ -77,7 +77,8 @@ fn a_warm_episode_allocates_nothing_outside_the_model() {
         .tempo
         .build(env.oracle(), KappaTable::default(), SharedDeltaBook::in_memory())
         .expect("default config");
-    let mut exec = Executor::builder(Uncounted(MockWam::for_env(&env))).scheme(scheme).build().expect("builds");
+    let mut exec =
+        Executor::builder(Uncounted(MockWam::for_env(&env))).scheme(scheme).build().expect("builds");
     let mut report = EpisodeReport::default();
     // Warm-up: the report's strings, the delta' book's entry for the task, lazy statics.
     exec.run_episode_into(&mut env, 1, &mut report).expect("warm-up");
@@ -91,7 +92,12 @@ fn a_warm_episode_allocates_nothing_outside_the_model() {
         set_counting(false);
         r.expect("episode runs");
         assert!(report.steps > 20 && !report.decisions.is_empty(), "a real episode ran");
-        assert_eq!(ALLOCS.load(Ordering::Relaxed), 0, "allocations during episode {seed} ({} steps)", report.steps);
+        assert_eq!(
+            ALLOCS.load(Ordering::Relaxed),
+            0,
+            "allocations during episode {seed} ({} steps)",
+            report.steps
+        );
     }
 }
 

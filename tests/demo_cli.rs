@@ -23,12 +23,19 @@ fn demo_writes_results_and_replays_from_its_seed() {
     assert_eq!(a.summary.rows.len(), 12);
     assert_eq!(a.reports.len(), 12 * 12);
     assert_eq!(a.summary.schemes(), ["fixed-24", "fixed-12", "tempowam"]);
-    for f in ["episodes.jsonl", "summary.json", "summary.md", "config.toml", "delta-clean.json", "delta-randomized.json"]
-    {
+    for f in [
+        "episodes.jsonl",
+        "summary.json",
+        "summary.md",
+        "config.toml",
+        "delta-clean.json",
+        "delta-randomized.json",
+    ] {
         assert!(dir.join(f).is_file(), "{f} written");
     }
     let cfg = std::fs::read_to_string(dir.join("config.toml")).unwrap();
-    assert!(cfg.contains("seed = 0") && cfg.contains("[tempo.delta]"), "{cfg}");
+    assert!(cfg.contains("--seed 0") && cfg.contains("[tempo.delta]"), "{cfg}");
+    assert_eq!(Config::from_toml(&cfg, "config.toml").expect("loadable"), Config::default());
     let b = run(&opts(12, None)).expect("demo runs again");
     let untimed = |reports: &[tempo_core::EpisodeReport]| -> Vec<tempo_core::EpisodeReport> {
         let mut v = reports.to_vec();

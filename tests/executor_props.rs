@@ -8,7 +8,7 @@ use proptest::option;
 use proptest::prelude::*;
 use proptest::test_runner::TestCaseError;
 use tempo_core::{
-    ActionChunk, ChunkEnd, ChunkOutput, Config, DeltaParams, Decision, EnvSpec, Environment, Error,
+    ActionChunk, ChunkEnd, ChunkOutput, Config, Decision, DeltaParams, EnvSpec, Environment, Error,
     ExecutionScheme, Executor, ExecutorConfig, FixedConfig, FixedScheme, InferRequest, KappaTable, ModelSpec,
     Observation, Result, SharedDeltaBook, Stage, StepOutcome, TaskInfo, TempoConfig, WorldActionModel,
     fn_monitor,
@@ -270,9 +270,9 @@ fn tempo_scheme(n_p: usize, values: Vec<f32>) -> tempo_core::TempoScheme {
 
 // --- Config round trip -----------------------------------------------------------------------
 
-/// Integers TOML can hold (it stores i64).
+/// Counts >= 1, small and huge (past `i64::MAX` too).
 fn count() -> impl Strategy<Value = usize> {
-    prop_oneof![Just(1usize), Just(i64::MAX as usize), 1usize..1000, 1..=i64::MAX as usize]
+    prop_oneof![Just(1usize), Just(i64::MAX as usize), Just(usize::MAX), 1usize..1000, 1..=usize::MAX]
 }
 
 /// Positive finite floats across the whole exponent range, subnormals included.

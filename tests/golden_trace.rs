@@ -76,3 +76,26 @@ fn trace_is_deterministic_and_well_formed() {
     assert_eq!(episodes, 2);
     assert!(decisions > 0);
 }
+
+#[test]
+fn executor_trace_file_matches_golden() {
+    let dir = std::env::temp_dir().join(format!("tempo-golden-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let path = dir.join("trace.jsonl");
+    let mut env = ToyEnv::new(ToyTask::Thread, "randomized");
+    let scheme = Config::default()
+        .tempo
+        .build(env.oracle(), KappaTable::default(), SharedDeltaBook::in_memory())
+        .expect("default config is valid");
+    let mut exec = Executor::builder(MockWam::for_env(&env))
+        .scheme(scheme)
+        .trace(tempo_core::TraceWriter::create(&path).expect("create trace"))
+        .build()
+        .expect("builds");
+    for seed in [3, 4] {
+        exec.run_episode(&mut env, seed).expect("episode runs");
+    }
+    drop(exec);
+    assert_eq!(std::fs::read(&path).expect("trace written"), trace());
+    std::fs::remove_dir_all(dir).expect("clean up");
+}

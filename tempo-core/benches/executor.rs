@@ -8,9 +8,9 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use tempo_core::{
-    ActionChunk, ChunkOutput, ConstantMonitor, DecisionContext, EnvSpec, Environment, ExecutionScheme, Executor,
-    FixedScheme, InferRequest, KappaTable, ModelSpec, Observation, Result, SharedDeltaBook, Stage, StepOutcome,
-    TaskInfo, TempoConfig, WorldActionModel,
+    ActionChunk, ChunkOutput, ConstantMonitor, DecisionContext, EnvSpec, Environment, ExecutionScheme,
+    Executor, FixedScheme, InferRequest, KappaTable, ModelSpec, Observation, Result, SharedDeltaBook, Stage,
+    StepOutcome, TaskInfo, TempoConfig, WorldActionModel,
 };
 
 const H: usize = 32;
@@ -144,7 +144,8 @@ fn main() {
         scheme.on_episode_start(&task).expect("start");
         median_ns(|| {
             for t in 0..200_000 {
-                let cx = DecisionContext::new(&obs, &task, &out, out.actions.steps(10, H), 10, 10 + t % 1000, t);
+                let cx =
+                    DecisionContext::new(&obs, &task, &out, out.actions.steps(10, H), 10, 10 + t % 1000, t);
                 black_box(scheme.decide(&cx).expect("decide"));
             }
             200_000
@@ -164,7 +165,9 @@ fn main() {
     }
     let overhead_32 = fixed_32 - raw;
     let overhead_10 = fixed_10 - raw;
-    println!("executor overhead per step: fixed-32 {overhead_32:.1} ns, fixed-10 {overhead_10:.1} ns (target < 1000 ns)");
+    println!(
+        "executor overhead per step: fixed-32 {overhead_32:.1} ns, fixed-10 {overhead_10:.1} ns (target < 1000 ns)"
+    );
     println!("ratio executor(fixed-32) / env.step alone: {:.2}", fixed_32 / raw);
 
     let json = serde_json::json!({
@@ -186,6 +189,7 @@ fn main() {
         root.join("target/bench/tempo-core.json").display().to_string()
     });
     let path = std::path::PathBuf::from(path);
-    tempo_core::write_atomic(&path, serde_json::to_string_pretty(&json).expect("json").as_bytes()).expect("write");
+    tempo_core::write_atomic(&path, serde_json::to_string_pretty(&json).expect("json").as_bytes())
+        .expect("write");
     println!("wrote {}", path.display());
 }

@@ -100,7 +100,7 @@ pub enum Error {
         source: BoxError,
     },
     /// A file could not be read or written.
-    #[error("{action} {}: {source}", path.display())]
+    #[error("{action} {}: {source}; check that the path is right and that you may read and write there", path.display())]
     Io {
         /// What was being done (`cannot write`, `cannot read`).
         action: &'static str,

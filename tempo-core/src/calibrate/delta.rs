@@ -40,25 +40,20 @@ impl DeltaParams {
     /// Checks every constant; `prefix` is the config path of this table (`tempo.delta`).
     pub fn validate(&self, prefix: &str) -> Result<()> {
         let f = |name: &str| format!("{prefix}.{name}");
-        let in_range = |name: &str, v: f32, lo: f32, hi: f32, what: &str| {
-            if v.is_finite() && v >= lo && v <= hi {
+        let check = |name: &str, v: f32, ok: bool, what: &str| {
+            if v.is_finite() && ok {
                 Ok(())
             } else {
                 Err(Error::config(f(name), format!("= {v}: must be {what}")))
             }
         };
-        in_range("target", self.target, f32::MIN_POSITIVE, 1.0, "in (0, 1]")?;
-        in_range("eta", self.eta, 0.0, f32::MAX, "finite and >= 0")?;
-        in_range("beta", self.beta, 0.0, 1.0, "in [0, 1]")?;
-        in_range("min", self.min, f32::MIN_POSITIVE, f32::MAX, "positive")?;
-        in_range("max", self.max, self.min, f32::MAX, &format!("finite and >= min ({})", self.min))?;
-        in_range(
-            "init",
-            self.init,
-            self.min,
-            self.max,
-            &format!("in [min, max] = [{}, {}]", self.min, self.max),
-        )
+        check("target", self.target, self.target > 0.0 && self.target <= 1.0, "in (0, 1]")?;
+        check("eta", self.eta, self.eta >= 0.0, "finite and >= 0")?;
+        check("beta", self.beta, (0.0..=1.0).contains(&self.beta), "in [0, 1]")?;
+        check("min", self.min, self.min > 0.0, "positive")?;
+        check("max", self.max, self.max >= self.min, &format!("finite and >= min ({})", self.min))?;
+        let init_ok = self.init >= self.min && self.init <= self.max;
+        check("init", self.init, init_ok, &format!("in [min, max] = [{}, {}]", self.min, self.max))
     }
 
     /// One episode's update: `s_hat <- beta s_hat + (1 - beta) success`, then

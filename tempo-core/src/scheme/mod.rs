@@ -81,7 +81,13 @@ pub struct ChunkContext<'a> {
 
 impl<'a> ChunkContext<'a> {
     /// A context (the executor builds these; scheme tests and ports build them by hand).
-    pub fn new(output: &'a ChunkOutput, obs: &'a Observation, task: &'a TaskInfo, u: usize, call: usize) -> Self {
+    pub fn new(
+        output: &'a ChunkOutput,
+        obs: &'a Observation,
+        task: &'a TaskInfo,
+        u: usize,
+        call: usize,
+    ) -> Self {
         ChunkContext { output, obs, task, u, call }
     }
 }
