@@ -15,4 +15,6 @@ pub use tempo_backends;
 pub use tempo_core;
 
 pub mod demo;
+#[cfg(feature = "mujoco")]
+pub mod experts;
 mod pool;

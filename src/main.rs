@@ -37,6 +37,36 @@ enum Command {
         #[arg(long)]
         no_out: bool,
     },
+    /// Runs every task's scripted expert and reports its success rate and episode length.
+    #[cfg(feature = "mujoco")]
+    Experts {
+        /// Setting: clean or randomized.
+        #[arg(long, default_value = "clean")]
+        setting: String,
+        /// Only these tasks (repeat the flag); default all.
+        #[arg(long = "task")]
+        tasks: Vec<String>,
+        /// Episodes per task.
+        #[arg(long, default_value_t = 100)]
+        episodes: usize,
+        /// First seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Write the results as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+}
+
+fn default_threads(threads: Option<usize>) -> usize {
+    threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1))
+}
+
+fn tty() -> bool {
+    std::io::IsTerminal::is_terminal(&std::io::stderr())
 }
 
 fn main() -> anyhow::Result<()> {
@@ -46,15 +76,14 @@ fn main() -> anyhow::Result<()> {
                 Some(p) => Config::load(p)?,
                 None => Config::default(),
             };
-            let threads =
-                threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+            let threads = default_threads(threads);
             let opts = DemoOptions {
                 episodes,
                 seed,
                 threads,
                 out: (!no_out).then_some(out),
                 config,
-                progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
+                progress: tty(),
             };
             let result = demo::run(&opts).context("tempo demo failed")?;
             println!(
@@ -69,6 +98,30 @@ fn main() -> anyhow::Result<()> {
             if let Some(dir) = &opts.out {
                 println!("results written to {}", dir.display());
             }
+            Ok(())
+        }
+        #[cfg(feature = "mujoco")]
+        Command::Experts { setting, tasks, episodes, seed, threads, json } => {
+            let threads = default_threads(threads);
+            let o = tempowam::experts::ExpertOptions {
+                setting,
+                tasks,
+                episodes,
+                seed,
+                threads,
+                json,
+                progress: tty(),
+            };
+            let r = tempowam::experts::run(&o).context("tempo experts failed")?;
+            println!(
+                "tempo experts: setting {}, {} episodes per task, seeds {}..{}, {:.1} s on {threads} threads\n",
+                r.setting,
+                r.episodes,
+                r.seed,
+                r.seed + r.episodes as u64,
+                r.wall_seconds
+            );
+            println!("{}", r.to_markdown());
             Ok(())
         }
     }

@@ -1,0 +1,26 @@
+//! TempoBench: a MuJoCo manipulation suite with easy free-space stages and hard contact-rich ones.
+//!
+//! See [`env::ACTION_DIM`] and [`env::STATE_DIM`] for the action and observation layout, [`Setting`]
+//! for the `clean` and `randomized` settings and [`task::all`] for the tasks.
+
+pub mod env;
+pub mod expert;
+pub mod rollout;
+mod scene;
+pub mod setting;
+pub mod sim;
+pub mod task;
+mod tasks;
+
+pub use env::{ACTION_DIM, BenchEnv, STATE_DIM, SuiteTask};
+pub use rollout::{ExpertEpisode, expert_episode};
+pub use setting::{Push, Setting};
+pub use task::{DEMO_SEEDS, TaskDef, all, find};
+
+/// A standard normal draw (Box-Muller).
+pub(crate) fn normal(rng: &mut impl rand::Rng) -> f64 {
+    use rand::RngExt;
+    let u1: f64 = rng.random_range(f64::EPSILON..1.0);
+    let u2: f64 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}

@@ -1,0 +1,25 @@
+//! The tasks of the suite, one file each.
+
+mod common;
+mod open_drawer;
+mod peg_in_hole;
+mod pick_place;
+mod press_button;
+mod push;
+mod reach;
+mod stack;
+mod two_in_bin;
+
+use super::task::TaskDef;
+
+/// Short tasks first, then long ones.
+pub static ALL: &[TaskDef] = &[
+    reach::DEF,
+    push::DEF,
+    press_button::DEF,
+    open_drawer::DEF,
+    pick_place::DEF,
+    stack::DEF,
+    peg_in_hole::DEF,
+    two_in_bin::DEF,
+];
