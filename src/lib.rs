@@ -14,7 +14,14 @@ pub use tempo_adapters;
 pub use tempo_backends;
 pub use tempo_core;
 
+#[cfg(feature = "mujoco")]
+pub mod bench_env;
 pub mod demo;
 #[cfg(feature = "mujoco")]
+pub mod demos;
+#[cfg(feature = "mujoco")]
+pub mod diagnose;
+#[cfg(feature = "mujoco")]
 pub mod experts;
+pub mod plot;
 mod pool;

@@ -59,6 +59,92 @@ enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// Records expert demonstrations as a LeRobot v3 dataset.
+    #[cfg(feature = "mujoco")]
+    Demos {
+        /// Dataset folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Successful episodes per task.
+        #[arg(long, default_value_t = 50)]
+        episodes: usize,
+        /// Setting: clean or randomized.
+        #[arg(long, default_value = "clean")]
+        setting: String,
+        /// Only these tasks (repeat the flag); default all.
+        #[arg(long = "task")]
+        tasks: Vec<String>,
+        /// First seed (demonstration seeds are 1000000000..2000000000).
+        #[arg(long, default_value_t = 1_000_000_000)]
+        seed: u64,
+        /// Replace an existing dataset folder.
+        #[arg(long)]
+        overwrite: bool,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+    /// Benchmarks (results as JSON).
+    #[cfg(feature = "mujoco")]
+    Bench {
+        #[command(subcommand)]
+        what: BenchWhat,
+    },
+    /// Structural checks of the benchmark.
+    #[cfg(feature = "mujoco")]
+    Diagnose {
+        #[command(subcommand)]
+        what: DiagnoseWhat,
+    },
+}
+
+#[derive(Subcommand)]
+enum DiagnoseWhat {
+    /// Stage success after k open-loop expert actions, by stage and setting (JSON + PNG).
+    #[cfg(feature = "mujoco")]
+    OpenLoop {
+        /// Task id.
+        #[arg(long)]
+        task: String,
+        /// Reference expert episodes per setting.
+        #[arg(long, default_value_t = 20)]
+        episodes: usize,
+        /// First seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Open-loop lengths.
+        #[arg(long, value_delimiter = ',', default_value = "4,8,16,24,32")]
+        k: Vec<usize>,
+        /// Steps between start states along each reference episode.
+        #[arg(long, default_value_t = 4)]
+        stride: usize,
+        /// Extra steps a recovery may take before the stage counts as failed.
+        #[arg(long, default_value_t = 10)]
+        slack: usize,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Output folder.
+        #[arg(long, default_value = "runs/diagnose")]
+        out: PathBuf,
+    },
+}
+
+#[derive(Subcommand)]
+enum BenchWhat {
+    /// TempoBench environment steps per second, per task, on 1 and 2 threads.
+    #[cfg(feature = "mujoco")]
+    Env {
+        /// Setting: clean or randomized.
+        #[arg(long, default_value = "clean")]
+        setting: String,
+        /// Steps timed per task and thread.
+        #[arg(long, default_value_t = 20_000)]
+        steps: usize,
+        /// Write the results as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
 }
 
 fn default_threads(threads: Option<usize>) -> usize {
@@ -122,6 +208,72 @@ fn main() -> anyhow::Result<()> {
                 r.wall_seconds
             );
             println!("{}", r.to_markdown());
+            Ok(())
+        }
+        #[cfg(feature = "mujoco")]
+        Command::Demos { out, episodes, setting, tasks, seed, overwrite, threads } => {
+            let o = tempowam::demos::DemoOptions {
+                out,
+                episodes,
+                setting,
+                tasks,
+                seed,
+                overwrite,
+                threads: default_threads(threads),
+                progress: tty(),
+            };
+            let s = tempowam::demos::run(&o).context("tempo demos failed")?;
+            println!(
+                "tempo demos: LeRobot v3 dataset at {} ({} frames, setting {}, seeds from {})\n",
+                o.out.display(),
+                s.frames,
+                o.setting,
+                o.seed
+            );
+            println!("| task | episodes | failed expert episodes skipped |\n|---|---:|---:|");
+            for (task, kept, failed) in &s.per_task {
+                println!("| {task} | {kept} | {failed} |");
+            }
+            Ok(())
+        }
+        #[cfg(feature = "mujoco")]
+        Command::Diagnose {
+            what: DiagnoseWhat::OpenLoop { task, episodes, seed, k, stride, slack, threads, out },
+        } => {
+            let o = tempowam::diagnose::OpenLoopOptions {
+                task,
+                episodes,
+                seed,
+                ks: k,
+                stride,
+                slack,
+                threads: default_threads(threads),
+                out,
+                progress: tty(),
+            };
+            let r = tempowam::diagnose::run(&o).context("tempo diagnose open-loop failed")?;
+            println!(
+                "tempo diagnose open-loop: task {}, {} reference episodes per setting (seeds {}..{}), start every {} steps, slack {}\n",
+                o.task,
+                o.episodes,
+                o.seed,
+                o.seed + o.episodes as u64,
+                o.stride,
+                o.slack
+            );
+            println!("{}", r.to_markdown());
+            println!("stage success in %; written to {}", o.out.display());
+            Ok(())
+        }
+        #[cfg(feature = "mujoco")]
+        Command::Bench { what: BenchWhat::Env { setting, steps, json } } => {
+            let b =
+                tempowam::bench_env::run(&setting, steps, json.as_ref()).context("tempo bench env failed")?;
+            println!(
+                "tempo bench env: setting {}, {} steps per task and thread (expert actions replayed)\n",
+                b.setting, b.steps
+            );
+            println!("{}", b.to_markdown());
             Ok(())
         }
     }

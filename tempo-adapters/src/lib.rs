@@ -8,5 +8,6 @@
 //! | `renderer` | | offscreen 64x64 RGB observations of TempoBench |
 //! | `remote` | | remote WAMs over the openpi websocket protocol |
 
+pub mod dataset;
 #[cfg(feature = "mujoco")]
 pub mod suite;

@@ -2,7 +2,7 @@
 
 use std::sync::Arc;
 
-use mujoco_rs::prelude::MjModel;
+use mujoco_rs::prelude::{MjModel, MjtState};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tempo_core::{
@@ -45,6 +45,20 @@ impl SuiteTask {
     }
 }
 
+/// Everything needed to put an environment back into an earlier state (see [`BenchEnv::snapshot`]).
+pub struct Snapshot {
+    physics: Box<[f64]>,
+    model: Arc<MjModel>,
+    own_model: bool,
+    target: [f64; 5],
+    logic: Box<dyn TaskLogic>,
+    rng: ChaCha8Rng,
+    gain: f64,
+    push_at: Option<(usize, f64)>,
+    step: usize,
+    done: bool,
+}
+
 /// A TempoBench environment: one MuJoCo data over the task's shared model.
 pub struct BenchEnv {
     task: Arc<SuiteTask>,
@@ -57,6 +71,8 @@ pub struct BenchEnv {
     gain: f64,
     push_at: Option<(usize, f64)>,
     own_model: bool,
+    model: Arc<MjModel>,
+    nominal: bool,
     step: usize,
     done: bool,
 }
@@ -73,6 +89,7 @@ impl BenchEnv {
         let def = task.def;
         let logic = (def.bind)(&task.model)?;
         let sim = Sim::new(task.model.clone())?;
+        let model = task.model.clone();
         let info = TaskInfo::new(def.id, def.instruction, setting.name.clone(), def.t_bar);
         let spec = EnvSpec::new(info, STATE_DIM, ACTION_DIM, def.max_steps);
         let obs = Observation::new(vec![0.0; STATE_DIM], def.id, def.instruction);
@@ -87,6 +104,8 @@ impl BenchEnv {
             gain: 1.0,
             push_at: None,
             own_model: false,
+            model,
+            nominal: false,
             step: 0,
             done: false,
         };
@@ -120,6 +139,51 @@ impl BenchEnv {
         d.qpos().iter().chain(d.qvel()).copied().collect()
     }
 
+    /// The complete state: physics, actuator targets, the expert's memory, the noise stream.
+    pub fn snapshot(&self) -> Snapshot {
+        Snapshot {
+            physics: self.sim.data.state(MjtState::mjSTATE_INTEGRATION as u32),
+            model: self.model.clone(),
+            own_model: self.own_model,
+            target: self.sim.target,
+            logic: self.logic.clone_box(),
+            rng: self.rng.clone(),
+            gain: self.gain,
+            push_at: self.push_at,
+            step: self.step,
+            done: self.done,
+        }
+    }
+
+    /// Puts the environment back into `snap` (taken from an environment of the same task).
+    pub fn restore(&mut self, snap: &Snapshot) -> Result<()> {
+        if !Arc::ptr_eq(&self.model, &snap.model) {
+            self.model = snap.model.clone();
+            self.sim.swap_model(self.model.clone());
+        }
+        self.own_model = snap.own_model;
+        self.sim
+            .data
+            .set_state(&snap.physics, MjtState::mjSTATE_INTEGRATION as u32)
+            .map_err(|e| Error::backend("mujoco", e))?;
+        self.sim.target = snap.target;
+        self.sim.forward();
+        self.logic = snap.logic.clone_box();
+        self.rng = snap.rng.clone();
+        self.gain = snap.gain;
+        self.push_at = snap.push_at;
+        self.step = snap.step;
+        self.done = snap.done;
+        self.observe();
+        Ok(())
+    }
+
+    /// In nominal mode actions are executed as commanded: no action noise, unit gain, no push (the
+    /// world an open-loop planner assumes). Physics parameters stay as drawn.
+    pub fn set_nominal(&mut self, nominal: bool) {
+        self.nominal = nominal;
+    }
+
     fn randomize(&mut self) {
         let s = &self.setting;
         let draw = |rng: &mut ChaCha8Rng, (lo, hi): (f64, f64)| {
@@ -131,6 +195,7 @@ impl BenchEnv {
         if !perturbed {
             if self.own_model {
                 self.sim.swap_model(shared.clone());
+                self.model = shared.clone();
                 self.own_model = false;
             }
             return;
@@ -156,15 +221,16 @@ impl BenchEnv {
                 }
             }
         }
-        self.sim.swap_model(Arc::new(m));
+        self.model = Arc::new(m);
+        self.sim.swap_model(self.model.clone());
         self.own_model = true;
     }
 
     fn observe(&mut self) {
         let s = &mut self.obs.state;
         let t = self.sim.tcp();
-        for i in 0..3 {
-            s[i] = t[i] as f32;
+        for (o, v) in s[..3].iter_mut().zip(t) {
+            *o = v as f32;
         }
         s[3] = self.sim.yaw() as f32;
         s[4] = self.sim.opening() as f32;
@@ -232,15 +298,16 @@ impl Environment for BenchEnv {
         }
         let mut a = [0f32; ACTION_DIM];
         a.copy_from_slice(action);
-        if self.setting.action_noise > 0.0 {
+        if self.setting.action_noise > 0.0 && !self.nominal {
             for v in &mut a[..4] {
                 *v += (self.setting.action_noise * crate::suite::normal(&mut self.rng)) as f32;
             }
         }
-        self.sim.act(&a, self.gain);
+        self.sim.act(&a, if self.nominal { 1.0 } else { self.gain });
         self.step += 1;
         if let Some((at, d)) = self.push_at
             && at == self.step
+            && !self.nominal
         {
             self.push(d);
         }

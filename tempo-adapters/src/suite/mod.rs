@@ -6,7 +6,7 @@
 pub mod env;
 pub mod expert;
 pub mod rollout;
-mod scene;
+pub mod scene;
 pub mod setting;
 pub mod sim;
 pub mod task;

@@ -9,6 +9,8 @@
 pub const TIMESTEP: f64 = 0.005;
 /// Physics steps per action: control at `1 / (TIMESTEP * SUBSTEPS)` = 25 Hz.
 pub const SUBSTEPS: usize = 8;
+/// Control period (s): one action every `TIMESTEP * SUBSTEPS`.
+pub const CONTROL_DT: f64 = TIMESTEP * SUBSTEPS as f64;
 /// Height of the hand body above the table at `z = 0` (the tool point hangs 0.045 below it).
 pub const HAND_Z0: f64 = 0.25;
 /// Tool point offset below the hand body.
@@ -24,7 +26,7 @@ pub fn scene_xml(task: &str, objects: &str) -> String {
   <option timestep="{TIMESTEP}" integrator="implicitfast" cone="elliptic" impratio="10"/>
   <visual><quality shadowsize="0" offsamples="0"/><global offwidth="64" offheight="64"/></visual>
   <default>
-    <geom friction="1 0.01 0.001" condim="4"/>
+    <geom friction="1 0.01 0.001" condim="3"/>
     <default class="obj"><geom density="600" rgba="0.8 0.25 0.2 1"/></default>
     <default class="fixture"><geom rgba="0.5 0.55 0.6 1"/></default>
   </default>
@@ -42,11 +44,11 @@ pub fn scene_xml(task: &str, objects: &str) -> String {
       <site name="tcp" pos="0 0 -{TCP_OFFSET}" size="0.004" rgba="0 1 0 1"/>
       <body name="finger_l" gravcomp="1">
         <joint name="fl" type="slide" axis="0 1 0" range="{g0} {g1}" damping="2"/>
-        <geom name="finger_l" type="box" size="0.009 0.005 0.028" pos="0 0.005 -0.036" mass="0.05" friction="1.5 0.02 0.001" rgba="0.3 0.3 0.35 1"/>
+        <geom name="finger_l" type="box" size="0.009 0.005 0.028" pos="0 0.005 -0.036" mass="0.05" condim="4" friction="1.5 0.02 0.001" rgba="0.3 0.3 0.35 1"/>
       </body>
       <body name="finger_r" gravcomp="1">
         <joint name="fr" type="slide" axis="0 -1 0" range="{g0} {g1}" damping="2"/>
-        <geom name="finger_r" type="box" size="0.009 0.005 0.028" pos="0 -0.005 -0.036" mass="0.05" friction="1.5 0.02 0.001" rgba="0.3 0.3 0.35 1"/>
+        <geom name="finger_r" type="box" size="0.009 0.005 0.028" pos="0 -0.005 -0.036" mass="0.05" condim="4" friction="1.5 0.02 0.001" rgba="0.3 0.3 0.35 1"/>
       </body>
     </body>
 {objects}

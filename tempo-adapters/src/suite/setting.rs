@@ -46,7 +46,8 @@ pub struct Setting {
 }
 
 impl Setting {
-    /// Small initial-pose noise, nothing else.
+    /// Small initial-pose noise and a little action noise (the execution noise of a real arm),
+    /// nothing else.
     pub fn clean() -> Self {
         Setting {
             name: "clean".into(),
@@ -56,7 +57,7 @@ impl Setting {
             friction: (1.0, 1.0),
             size: (1.0, 1.0),
             gain: (1.0, 1.0),
-            action_noise: 0.0,
+            action_noise: 0.02,
             push: None,
             camera_jitter: 0.0,
             colour_jitter: 0.0,

@@ -72,8 +72,8 @@ impl Sim {
     /// open]) to the actuator targets and advances the physics by one control period.
     pub fn act(&mut self, a: &[f32; 5], gain: f64) {
         let c = |v: f32| (v as f64).clamp(-1.0, 1.0);
-        for i in 0..3 {
-            self.target[i] += c(a[i]) * POS_STEP * gain;
+        for (t, v) in self.target[..3].iter_mut().zip(a) {
+            *t += c(*v) * POS_STEP * gain;
         }
         self.target[3] += c(a[3]) * YAW_STEP * gain;
         self.target[4] = 0.5 * (c(a[4]) + 1.0) * LIMITS[4].1;

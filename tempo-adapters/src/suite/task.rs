@@ -35,6 +35,8 @@ pub struct TaskDef {
 
 /// A task bound to a model: everything that reads or writes the simulation.
 pub trait TaskLogic: Send {
+    /// A copy, expert state included (for snapshots).
+    fn clone_box(&self) -> Box<dyn TaskLogic>;
     /// Bodies whose mass, friction and size the randomised setting perturbs.
     fn objects(&self) -> &[usize];
     /// Places objects and goal for a new episode; resets the expert.

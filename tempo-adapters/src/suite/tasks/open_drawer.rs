@@ -16,7 +16,7 @@ pub const DEF: TaskDef = TaskDef {
     instruction: "open the drawer",
     long: false,
     max_steps: 120,
-    t_bar: 30.5,
+    t_bar: 30.6,
     objects,
     bind,
 };
@@ -46,6 +46,7 @@ fn objects() -> String {
         .to_string()
 }
 
+#[derive(Clone)]
 struct Drawer {
     drawer: usize,
     joint: usize,
@@ -73,6 +74,10 @@ impl Drawer {
 }
 
 impl TaskLogic for Drawer {
+    fn clone_box(&self) -> Box<dyn TaskLogic> {
+        Box::new(self.clone())
+    }
+
     fn objects(&self) -> &[usize] {
         std::slice::from_ref(&self.drawer)
     }

@@ -16,7 +16,7 @@ pub const DEF: TaskDef = TaskDef {
     instruction: "insert the peg into the hole",
     long: true,
     max_steps: 200,
-    t_bar: 59.3,
+    t_bar: 59.5,
     objects,
     bind,
 };
@@ -37,6 +37,7 @@ fn objects() -> String {
         .to_string()
 }
 
+#[derive(Clone)]
 struct Peg {
     peg: [usize; 1],
     qpos: usize,
@@ -64,6 +65,10 @@ impl Peg {
 }
 
 impl TaskLogic for Peg {
+    fn clone_box(&self) -> Box<dyn TaskLogic> {
+        Box::new(self.clone())
+    }
+
     fn objects(&self) -> &[usize] {
         &self.peg
     }

@@ -17,7 +17,7 @@ pub const DEF: TaskDef = TaskDef {
     instruction: "pick up the red cube and place it on the green pad",
     long: true,
     max_steps: 200,
-    t_bar: 63.6,
+    t_bar: 63.8,
     objects,
     bind,
 };
@@ -29,6 +29,7 @@ fn objects() -> String {
     )
 }
 
+#[derive(Clone)]
 struct PickPlace {
     cube: Cube,
     bodies: [usize; 1],
@@ -42,6 +43,10 @@ fn bind(model: &MjModel) -> Result<Box<dyn TaskLogic>> {
 }
 
 impl TaskLogic for PickPlace {
+    fn clone_box(&self) -> Box<dyn TaskLogic> {
+        Box::new(self.clone())
+    }
+
     fn objects(&self) -> &[usize] {
         &self.bodies
     }

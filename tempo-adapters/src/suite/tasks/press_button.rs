@@ -16,7 +16,7 @@ pub const DEF: TaskDef = TaskDef {
     instruction: "press the red button",
     long: false,
     max_steps: 100,
-    t_bar: 18.4,
+    t_bar: 18.5,
     objects,
     bind,
 };
@@ -37,6 +37,7 @@ fn objects() -> String {
     )
 }
 
+#[derive(Clone)]
 struct Button {
     body: usize,
     joint: usize,
@@ -52,6 +53,10 @@ fn bind(model: &MjModel) -> Result<Box<dyn TaskLogic>> {
 }
 
 impl TaskLogic for Button {
+    fn clone_box(&self) -> Box<dyn TaskLogic> {
+        Box::new(self.clone())
+    }
+
     fn objects(&self) -> &[usize] {
         &[]
     }

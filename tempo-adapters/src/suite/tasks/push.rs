@@ -17,7 +17,7 @@ pub const DEF: TaskDef = TaskDef {
     instruction: "push the red cube onto the green goal",
     long: false,
     max_steps: 150,
-    t_bar: 35.4,
+    t_bar: 36.2,
     objects,
     bind,
 };
@@ -34,6 +34,7 @@ fn objects() -> String {
     )
 }
 
+#[derive(Clone)]
 struct Push {
     cube: Cube,
     bodies: [usize; 1],
@@ -56,6 +57,10 @@ impl Push {
 }
 
 impl TaskLogic for Push {
+    fn clone_box(&self) -> Box<dyn TaskLogic> {
+        Box::new(self.clone())
+    }
+
     fn objects(&self) -> &[usize] {
         &self.bodies
     }

@@ -16,7 +16,7 @@ pub const DEF: TaskDef = TaskDef {
     instruction: "move the gripper to the green marker",
     long: false,
     max_steps: 80,
-    t_bar: 10.3,
+    t_bar: 10.4,
     objects,
     bind,
 };
@@ -28,6 +28,7 @@ fn objects() -> String {
         .to_string()
 }
 
+#[derive(Clone)]
 struct Reach {
     goal: [f64; 3],
 }
@@ -37,6 +38,10 @@ fn bind(_model: &MjModel) -> Result<Box<dyn TaskLogic>> {
 }
 
 impl TaskLogic for Reach {
+    fn clone_box(&self) -> Box<dyn TaskLogic> {
+        Box::new(self.clone())
+    }
+
     fn objects(&self) -> &[usize] {
         &[]
     }

@@ -17,7 +17,7 @@ pub const DEF: TaskDef = TaskDef {
     instruction: "stack the red cube on the blue cube",
     long: true,
     max_steps: 200,
-    t_bar: 62.5,
+    t_bar: 62.6,
     objects,
     bind,
 };
@@ -30,6 +30,7 @@ fn objects() -> String {
     )
 }
 
+#[derive(Clone)]
 struct Stack {
     a: Cube,
     b: Cube,
@@ -49,6 +50,10 @@ impl Stack {
 }
 
 impl TaskLogic for Stack {
+    fn clone_box(&self) -> Box<dyn TaskLogic> {
+        Box::new(self.clone())
+    }
+
     fn objects(&self) -> &[usize] {
         &self.bodies
     }

@@ -17,7 +17,7 @@ pub const DEF: TaskDef = TaskDef {
     instruction: "put the red and the blue cube into the bin",
     long: true,
     max_steps: 300,
-    t_bar: 162.4,
+    t_bar: 163.0,
     objects,
     bind,
 };
@@ -45,6 +45,7 @@ fn objects() -> String {
     )
 }
 
+#[derive(Clone)]
 struct Bin {
     cubes: [Cube; 2],
     bodies: [usize; 2],
@@ -79,6 +80,10 @@ impl Bin {
 }
 
 impl TaskLogic for Bin {
+    fn clone_box(&self) -> Box<dyn TaskLogic> {
+        Box::new(self.clone())
+    }
+
     fn objects(&self) -> &[usize] {
         &self.bodies
     }

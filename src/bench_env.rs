@@ -1,0 +1,107 @@
+//! `tempo bench env`: TempoBench environment throughput on 1 and 2 threads.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use serde::Serialize;
+use tempo_adapters::suite::{self, ACTION_DIM, BenchEnv, Setting, SuiteTask, expert_episode};
+use tempo_core::{Environment, write_atomic};
+
+/// One task's throughput.
+#[derive(Debug, Clone, Serialize)]
+pub struct EnvRate {
+    /// Task id.
+    pub task: String,
+    /// Environment steps per second on one thread (state observations).
+    pub steps_per_s_1_thread: f64,
+    /// Environment steps per second over two threads together.
+    pub steps_per_s_2_threads: f64,
+    /// Ratio of the two (ideal: 2).
+    pub scaling: f64,
+}
+
+/// The whole benchmark.
+#[derive(Debug, Clone, Serialize)]
+pub struct EnvBench {
+    /// Setting.
+    pub setting: String,
+    /// Steps measured per task and thread.
+    pub steps: usize,
+    /// Per task.
+    pub tasks: Vec<EnvRate>,
+}
+
+/// Replays recorded expert actions (so only the environment is timed) for `steps` steps.
+fn replay(env: &mut BenchEnv, actions: &[Vec<f32>], steps: usize) -> anyhow::Result<f64> {
+    let start = Instant::now();
+    let mut n = 0;
+    'outer: loop {
+        for (seed, ep) in actions.iter().enumerate() {
+            env.reset(seed as u64)?;
+            for a in ep.chunks_exact(ACTION_DIM) {
+                let o = env.step(a)?;
+                n += 1;
+                if n >= steps {
+                    break 'outer;
+                }
+                if o.done {
+                    break;
+                }
+            }
+        }
+    }
+    Ok(n as f64 / start.elapsed().as_secs_f64())
+}
+
+/// Runs the benchmark and writes `json` if given.
+pub fn run(setting: &str, steps: usize, json: Option<&PathBuf>) -> anyhow::Result<EnvBench> {
+    let setting = Setting::named(setting)?;
+    let mut tasks = Vec::new();
+    for def in suite::all() {
+        let task = SuiteTask::load(def.id)?;
+        let mut env = BenchEnv::with_task(task.clone(), setting.clone())?;
+        let actions: Vec<Vec<f32>> =
+            (0..4).map(|s| expert_episode(&mut env, s, true).map(|e| e.actions)).collect::<Result<_, _>>()?;
+        replay(&mut env, &actions, steps / 10)?; // warm-up
+        let one = replay(&mut env, &actions, steps)?;
+        let two: f64 = std::thread::scope(|s| {
+            let handles: Vec<_> = (0..2)
+                .map(|_| {
+                    let (task, setting, actions) = (task.clone(), setting.clone(), &actions);
+                    s.spawn(move || -> anyhow::Result<f64> {
+                        let mut env = BenchEnv::with_task(task, setting)?;
+                        replay(&mut env, actions, steps)
+                    })
+                })
+                .collect();
+            handles.into_iter().map(|h| h.join().expect("bench thread panicked")).sum::<anyhow::Result<f64>>()
+        })?;
+        tasks.push(EnvRate {
+            task: def.id.into(),
+            steps_per_s_1_thread: one,
+            steps_per_s_2_threads: two,
+            scaling: two / one,
+        });
+    }
+    let bench = EnvBench { setting: setting.name.clone(), steps, tasks };
+    if let Some(p) = json {
+        write_atomic(p, serde_json::to_string_pretty(&bench)?.as_bytes())?;
+    }
+    Ok(bench)
+}
+
+impl EnvBench {
+    /// A markdown table.
+    pub fn to_markdown(&self) -> String {
+        let mut s = String::from(
+            "| task | steps/s, 1 thread | steps/s, 2 threads | scaling |\n|---|---:|---:|---:|\n",
+        );
+        for t in &self.tasks {
+            s.push_str(&format!(
+                "| {} | {:.0} | {:.0} | {:.2} |\n",
+                t.task, t.steps_per_s_1_thread, t.steps_per_s_2_threads, t.scaling
+            ));
+        }
+        s
+    }
+}

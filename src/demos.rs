@@ -1,0 +1,128 @@
+//! `tempo demos`: expert demonstrations of TempoBench as a LeRobot v3 dataset.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, ensure};
+use indicatif::{ProgressBar, ProgressStyle};
+use tempo_adapters::dataset::{DatasetMeta, DatasetWriter, Episode};
+use tempo_adapters::suite::{self, BenchEnv, DEMO_SEEDS, Setting, SuiteTask, expert_episode};
+
+use crate::pool::run_jobs;
+
+/// Names of the observation state's values (see `tempo_adapters::suite::STATE_DIM`).
+pub const STATE_NAMES: [&str; 16] = [
+    "tcp_x",
+    "tcp_y",
+    "tcp_z",
+    "hand_yaw",
+    "finger_opening",
+    "a_x",
+    "a_y",
+    "a_z",
+    "a_yaw",
+    "b_x",
+    "b_y",
+    "b_z",
+    "b_yaw",
+    "goal_x",
+    "goal_y",
+    "goal_z",
+];
+/// Names of the action's values.
+pub const ACTION_NAMES: [&str; 5] = ["dx", "dy", "dz", "dyaw", "gripper"];
+
+/// What to record.
+#[derive(Debug, Clone)]
+pub struct DemoOptions {
+    /// Dataset folder.
+    pub out: PathBuf,
+    /// Successful episodes per task.
+    pub episodes: usize,
+    /// Setting.
+    pub setting: String,
+    /// Tasks (empty: all).
+    pub tasks: Vec<String>,
+    /// First seed; must lie in the demonstration seed range.
+    pub seed: u64,
+    /// Replace an existing dataset.
+    pub overwrite: bool,
+    /// Worker threads.
+    pub threads: usize,
+    /// Progress bar.
+    pub progress: bool,
+}
+
+/// What was written.
+#[derive(Debug, Clone)]
+pub struct DemoSummary {
+    /// Episodes per task (task id, kept, failed expert episodes skipped).
+    pub per_task: Vec<(String, usize, usize)>,
+    /// Frames written.
+    pub frames: usize,
+}
+
+/// Records the demonstrations.
+pub fn run(o: &DemoOptions) -> anyhow::Result<DemoSummary> {
+    let setting = Setting::named(&o.setting)?;
+    ensure!(o.episodes > 0, "--episodes must be at least 1");
+    ensure!(
+        DEMO_SEEDS.contains(&o.seed) && o.seed + (o.episodes as u64) * 4 < DEMO_SEEDS.end,
+        "--seed {} is out of range: demonstrations use seeds {}..{} (evaluation seeds lie below), so pick a seed in that range",
+        o.seed,
+        DEMO_SEEDS.start,
+        DEMO_SEEDS.end
+    );
+    ensure!(
+        o.overwrite || !o.out.exists(),
+        "{} already exists: pass --overwrite to replace it, or pick another --out",
+        o.out.display()
+    );
+    let defs: Vec<_> = if o.tasks.is_empty() {
+        suite::all().iter().collect()
+    } else {
+        o.tasks.iter().map(|t| suite::find(t)).collect::<Result<_, _>>()?
+    };
+    let bar =
+        if o.progress { ProgressBar::new((defs.len() * o.episodes) as u64) } else { ProgressBar::hidden() };
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} demonstrations  eta {eta}").expect("valid"),
+    );
+    let recorded = run_jobs(&defs, o.threads, |i, def| -> anyhow::Result<(Vec<Episode>, usize)> {
+        let mut env = BenchEnv::with_task(SuiteTask::load(def.id)?, setting.clone())?;
+        let (mut kept, mut failed) = (Vec::with_capacity(o.episodes), 0);
+        let mut seed = o.seed;
+        // Up to 4 tries per wanted episode: a failed expert episode is skipped, never recorded.
+        while kept.len() < o.episodes && seed < o.seed + 4 * o.episodes as u64 {
+            let ep =
+                expert_episode(&mut env, seed, true).with_context(|| format!("{} seed {seed}", def.id))?;
+            seed += 1;
+            if ep.success {
+                kept.push(Episode::new(i, ep.states, ep.actions));
+                bar.inc(1);
+            } else {
+                failed += 1;
+            }
+        }
+        Ok((kept, failed))
+    })?;
+    bar.finish_and_clear();
+    let meta = DatasetMeta {
+        fps: (1.0 / (suite::scene::CONTROL_DT)).round() as u32,
+        robot_type: "tempobench-gantry".into(),
+        state_names: STATE_NAMES.iter().map(|s| s.to_string()).collect(),
+        action_names: ACTION_NAMES.iter().map(|s| s.to_string()).collect(),
+        tasks: defs.iter().map(|d| d.instruction.to_string()).collect(),
+    };
+    let mut writer = DatasetWriter::create(&o.out, meta, o.overwrite)?;
+    let mut per_task = Vec::new();
+    let mut frames = 0;
+    for (def, (eps, failed)) in defs.iter().zip(&recorded) {
+        for ep in eps {
+            frames += ep.actions.len() / ACTION_NAMES.len();
+            writer.add_episode(ep)?;
+        }
+        per_task.push((def.id.to_string(), eps.len(), *failed));
+    }
+    writer.finish()?;
+    Ok(DemoSummary { per_task, frames })
+}

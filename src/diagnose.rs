@@ -1,0 +1,320 @@
+//! `tempo diagnose open-loop`: how fast open-loop execution of the expert degrades, by stage and
+//! setting (the benchmark's structural check).
+//!
+//! From states along closed-loop expert episodes (every `stride` steps), the expert plans its next
+//! `k` actions open loop in a nominal world (the same physics, but no action noise, unit actuator
+//! gain and no push: what a planner assumes); those actions then run in the real environment, after
+//! which the closed-loop expert takes over again. The stage *succeeds* when the episode still ends
+//! in success no more than `slack` steps after the closed-loop reference did; a recovery that costs
+//! more counts as a failure of the stage. While the open-loop actions run, the closed-loop expert
+//! keeps observing and says what it would do instead: the L2 distance between the two actions is
+//! the open-loop *action error*, grouped by the stage of the step it was measured in (the measure of
+//! the paper's motivation figure).
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+use tempo_adapters::suite::{BenchEnv, Setting, SuiteTask};
+use tempo_core::{Environment, write_atomic};
+
+use crate::plot::{Series, line_chart};
+use crate::pool::run_jobs;
+
+/// What to run.
+#[derive(Debug, Clone, Serialize)]
+pub struct OpenLoopOptions {
+    /// Task id.
+    pub task: String,
+    /// Reference expert episodes per setting.
+    pub episodes: usize,
+    /// First seed.
+    pub seed: u64,
+    /// Open-loop lengths.
+    pub ks: Vec<usize>,
+    /// Steps between start states.
+    pub stride: usize,
+    /// Extra steps a recovery may take.
+    pub slack: usize,
+    /// Worker threads.
+    #[serde(skip)]
+    pub threads: usize,
+    /// Output folder (JSON and PNG).
+    pub out: PathBuf,
+    /// Progress bar.
+    #[serde(skip)]
+    pub progress: bool,
+}
+
+/// Success counts of one (setting, stage, k).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Cell {
+    /// Start states tried.
+    pub n: usize,
+    /// Stages that succeeded.
+    pub ok: usize,
+    /// `100 ok / n`.
+    pub sr: f64,
+}
+
+/// Mean open-loop action error of one (setting, stage, k).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct ErrCell {
+    /// Steps measured.
+    pub n: usize,
+    /// Mean L2 distance between the open-loop action and the closed-loop expert's.
+    pub mean: f64,
+}
+
+/// The result.
+#[derive(Debug, Clone, Serialize)]
+pub struct OpenLoopReport {
+    /// The options it ran with.
+    pub options: OpenLoopOptions,
+    /// `setting -> stage label -> k -> cell`.
+    pub by_stage: ByK<Cell>,
+    /// `setting -> easy|hard -> k -> cell`.
+    pub by_difficulty: ByK<Cell>,
+    /// `setting -> easy|hard (of the step) -> k -> mean action error`.
+    pub action_error: ByK<ErrCell>,
+}
+
+/// `setting -> easy|hard (or a stage label) -> k -> T`.
+type ByK<T> = BTreeMap<String, BTreeMap<String, BTreeMap<usize, T>>>;
+
+/// One line per (setting, easy|hard) of `table`, valued by `value`.
+fn curves<T>(table: &ByK<T>, value: impl Fn(&T) -> f64) -> Vec<Series> {
+    let mut series = Vec::new();
+    for (setting, diffs) in table {
+        for diff in ["easy", "hard"] {
+            if let Some(cells) = diffs.get(diff) {
+                let points = cells.iter().map(|(k, c)| (*k as f64, value(c))).collect();
+                series.push(Series {
+                    label: format!("{setting}, {diff} stages"),
+                    points,
+                    dashed: diff == "easy",
+                });
+            }
+        }
+    }
+    series
+}
+
+/// One trial: setting, stage at its start, whether that stage is hard, k, success, and the action
+/// errors of its open-loop steps with the hardness of each step's stage.
+struct Trial {
+    setting: String,
+    stage: String,
+    hard: bool,
+    k: usize,
+    success: bool,
+    errors: Vec<(bool, f64)>,
+}
+
+fn episode_trials(
+    task: &std::sync::Arc<SuiteTask>,
+    setting: &Setting,
+    seed: u64,
+    o: &OpenLoopOptions,
+) -> anyhow::Result<Vec<Trial>> {
+    let mut env = BenchEnv::with_task(task.clone(), setting.clone())?;
+    let max = env.spec().max_steps;
+    // Closed-loop reference, with a snapshot every `stride` steps.
+    env.reset(seed)?;
+    let mut starts = Vec::new();
+    let mut ref_len = None;
+    for step in 0..max {
+        if step % o.stride == 0 {
+            let stage = env.stage();
+            starts.push((step, stage.name.to_string(), stage.hard, env.snapshot()));
+        }
+        let a = env.expert_action();
+        let out = env.step(&a)?;
+        if out.done {
+            ref_len = out.success.then_some(step + 1);
+            break;
+        }
+    }
+    let Some(ref_len) = ref_len else { return Ok(Vec::new()) };
+    let mut trials = Vec::new();
+    for (step, stage, hard, snap) in &starts {
+        for &k in &o.ks {
+            env.restore(snap)?;
+            env.set_nominal(true);
+            let mut plan = Vec::with_capacity(k);
+            for _ in 0..k {
+                let a = env.expert_action();
+                plan.push(a);
+                if env.step(&a)?.done {
+                    break;
+                }
+            }
+            env.restore(snap)?;
+            env.set_nominal(false);
+            let mut t = *step;
+            let mut success = false;
+            let mut done = false;
+            let mut errors = Vec::with_capacity(plan.len());
+            for a in &plan {
+                let closed = env.expert_action();
+                let err = a.iter().zip(&closed).map(|(x, y)| ((x - y) as f64).powi(2)).sum::<f64>().sqrt();
+                errors.push((env.stage().hard, err));
+                let out = env.step(a)?;
+                t += 1;
+                if out.done {
+                    (done, success) = (true, out.success);
+                    break;
+                }
+            }
+            while !done && t < max {
+                let a = env.expert_action();
+                let out = env.step(&a)?;
+                t += 1;
+                if out.done {
+                    (done, success) = (true, out.success);
+                }
+            }
+            let success = success && t <= ref_len + o.slack;
+            trials.push(Trial {
+                setting: setting.name.clone(),
+                stage: stage.clone(),
+                hard: *hard,
+                k,
+                success,
+                errors,
+            });
+        }
+    }
+    Ok(trials)
+}
+
+/// Runs the diagnostic and writes `open_loop_<task>.json` and `.png` into `o.out`.
+pub fn run(o: &OpenLoopOptions) -> anyhow::Result<OpenLoopReport> {
+    anyhow::ensure!(
+        o.episodes > 0 && o.stride > 0 && !o.ks.is_empty(),
+        "need --episodes, --stride >= 1 and at least one k"
+    );
+    let task = SuiteTask::load(&o.task)?;
+    let settings = [Setting::clean(), Setting::randomized()];
+    let jobs: Vec<(usize, u64)> =
+        (0..settings.len()).flat_map(|s| (0..o.episodes).map(move |e| (s, o.seed + e as u64))).collect();
+    let bar = if o.progress { ProgressBar::new(jobs.len() as u64) } else { ProgressBar::hidden() };
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} reference episodes  eta {eta}").expect("valid"),
+    );
+    let trials = run_jobs(&jobs, o.threads, |_, &(s, seed)| {
+        let t = episode_trials(&task, &settings[s], seed, o)
+            .with_context(|| format!("{} seed {seed}", settings[s].name));
+        bar.inc(1);
+        t
+    })?;
+    bar.finish_and_clear();
+    let mut by_stage: ByK<Cell> = BTreeMap::new();
+    let mut by_difficulty: ByK<Cell> = BTreeMap::new();
+    let mut action_error: ByK<ErrCell> = BTreeMap::new();
+    let label = |hard: bool| if hard { "hard" } else { "easy" }.to_string();
+    for t in trials.into_iter().flatten() {
+        for cell in [
+            by_stage
+                .entry(t.setting.clone())
+                .or_default()
+                .entry(t.stage.clone())
+                .or_default()
+                .entry(t.k)
+                .or_default(),
+            by_difficulty
+                .entry(t.setting.clone())
+                .or_default()
+                .entry(label(t.hard))
+                .or_default()
+                .entry(t.k)
+                .or_default(),
+        ] {
+            cell.n += 1;
+            cell.ok += t.success as usize;
+            cell.sr = 100.0 * cell.ok as f64 / cell.n as f64;
+        }
+        for (hard, err) in t.errors {
+            let c = action_error
+                .entry(t.setting.clone())
+                .or_default()
+                .entry(label(hard))
+                .or_default()
+                .entry(t.k)
+                .or_default();
+            c.mean += (err - c.mean) / (c.n + 1) as f64;
+            c.n += 1;
+        }
+    }
+    let report = OpenLoopReport { options: o.clone(), by_stage, by_difficulty, action_error };
+    let json = o.out.join(format!("open_loop_{}.json", o.task));
+    write_atomic(&json, serde_json::to_string_pretty(&report)?.as_bytes())?;
+    let success = curves(&report.by_difficulty, |c| c.sr);
+    line_chart(
+        &o.out.join(format!("open_loop_{}.png", o.task)),
+        &format!("{}: stage success after k open-loop expert actions", o.task),
+        "open-loop actions k",
+        "stage success (%)",
+        (0.0, 102.0),
+        &success,
+    )?;
+    let errors = curves(&report.action_error, |c| c.mean);
+    let top = errors.iter().flat_map(|s| s.points.iter().map(|p| p.1)).fold(0.0f64, f64::max);
+    line_chart(
+        &o.out.join(format!("open_loop_{}_action_error.png", o.task)),
+        &format!("{}: open-loop action error vs the closed-loop expert", o.task),
+        "open-loop actions k",
+        "mean L2 action error",
+        (0.0, top * 1.1 + 1e-6),
+        &errors,
+    )?;
+    Ok(report)
+}
+
+impl OpenLoopReport {
+    /// A markdown table: rows (setting, easy|hard), columns k.
+    pub fn to_markdown(&self) -> String {
+        let ks = &self.options.ks;
+        let mut s = String::from("| setting | stages |");
+        for k in ks {
+            s.push_str(&format!(" k={k} |"));
+        }
+        s.push_str("\n|---|---|");
+        s.push_str(&"---:|".repeat(ks.len()));
+        s.push('\n');
+        for (setting, diffs) in &self.by_difficulty {
+            for (diff, cells) in diffs {
+                s.push_str(&format!("| {setting} | {diff} |"));
+                for k in ks {
+                    match cells.get(k) {
+                        Some(c) => s.push_str(&format!(" {:.1} (n={}) |", c.sr, c.n)),
+                        None => s.push_str(" – |"),
+                    }
+                }
+                s.push('\n');
+            }
+        }
+        s.push_str("\nMean L2 action error of the open-loop steps (by the stage of each step):\n\n| setting | stages |");
+        for k in ks {
+            s.push_str(&format!(" k={k} |"));
+        }
+        s.push_str("\n|---|---|");
+        s.push_str(&"---:|".repeat(ks.len()));
+        s.push('\n');
+        for (setting, diffs) in &self.action_error {
+            for (diff, cells) in diffs {
+                s.push_str(&format!("| {setting} | {diff} |"));
+                for k in ks {
+                    match cells.get(k) {
+                        Some(c) => s.push_str(&format!(" {:.3} |", c.mean)),
+                        None => s.push_str(" – |"),
+                    }
+                }
+                s.push('\n');
+            }
+        }
+        s
+    }
+}

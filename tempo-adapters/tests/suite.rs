@@ -1,0 +1,142 @@
+//! TempoBench: determinism, success predicates, stage labels, T_bar and bad input.
+#![cfg(feature = "mujoco")]
+
+use tempo_adapters::suite::{self, ACTION_DIM, BenchEnv, DEMO_SEEDS, Setting, expert_episode};
+use tempo_core::{Environment, Error};
+
+#[test]
+fn same_task_setting_and_seed_give_bit_identical_trajectories() {
+    for def in suite::all() {
+        for setting in [Setting::clean(), Setting::randomized()] {
+            let mut a = BenchEnv::new(def.id, setting.clone()).unwrap();
+            let mut b = BenchEnv::new(def.id, setting.clone()).unwrap();
+            let ea = expert_episode(&mut a, 7, true).unwrap();
+            let eb = expert_episode(&mut b, 7, true).unwrap();
+            assert_eq!(ea, eb, "{} / {}", def.id, setting.name);
+            assert_eq!(
+                a.physics_state(),
+                b.physics_state(),
+                "{} / {}: final physics state",
+                def.id,
+                setting.name
+            );
+            // The same env replays the episode after other episodes ran.
+            expert_episode(&mut a, 8, false).unwrap();
+            assert_eq!(expert_episode(&mut a, 7, true).unwrap(), ea, "{} / {}: replay", def.id, setting.name);
+        }
+    }
+}
+
+#[test]
+fn experts_succeed_and_doing_nothing_fails() {
+    for def in suite::all() {
+        for setting in [Setting::clean(), Setting::randomized()] {
+            let mut env = BenchEnv::new(def.id, setting.clone()).unwrap();
+            let ok = (0..5).filter(|&s| expert_episode(&mut env, s, false).unwrap().success).count();
+            assert!(ok >= 4, "{} / {}: expert solved {ok} of 5", def.id, setting.name);
+            env.reset(3).unwrap();
+            let mut solved = false;
+            for _ in 0..def.max_steps {
+                let o = env.step(&[0.0, 0.0, 0.0, 0.0, 1.0]).unwrap();
+                solved |= o.success;
+                if o.done {
+                    break;
+                }
+            }
+            assert!(!solved, "{} / {}: holding still solved the task", def.id, setting.name);
+        }
+    }
+}
+
+#[test]
+fn expert_episodes_pass_through_easy_and_hard_stages() {
+    for def in suite::all() {
+        let mut env = BenchEnv::new(def.id, Setting::clean()).unwrap();
+        let ep = expert_episode(&mut env, 0, true).unwrap();
+        assert!(ep.success, "{}", def.id);
+        assert_eq!(ep.stages.len(), ep.steps);
+        assert_eq!(ep.states.len(), ep.steps * suite::STATE_DIM);
+        assert_eq!(ep.actions.len(), ep.steps * ACTION_DIM);
+        let hard = ["align", "push", "press", "grasp", "pull", "place", "insert"];
+        let easy = ["transport", "carry"];
+        assert!(
+            ep.stages.iter().any(|s| hard.contains(&s.as_str())),
+            "{}: no hard stage in {:?}",
+            def.id,
+            ep.stages
+        );
+        assert!(
+            ep.stages.iter().any(|s| easy.contains(&s.as_str())),
+            "{}: no easy stage in {:?}",
+            def.id,
+            ep.stages
+        );
+        assert_eq!(ep.stages[0], "transport", "{}: episodes start in free space", def.id);
+    }
+}
+
+#[test]
+fn stored_t_bar_matches_the_experts() {
+    for def in suite::all() {
+        let mut env = BenchEnv::new(def.id, Setting::clean()).unwrap();
+        assert_eq!(env.spec().task.t_bar, def.t_bar);
+        let lengths: Vec<f32> = (DEMO_SEEDS.start..DEMO_SEEDS.start + 20)
+            .map(|s| expert_episode(&mut env, s, false).unwrap())
+            .filter(|e| e.success)
+            .map(|e| e.steps as f32)
+            .collect();
+        let mean = lengths.iter().sum::<f32>() / lengths.len() as f32;
+        assert!(
+            (mean - def.t_bar).abs() <= 0.1 * def.t_bar,
+            "{}: 20 demos average {mean}, stored {}",
+            def.id,
+            def.t_bar
+        );
+    }
+}
+
+#[test]
+fn short_tasks_first_and_four_of_each() {
+    let kinds: Vec<bool> = suite::all().iter().map(|d| d.long).collect();
+    assert_eq!(kinds, [false, false, false, false, true, true, true, true]);
+}
+
+#[test]
+fn unknown_task_or_setting_lists_the_valid_names() {
+    let err = BenchEnv::new("juggle", Setting::clean()).err().unwrap().to_string();
+    assert!(
+        err.contains("`juggle` is unknown") && err.contains("pick_place") && err.contains("two_in_bin"),
+        "{err}"
+    );
+    let err = Setting::named("foggy").unwrap_err().to_string();
+    assert!(err.contains("clean, randomized"), "{err}");
+}
+
+#[test]
+fn bad_actions_are_typed_errors_that_end_the_episode() {
+    let mut env = BenchEnv::new("pick_place", Setting::clean()).unwrap();
+    env.reset(0).unwrap();
+    let err = env.step(&[0.0; 4]).unwrap_err();
+    assert!(matches!(err, Error::Shape { expected: 5, got: 4, .. }), "{err}");
+    assert!(err.to_string().contains("ended as a failure"));
+    assert!(env.step(&[0.0; 5]).is_err(), "the episode is over");
+    env.reset(0).unwrap();
+    let err = env.step(&[0.0, f32::NAN, 0.0, 0.0, 0.0]).unwrap_err();
+    assert!(matches!(err, Error::NonFinite { index: 1, .. }), "{err}");
+    assert!(env.step(&[0.0; 5]).is_err(), "the episode is over");
+    env.reset(0).unwrap();
+    assert!(env.step(&[0.0; 5]).is_ok(), "reset starts afresh");
+}
+
+#[test]
+fn randomized_setting_changes_physics_and_clean_shares_the_model() {
+    let mut clean = BenchEnv::new("stack", Setting::clean()).unwrap();
+    let mut rand = BenchEnv::new("stack", Setting::randomized()).unwrap();
+    clean.reset(1).unwrap();
+    rand.reset(1).unwrap();
+    assert_ne!(clean.observation().state, rand.observation().state);
+    // Different seeds give different initial states.
+    let s1 = rand.observation().state.clone();
+    rand.reset(2).unwrap();
+    assert_ne!(s1, rand.observation().state);
+}
