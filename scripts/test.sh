@@ -11,7 +11,7 @@ step "cargo fmt --check"
 cargo fmt --all --check
 
 step "cargo clippy (all targets, warnings are errors)"
-cargo clippy --workspace --all-targets --locked -- -D warnings
+cargo clippy --workspace --all-targets --features renderer --locked -- -D warnings
 
 step "cargo test (workspace)"
 cargo test --workspace --locked
@@ -22,6 +22,9 @@ if cargo tree -p tempo-core --edges normal --prefix none | grep -E '^(tch|ort|bu
     echo "tempo-core must not depend on a native library crate" >&2
     exit 1
 fi
+
+step "offscreen rendering (feature renderer, headless EGL)"
+cargo test --locked -p tempo-adapters --features renderer --test camera
 
 step "examples (smoke tests)"
 cargo run --locked --example quickstart -- 5

@@ -29,6 +29,32 @@ pub struct EnvBench {
     pub steps: usize,
     /// Per task.
     pub tasks: Vec<EnvRate>,
+    /// Frames per second of 64x64 RGB rendering (with a step per frame) on `pick_place`, when built
+    /// with the `renderer` feature.
+    pub render_fps: Option<f64>,
+}
+
+#[cfg(feature = "renderer")]
+fn render_fps(setting: &Setting, frames: usize) -> anyhow::Result<Option<f64>> {
+    use tempo_adapters::suite::camera::Camera;
+    let mut env = BenchEnv::new("pick_place", setting.clone())?;
+    let mut cam = Camera::new(&env)?;
+    env.reset(0)?;
+    cam.capture(&mut env)?; // the first frame sets up the GL context
+    let start = Instant::now();
+    for _ in 0..frames {
+        let a = env.expert_action();
+        if env.step(&a)?.done {
+            env.reset(0)?;
+        }
+        std::hint::black_box(cam.capture(&mut env)?);
+    }
+    Ok(Some(frames as f64 / start.elapsed().as_secs_f64()))
+}
+
+#[cfg(not(feature = "renderer"))]
+fn render_fps(_setting: &Setting, _frames: usize) -> anyhow::Result<Option<f64>> {
+    Ok(None)
 }
 
 /// Replays recorded expert actions (so only the environment is timed) for `steps` steps.
@@ -83,7 +109,8 @@ pub fn run(setting: &str, steps: usize, json: Option<&PathBuf>) -> anyhow::Resul
             scaling: two / one,
         });
     }
-    let bench = EnvBench { setting: setting.name.clone(), steps, tasks };
+    let render_fps = render_fps(&setting, (steps / 10).max(100))?;
+    let bench = EnvBench { setting: setting.name.clone(), steps, tasks, render_fps };
     if let Some(p) = json {
         write_atomic(p, serde_json::to_string_pretty(&bench)?.as_bytes())?;
     }
@@ -101,6 +128,12 @@ impl EnvBench {
                 "| {} | {:.0} | {:.0} | {:.2} |\n",
                 t.task, t.steps_per_s_1_thread, t.steps_per_s_2_threads, t.scaling
             ));
+        }
+        match self.render_fps {
+            Some(f) => s.push_str(&format!(
+                "\n64x64 RGB rendering (pick_place, one step per frame): {f:.0} frames/s\n"
+            )),
+            None => s.push_str("\nrendering not measured: build with `--features renderer`\n"),
         }
         s
     }

@@ -5,7 +5,8 @@ use std::path::PathBuf;
 use anyhow::{Context, ensure};
 use indicatif::{ProgressBar, ProgressStyle};
 use tempo_adapters::dataset::{DatasetMeta, DatasetWriter, Episode};
-use tempo_adapters::suite::{self, BenchEnv, DEMO_SEEDS, Setting, SuiteTask, expert_episode};
+use tempo_adapters::suite::{self, BenchEnv, DEMO_SEEDS, Setting, SuiteTask, expert_episode_with};
+use tempo_core::Image;
 
 use crate::pool::run_jobs;
 
@@ -46,6 +47,8 @@ pub struct DemoOptions {
     pub seed: u64,
     /// Replace an existing dataset.
     pub overwrite: bool,
+    /// Record a 64x64 RGB image per frame (needs the `renderer` feature).
+    pub images: bool,
     /// Worker threads.
     pub threads: usize,
     /// Progress bar.
@@ -89,15 +92,18 @@ pub fn run(o: &DemoOptions) -> anyhow::Result<DemoSummary> {
     );
     let recorded = run_jobs(&defs, o.threads, |i, def| -> anyhow::Result<(Vec<Episode>, usize)> {
         let mut env = BenchEnv::with_task(SuiteTask::load(def.id)?, setting.clone())?;
+        let mut camera = Camera::open(&env, o.images)?;
         let (mut kept, mut failed) = (Vec::with_capacity(o.episodes), 0);
         let mut seed = o.seed;
         // Up to 4 tries per wanted episode: a failed expert episode is skipped, never recorded.
         while kept.len() < o.episodes && seed < o.seed + 4 * o.episodes as u64 {
-            let ep =
-                expert_episode(&mut env, seed, true).with_context(|| format!("{} seed {seed}", def.id))?;
+            let mut frames = Vec::new();
+            let ep = expert_episode_with(&mut env, seed, true, |env| camera.capture_into(env, &mut frames))
+                .with_context(|| format!("{} seed {seed}", def.id))?;
             seed += 1;
             if ep.success {
-                kept.push(Episode::new(i, ep.states, ep.actions));
+                let episode = Episode::new(i, ep.states, ep.actions);
+                kept.push(if o.images { episode.with_images(frames) } else { episode });
                 bar.inc(1);
             } else {
                 failed += 1;
@@ -125,4 +131,39 @@ pub fn run(o: &DemoOptions) -> anyhow::Result<DemoSummary> {
     }
     writer.finish()?;
     Ok(DemoSummary { per_task, frames })
+}
+
+/// The optional camera of a recording worker.
+struct Camera {
+    #[cfg(feature = "renderer")]
+    inner: Option<tempo_adapters::suite::camera::Camera>,
+}
+
+impl Camera {
+    #[cfg(feature = "renderer")]
+    fn open(env: &BenchEnv, images: bool) -> tempo_core::Result<Self> {
+        let inner = if images { Some(tempo_adapters::suite::camera::Camera::new(env)?) } else { None };
+        Ok(Camera { inner })
+    }
+
+    #[cfg(not(feature = "renderer"))]
+    fn open(_env: &BenchEnv, images: bool) -> tempo_core::Result<Self> {
+        if images {
+            return Err(tempo_core::Error::FeatureDisabled { backend: "renderer", feature: "renderer" });
+        }
+        Ok(Camera {})
+    }
+
+    #[cfg(feature = "renderer")]
+    fn capture_into(&mut self, env: &mut BenchEnv, frames: &mut Vec<Image>) -> tempo_core::Result<()> {
+        if let Some(c) = &mut self.inner {
+            frames.push(c.capture(env)?);
+        }
+        Ok(())
+    }
+
+    #[cfg(not(feature = "renderer"))]
+    fn capture_into(&mut self, _env: &mut BenchEnv, _frames: &mut Vec<Image>) -> tempo_core::Result<()> {
+        Ok(())
+    }
 }

@@ -80,6 +80,9 @@ enum Command {
         /// Replace an existing dataset folder.
         #[arg(long)]
         overwrite: bool,
+        /// Record a 64x64 RGB image per frame (build with `--features renderer`).
+        #[arg(long)]
+        images: bool,
         /// Worker threads (default: all cores).
         #[arg(long)]
         threads: Option<usize>,
@@ -211,7 +214,7 @@ fn main() -> anyhow::Result<()> {
             Ok(())
         }
         #[cfg(feature = "mujoco")]
-        Command::Demos { out, episodes, setting, tasks, seed, overwrite, threads } => {
+        Command::Demos { out, episodes, setting, tasks, seed, overwrite, images, threads } => {
             let o = tempowam::demos::DemoOptions {
                 out,
                 episodes,
@@ -219,6 +222,7 @@ fn main() -> anyhow::Result<()> {
                 tasks,
                 seed,
                 overwrite,
+                images,
                 threads: default_threads(threads),
                 progress: tty(),
             };

@@ -1,12 +1,14 @@
 //! # tempo-adapters
 //!
-//! Model families, environments and datasets for tempowam.
+//! Environments, datasets and (to come) model families for tempowam.
 //!
-//! | feature | module | what it adds |
+//! | module | feature | what it holds |
 //! |---|---|---|
-//! | `mujoco` | [`suite`] | TempoBench: the MuJoCo manipulation suite, its settings and scripted experts |
-//! | `renderer` | | offscreen 64x64 RGB observations of TempoBench |
-//! | `remote` | | remote WAMs over the openpi websocket protocol |
+//! | `dataset` | (always) | LeRobot datasets: a v3.0 writer and a v3.0 / v2.1 reader |
+//! | `suite` | `mujoco` | TempoBench: the MuJoCo manipulation suite, its settings and scripted experts |
+//! | `suite::camera` | `renderer` | offscreen 64x64 RGB images of TempoBench (headless EGL) |
+//!
+//! The `remote` feature (remote WAMs over the openpi websocket protocol) is reserved.
 
 pub mod dataset;
 #[cfg(feature = "mujoco")]

@@ -64,7 +64,7 @@ pub struct BenchEnv {
     task: Arc<SuiteTask>,
     setting: Setting,
     logic: Box<dyn TaskLogic>,
-    sim: Sim,
+    pub(crate) sim: Sim,
     spec: EnvSpec,
     obs: Observation,
     rng: ChaCha8Rng,
@@ -191,7 +191,11 @@ impl BenchEnv {
         };
         self.gain = draw(&mut self.rng, s.gain);
         let shared = &self.task.model;
-        let perturbed = s.mass != (1.0, 1.0) || s.friction != (1.0, 1.0) || s.size != (1.0, 1.0);
+        let perturbed = s.mass != (1.0, 1.0)
+            || s.friction != (1.0, 1.0)
+            || s.size != (1.0, 1.0)
+            || s.camera_jitter > 0.0
+            || s.colour_jitter > 0.0;
         if !perturbed {
             if self.own_model {
                 self.sim.swap_model(shared.clone());
@@ -218,6 +222,24 @@ impl BenchEnv {
                 m.geom_rbound_mut()[g] *= size;
                 for v in &mut m.geom_aabb_mut()[g][3..] {
                     *v *= size;
+                }
+            }
+        }
+        // Appearance (only images see it): camera position and object colours.
+        let j = s.camera_jitter;
+        if j > 0.0 {
+            for p in m.cam_pos_mut().iter_mut().flat_map(|c| c.iter_mut()) {
+                *p += self.rng.random_range(-j..=j);
+            }
+        }
+        let c = s.colour_jitter;
+        if c > 0.0 {
+            for &body in self.logic.objects() {
+                let first = m.body_geomadr()[body] as usize;
+                for g in first..first + m.body_geomnum()[body] as usize {
+                    for v in &mut m.geom_rgba_mut()[g][..3] {
+                        *v = (*v + self.rng.random_range(-c..=c)).clamp(0.0, 1.0);
+                    }
                 }
             }
         }

@@ -3,6 +3,8 @@
 //! See [`env::ACTION_DIM`] and [`env::STATE_DIM`] for the action and observation layout, [`Setting`]
 //! for the `clean` and `randomized` settings and [`task::all`] for the tasks.
 
+#[cfg(feature = "renderer")]
+pub mod camera;
 pub mod env;
 pub mod expert;
 pub mod rollout;
@@ -13,7 +15,7 @@ pub mod task;
 mod tasks;
 
 pub use env::{ACTION_DIM, BenchEnv, STATE_DIM, SuiteTask};
-pub use rollout::{ExpertEpisode, expert_episode};
+pub use rollout::{ExpertEpisode, expert_episode, expert_episode_with};
 pub use setting::{Push, Setting};
 pub use task::{DEMO_SEEDS, TaskDef, all, find};
 

@@ -23,6 +23,17 @@ pub struct ExpertEpisode {
 
 /// Runs the expert for one episode seeded `seed`; records frames when `record`.
 pub fn expert_episode(env: &mut BenchEnv, seed: u64, record: bool) -> Result<ExpertEpisode> {
+    expert_episode_with(env, seed, record, |_| Ok(()))
+}
+
+/// [`expert_episode`], calling `before_step` on the environment before every action (to capture
+/// an image of the frame, say).
+pub fn expert_episode_with(
+    env: &mut BenchEnv,
+    seed: u64,
+    record: bool,
+    mut before_step: impl FnMut(&mut BenchEnv) -> Result<()>,
+) -> Result<ExpertEpisode> {
     env.reset(seed)?;
     let max = env.spec().max_steps;
     let mut ep = ExpertEpisode { seed, ..ExpertEpisode::default() };
@@ -31,6 +42,7 @@ pub fn expert_episode(env: &mut BenchEnv, seed: u64, record: bool) -> Result<Exp
         ep.actions.reserve(max * ACTION_DIM);
     }
     while ep.steps < max {
+        before_step(env)?;
         let a = env.expert_action();
         if record {
             ep.states.extend_from_slice(&env.observation().state);

@@ -7,8 +7,8 @@
 
 /// Physics time step (s).
 pub const TIMESTEP: f64 = 0.005;
-/// Physics steps per action: control at `1 / (TIMESTEP * SUBSTEPS)` = 25 Hz.
-pub const SUBSTEPS: usize = 8;
+/// Physics steps per action: control at `1 / (TIMESTEP * SUBSTEPS)` = 40 Hz.
+pub const SUBSTEPS: usize = 5;
 /// Control period (s): one action every `TIMESTEP * SUBSTEPS`.
 pub const CONTROL_DT: f64 = TIMESTEP * SUBSTEPS as f64;
 /// Height of the hand body above the table at `z = 0` (the tool point hangs 0.045 below it).
@@ -23,7 +23,7 @@ pub fn scene_xml(task: &str, objects: &str) -> String {
     format!(
         r#"<mujoco model="tempobench-{task}">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{TIMESTEP}" integrator="implicitfast" cone="elliptic" impratio="10"/>
+  <option timestep="{TIMESTEP}" integrator="implicitfast" cone="pyramidal" impratio="10"/>
   <visual><quality shadowsize="0" offsamples="0"/><global offwidth="64" offheight="64"/></visual>
   <default>
     <geom friction="1 0.01 0.001" condim="3"/>

@@ -16,7 +16,7 @@ pub const DEF: TaskDef = TaskDef {
     instruction: "open the drawer",
     long: false,
     max_steps: 120,
-    t_bar: 30.6,
+    t_bar: 37.8,
     objects,
     bind,
 };

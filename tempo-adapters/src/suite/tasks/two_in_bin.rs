@@ -17,7 +17,7 @@ pub const DEF: TaskDef = TaskDef {
     instruction: "put the red and the blue cube into the bin",
     long: true,
     max_steps: 300,
-    t_bar: 163.0,
+    t_bar: 174.1,
     objects,
     bind,
 };
