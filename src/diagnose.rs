@@ -75,8 +75,10 @@ pub struct OpenLoopReport {
     pub options: OpenLoopOptions,
     /// `setting -> stage label -> k -> cell`.
     pub by_stage: ByK<Cell>,
-    /// `setting -> easy|hard -> k -> cell`.
+    /// `setting -> easy|hard (of the start) -> k -> cell`.
     pub by_difficulty: ByK<Cell>,
+    /// `setting -> easy|hard (of the steps run open loop: hard if any was) -> k -> cell`.
+    pub by_segment: ByK<Cell>,
     /// `setting -> easy|hard (of the step) -> k -> mean action error`.
     pub action_error: ByK<ErrCell>,
 }
@@ -108,6 +110,8 @@ struct Trial {
     setting: String,
     stage: String,
     hard: bool,
+    /// Whether any open-loop step was in a hard stage.
+    through_hard: bool,
     k: usize,
     success: bool,
     errors: Vec<(bool, f64)>,
@@ -181,6 +185,7 @@ fn episode_trials(
                 setting: setting.name.clone(),
                 stage: stage.clone(),
                 hard: *hard,
+                through_hard: errors.iter().any(|e| e.0),
                 k,
                 success,
                 errors,
@@ -213,6 +218,7 @@ pub fn run(o: &OpenLoopOptions) -> anyhow::Result<OpenLoopReport> {
     bar.finish_and_clear();
     let mut by_stage: ByK<Cell> = BTreeMap::new();
     let mut by_difficulty: ByK<Cell> = BTreeMap::new();
+    let mut by_segment: ByK<Cell> = BTreeMap::new();
     let mut action_error: ByK<ErrCell> = BTreeMap::new();
     let label = |hard: bool| if hard { "hard" } else { "easy" }.to_string();
     for t in trials.into_iter().flatten() {
@@ -228,6 +234,13 @@ pub fn run(o: &OpenLoopOptions) -> anyhow::Result<OpenLoopReport> {
                 .entry(t.setting.clone())
                 .or_default()
                 .entry(label(t.hard))
+                .or_default()
+                .entry(t.k)
+                .or_default(),
+            by_segment
+                .entry(t.setting.clone())
+                .or_default()
+                .entry(label(t.through_hard))
                 .or_default()
                 .entry(t.k)
                 .or_default(),
@@ -248,13 +261,13 @@ pub fn run(o: &OpenLoopOptions) -> anyhow::Result<OpenLoopReport> {
             c.n += 1;
         }
     }
-    let report = OpenLoopReport { options: o.clone(), by_stage, by_difficulty, action_error };
+    let report = OpenLoopReport { options: o.clone(), by_stage, by_difficulty, by_segment, action_error };
     let json = o.out.join(format!("open_loop_{}.json", o.task));
     write_atomic(&json, serde_json::to_string_pretty(&report)?.as_bytes())?;
-    let success = curves(&report.by_difficulty, |c| c.sr);
+    let success = curves(&report.by_segment, |c| c.sr);
     line_chart(
         &o.out.join(format!("open_loop_{}.png", o.task)),
-        &format!("{}: stage success after k open-loop expert actions", o.task),
+        &format!("{}: success after k open-loop expert actions, by the stages run open loop", o.task),
         "open-loop actions k",
         "stage success (%)",
         (0.0, 102.0),
@@ -273,48 +286,40 @@ pub fn run(o: &OpenLoopOptions) -> anyhow::Result<OpenLoopReport> {
     Ok(report)
 }
 
+/// A markdown table of `table`: rows (setting, easy|hard), columns k, cells by `cell`.
+fn markdown_table<T>(ks: &[usize], table: &ByK<T>, cell: impl Fn(&T) -> String) -> String {
+    let mut s = String::from("| setting | stages |");
+    for k in ks {
+        s.push_str(&format!(" k={k} |"));
+    }
+    s.push_str("\n|---|---|");
+    s.push_str(&"---:|".repeat(ks.len()));
+    s.push('\n');
+    for (setting, diffs) in table {
+        for (diff, cells) in diffs {
+            s.push_str(&format!("| {setting} | {diff} |"));
+            for k in ks {
+                s.push_str(&format!(" {} |", cells.get(k).map_or("–".to_string(), &cell)));
+            }
+            s.push('\n');
+        }
+    }
+    s
+}
+
 impl OpenLoopReport {
-    /// A markdown table: rows (setting, easy|hard), columns k.
+    /// The three tables: success by the stages run open loop, success by the start stage, and the
+    /// mean action error by the stage of each step.
     pub fn to_markdown(&self) -> String {
         let ks = &self.options.ks;
-        let mut s = String::from("| setting | stages |");
-        for k in ks {
-            s.push_str(&format!(" k={k} |"));
-        }
-        s.push_str("\n|---|---|");
-        s.push_str(&"---:|".repeat(ks.len()));
-        s.push('\n');
-        for (setting, diffs) in &self.by_difficulty {
-            for (diff, cells) in diffs {
-                s.push_str(&format!("| {setting} | {diff} |"));
-                for k in ks {
-                    match cells.get(k) {
-                        Some(c) => s.push_str(&format!(" {:.1} (n={}) |", c.sr, c.n)),
-                        None => s.push_str(" – |"),
-                    }
-                }
-                s.push('\n');
-            }
-        }
-        s.push_str("\nMean L2 action error of the open-loop steps (by the stage of each step):\n\n| setting | stages |");
-        for k in ks {
-            s.push_str(&format!(" k={k} |"));
-        }
-        s.push_str("\n|---|---|");
-        s.push_str(&"---:|".repeat(ks.len()));
-        s.push('\n');
-        for (setting, diffs) in &self.action_error {
-            for (diff, cells) in diffs {
-                s.push_str(&format!("| {setting} | {diff} |"));
-                for k in ks {
-                    match cells.get(k) {
-                        Some(c) => s.push_str(&format!(" {:.3} |", c.mean)),
-                        None => s.push_str(" – |"),
-                    }
-                }
-                s.push('\n');
-            }
-        }
-        s
+        let sr = |c: &Cell| format!("{:.1} (n={})", c.sr, c.n);
+        format!(
+            "Stage success (%) by the stages the open-loop actions ran through:\n\n{}\n\
+             Stage success (%) by the stage the open-loop run started in:\n\n{}\n\
+             Mean L2 action error of the open-loop steps, by the stage of each step:\n\n{}",
+            markdown_table(ks, &self.by_segment, sr),
+            markdown_table(ks, &self.by_difficulty, sr),
+            markdown_table(ks, &self.action_error, |c| format!("{:.3}", c.mean)),
+        )
     }
 }

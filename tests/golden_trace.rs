@@ -13,18 +13,23 @@ fn golden_path() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/golden/tempo_thread_randomized_seed3.jsonl")
 }
 
-/// Two consecutive episodes (seeds 3 and 4), so the cross-episode delta' update shows in the second.
-fn trace() -> Vec<u8> {
-    let mut env = ToyEnv::new(ToyTask::Thread, "randomized");
+/// The toy's TempoWAM executor (oracle monitor, default config), optionally writing a trace file.
+fn executor(trace: Option<tempo_core::TraceWriter>) -> (ToyEnv, Executor<MockWam, tempo_core::TempoScheme>) {
+    let env = ToyEnv::new(ToyTask::Thread, "randomized");
     let scheme = Config::default()
         .tempo
         .build(env.oracle(), KappaTable::default(), SharedDeltaBook::in_memory())
         .expect("default config is valid");
-    let mut exec = Executor::builder(MockWam::for_env(&env))
-        .scheme(scheme)
-        .clock(ManualClock::new())
-        .build()
-        .expect("the mock fits the scheme");
+    let mut builder = Executor::builder(MockWam::for_env(&env)).scheme(scheme).clock(ManualClock::new());
+    if let Some(t) = trace {
+        builder = builder.trace(t);
+    }
+    (env, builder.build().expect("the mock fits the scheme"))
+}
+
+/// Two consecutive episodes (seeds 3 and 4), so the cross-episode delta' update shows in the second.
+fn trace() -> Vec<u8> {
+    let (mut env, mut exec) = executor(None);
     let mut out = Vec::new();
     for seed in [3, 4] {
         let report = exec.run_episode(&mut env, seed).expect("episode runs");
@@ -82,16 +87,7 @@ fn executor_trace_file_matches_golden() {
     let dir = std::env::temp_dir().join(format!("tempo-golden-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let path = dir.join("trace.jsonl");
-    let mut env = ToyEnv::new(ToyTask::Thread, "randomized");
-    let scheme = Config::default()
-        .tempo
-        .build(env.oracle(), KappaTable::default(), SharedDeltaBook::in_memory())
-        .expect("default config is valid");
-    let mut exec = Executor::builder(MockWam::for_env(&env))
-        .scheme(scheme)
-        .trace(tempo_core::TraceWriter::create(&path).expect("create trace"))
-        .build()
-        .expect("builds");
+    let (mut env, mut exec) = executor(Some(tempo_core::TraceWriter::create(&path).expect("create trace")));
     for seed in [3, 4] {
         exec.run_episode(&mut env, seed).expect("episode runs");
     }

@@ -54,6 +54,7 @@ pub struct Snapshot {
     logic: Box<dyn TaskLogic>,
     rng: ChaCha8Rng,
     gain: f64,
+    drift: [f64; 3],
     push_at: Option<(usize, f64)>,
     step: usize,
     done: bool,
@@ -69,6 +70,7 @@ pub struct BenchEnv {
     obs: Observation,
     rng: ChaCha8Rng,
     gain: f64,
+    drift: [f64; 3],
     push_at: Option<(usize, f64)>,
     own_model: bool,
     model: Arc<MjModel>,
@@ -102,6 +104,7 @@ impl BenchEnv {
             obs,
             rng: ChaCha8Rng::seed_from_u64(0),
             gain: 1.0,
+            drift: [0.0; 3],
             push_at: None,
             own_model: false,
             model,
@@ -149,6 +152,7 @@ impl BenchEnv {
             logic: self.logic.clone_box(),
             rng: self.rng.clone(),
             gain: self.gain,
+            drift: self.drift,
             push_at: self.push_at,
             step: self.step,
             done: self.done,
@@ -171,6 +175,7 @@ impl BenchEnv {
         self.logic = snap.logic.clone_box();
         self.rng = snap.rng.clone();
         self.gain = snap.gain;
+        self.drift = snap.drift;
         self.push_at = snap.push_at;
         self.step = snap.step;
         self.done = snap.done;
@@ -178,8 +183,8 @@ impl BenchEnv {
         Ok(())
     }
 
-    /// In nominal mode actions are executed as commanded: no action noise, unit gain, no push (the
-    /// world an open-loop planner assumes). Physics parameters stay as drawn.
+    /// In nominal mode actions are executed as commanded: no action noise, unit gain, no actuator
+    /// drift, no push (the world an open-loop planner assumes). Physics parameters stay as drawn.
     pub fn set_nominal(&mut self, nominal: bool) {
         self.nominal = nominal;
     }
@@ -190,6 +195,12 @@ impl BenchEnv {
             if lo == hi { lo } else { rng.random_range(lo..=hi) }
         };
         self.gain = draw(&mut self.rng, s.gain);
+        // Actuator drift: a constant creep of the position targets in a random direction, which
+        // closed-loop control corrects and open-loop execution accumulates.
+        let speed = s.drift * draw(&mut self.rng, (0.5, 1.0));
+        let (theta, phi) =
+            (self.rng.random_range(0.0..std::f64::consts::TAU), self.rng.random_range(-0.5f64..0.5));
+        self.drift = [speed * theta.cos() * phi.cos(), speed * theta.sin() * phi.cos(), speed * phi.sin()];
         let shared = &self.task.model;
         let perturbed = s.mass != (1.0, 1.0)
             || s.friction != (1.0, 1.0)
@@ -325,7 +336,8 @@ impl Environment for BenchEnv {
                 *v += (self.setting.action_noise * crate::suite::normal(&mut self.rng)) as f32;
             }
         }
-        self.sim.act(&a, if self.nominal { 1.0 } else { self.gain });
+        let (gain, drift) = if self.nominal { (1.0, [0.0; 3]) } else { (self.gain, self.drift) };
+        self.sim.act(&a, gain, drift);
         self.step += 1;
         if let Some((at, d)) = self.push_at
             && at == self.step

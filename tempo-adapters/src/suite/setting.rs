@@ -37,6 +37,9 @@ pub struct Setting {
     pub gain: Range,
     /// Std-dev of Gaussian noise added to every action (action units).
     pub action_noise: f64,
+    /// Speed (m per step) of the actuators' drift: the position targets creep in a random direction
+    /// drawn per episode, at 0.5 to 1 times this speed.
+    pub drift: f64,
     /// The mid-episode push, if any.
     pub push: Option<Push>,
     /// Camera position jitter (+- m) for rendered images.
@@ -58,6 +61,7 @@ impl Setting {
             size: (1.0, 1.0),
             gain: (1.0, 1.0),
             action_noise: 0.02,
+            drift: 0.0004,
             push: None,
             camera_jitter: 0.0,
             colour_jitter: 0.0,
@@ -76,6 +80,7 @@ impl Setting {
             size: (0.9, 1.1),
             gain: (0.85, 1.15),
             action_noise: 0.05,
+            drift: 0.001,
             push: Some(Push { steps: (8, 40), distance: (0.02, 0.04) }),
             camera_jitter: 0.02,
             colour_jitter: 0.15,
@@ -120,6 +125,7 @@ impl Setting {
         nonneg("pose_range", self.pose_range)?;
         nonneg("yaw_range", self.yaw_range)?;
         nonneg("action_noise", self.action_noise)?;
+        nonneg("drift", self.drift)?;
         nonneg("camera_jitter", self.camera_jitter)?;
         if let Some(p) = &self.push
             && (p.steps.0 > p.steps.1 || p.distance.0 > p.distance.1 || p.distance.0 < 0.0)

@@ -69,11 +69,12 @@ impl Sim {
     }
 
     /// Applies one action (`dx, dy, dz, dyaw` in [-1, 1] scaled by `gain`, gripper in [-1 closed, 1
-    /// open]) to the actuator targets and advances the physics by one control period.
-    pub fn act(&mut self, a: &[f32; 5], gain: f64) {
+    /// open]) to the actuator targets, adds the actuators' `drift` (m per step), and advances the
+    /// physics by one control period.
+    pub fn act(&mut self, a: &[f32; 5], gain: f64, drift: [f64; 3]) {
         let c = |v: f32| (v as f64).clamp(-1.0, 1.0);
-        for (t, v) in self.target[..3].iter_mut().zip(a) {
-            *t += c(*v) * POS_STEP * gain;
+        for ((t, v), d) in self.target[..3].iter_mut().zip(a).zip(drift) {
+            *t += c(*v) * POS_STEP * gain + d;
         }
         self.target[3] += c(a[3]) * YAW_STEP * gain;
         self.target[4] = 0.5 * (c(a[4]) + 1.0) * LIMITS[4].1;

@@ -197,15 +197,7 @@ mod tests {
         let obs = Observation::new(vec![0.0], "t", "");
         let out = ChunkOutput::new(ActionChunk::new(vec![0.0; 32], 32, 1).unwrap());
         // First decision at u = 10 with n_t = 10: rho_need = max(1 / 90, 0.002) = 1/90.
-        let cx = DecisionContext {
-            obs: &obs,
-            task: &task,
-            output: &out,
-            remaining: out.actions.steps(10, 32),
-            n_t: 10,
-            u: 10,
-            t: 0,
-        };
+        let cx = DecisionContext::new(&obs, &task, &out, out.actions.steps(10, 32), 10, 10, 0);
         s.decide(&cx)
     }
 
@@ -269,15 +261,7 @@ mod tests {
         let obs = Observation::new(vec![0.0], "t", "");
         let out = ChunkOutput::new(ActionChunk::new(vec![0.0; 32], 32, 1).unwrap());
         for t in 0..3 {
-            let cx = DecisionContext {
-                obs: &obs,
-                task: &task,
-                output: &out,
-                remaining: out.actions.steps(10, 32),
-                n_t: 10,
-                u: 10,
-                t,
-            };
+            let cx = DecisionContext::new(&obs, &task, &out, out.actions.steps(10, 32), 10, 10, t);
             seen.push(s.decide(&cx).unwrap().signals);
         }
         assert_eq!(seen[0].v_prev, 0.0);

@@ -16,7 +16,7 @@ pub const DEF: TaskDef = TaskDef {
     instruction: "open the drawer",
     long: false,
     max_steps: 120,
-    t_bar: 37.8,
+    t_bar: 37.7,
     objects,
     bind,
 };

@@ -16,7 +16,7 @@ pub const DEF: TaskDef = TaskDef {
     instruction: "insert the peg into the hole",
     long: true,
     max_steps: 200,
-    t_bar: 64.6,
+    t_bar: 64.4,
     objects,
     bind,
 };

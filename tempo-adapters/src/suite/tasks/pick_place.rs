@@ -17,7 +17,7 @@ pub const DEF: TaskDef = TaskDef {
     instruction: "pick up the red cube and place it on the green pad",
     long: true,
     max_steps: 200,
-    t_bar: 68.9,
+    t_bar: 69.2,
     objects,
     bind,
 };

@@ -16,7 +16,7 @@ pub const DEF: TaskDef = TaskDef {
     instruction: "press the red button",
     long: false,
     max_steps: 100,
-    t_bar: 20.6,
+    t_bar: 20.2,
     objects,
     bind,
 };

@@ -17,7 +17,7 @@ pub const DEF: TaskDef = TaskDef {
     instruction: "push the red cube onto the green goal",
     long: false,
     max_steps: 150,
-    t_bar: 38.7,
+    t_bar: 38.8,
     objects,
     bind,
 };

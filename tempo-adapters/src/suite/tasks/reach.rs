@@ -16,7 +16,7 @@ pub const DEF: TaskDef = TaskDef {
     instruction: "move the gripper to the green marker",
     long: false,
     max_steps: 80,
-    t_bar: 11.4,
+    t_bar: 11.0,
     objects,
     bind,
 };

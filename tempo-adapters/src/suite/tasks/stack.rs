@@ -17,7 +17,7 @@ pub const DEF: TaskDef = TaskDef {
     instruction: "stack the red cube on the blue cube",
     long: true,
     max_steps: 200,
-    t_bar: 67.7,
+    t_bar: 68.0,
     objects,
     bind,
 };
