@@ -12,7 +12,7 @@ use tempo_core::{Environment, write_atomic};
 pub struct EnvRate {
     /// Task id.
     pub task: String,
-    /// Environment steps per second on one thread (state observations).
+    /// Environment steps per second on one thread (state observations; median of 3 runs).
     pub steps_per_s_1_thread: f64,
     /// Environment steps per second over two threads together.
     pub steps_per_s_2_threads: f64,
@@ -89,7 +89,13 @@ pub fn run(setting: &str, steps: usize, json: Option<&PathBuf>) -> anyhow::Resul
         let actions: Vec<Vec<f32>> =
             (0..4).map(|s| expert_episode(&mut env, s, true).map(|e| e.actions)).collect::<Result<_, _>>()?;
         replay(&mut env, &actions, steps / 10)?; // warm-up
-        let one = replay(&mut env, &actions, steps)?;
+        // The median of three runs: single runs on a shared 2-core machine vary by up to 30 %.
+        let mut runs = [0.0; 3];
+        for r in &mut runs {
+            *r = replay(&mut env, &actions, steps)?;
+        }
+        runs.sort_by(f64::total_cmp);
+        let one = runs[1];
         let two: f64 = std::thread::scope(|s| {
             let handles: Vec<_> = (0..2)
                 .map(|_| {
