@@ -53,6 +53,7 @@ pub fn scene_xml(task: &str, objects: &str) -> String {
     </body>
 {objects}
   </worldbody>
+  <contact><exclude body1="finger_l" body2="finger_r"/></contact>
   <equality><joint joint1="fl" joint2="fr" polycoef="0 1 0 0 0" solref="0.005 1"/></equality>
   <actuator>
     <position name="ax" joint="x" kp="900" ctrlrange="{x0} {x1}"/>
