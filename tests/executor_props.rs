@@ -321,6 +321,7 @@ fn config() -> impl Strategy<Value = Config> {
             executor: ExecutorConfig { max_steps },
             fixed: FixedConfig { k },
             tempo: TempoConfig { n_p, threshold, rho_floor, ema_lambda, kappa_floor, delta },
+            ..Config::default()
         })
 }
 

@@ -15,6 +15,17 @@
 //! ema_lambda = 0.5
 //! kappa_floor = 0.05
 //!
+//! [aac]                  # defaults: LIBERO's 7-D actions (xyz, axis-angle, gripper)
+//! samples = 5
+//! translation = [0, 1, 2]
+//! rotation = [3, 4, 5]
+//! gripper = [6]           # [] when the actions have no gripper
+//! move_th = 3.0
+//!
+//! [auto_horizon]
+//! hold_thr = 0.3
+//! max_entropy_q = 0.9
+//!
 //! [tempo.delta]
 //! init = 0.8
 //! target = 0.95
@@ -32,7 +43,7 @@ use crate::calibrate::{Calibrator, DeltaCalibrator, DeltaParams, EmaKappa, Kappa
 use crate::error::{Error, Result};
 use crate::monitor::ProgressMonitor;
 use crate::rate::AepRate;
-use crate::scheme::{FixedScheme, TempoScheme};
+use crate::scheme::{AacParams, AutoHorizonParams, FixedScheme, TempoScheme};
 
 /// The TempoWAM constants (paper Sec. "Implementation details").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -157,6 +168,10 @@ pub struct Config {
     pub fixed: FixedConfig,
     /// TempoWAM.
     pub tempo: TempoConfig,
+    /// AAC (entropy-based execution length).
+    pub aac: AacParams,
+    /// Auto-Horizon (attention-based execution length).
+    pub auto_horizon: AutoHorizonParams,
 }
 
 impl Config {
@@ -185,6 +200,8 @@ impl Config {
             return Err(Error::config("executor.max_steps", "= 0: must be >= 1"));
         }
         self.fixed.validate()?;
+        self.aac.validate("aac")?;
+        self.auto_horizon.validate("auto_horizon")?;
         self.tempo.validate()
     }
 }
@@ -226,6 +243,8 @@ mod tests {
             ("[tempo.delta]\nmax = 0.3\n", "tempo.delta.max"),
             ("[fixed]\nk = 0\n", "fixed.k"),
             ("[executor]\nmax_steps = 0\n", "executor.max_steps"),
+            ("[aac]\nsamples = 1\n", "aac.samples"),
+            ("[auto_horizon]\nrun_len = 0\n", "auto_horizon.run_len"),
         ];
         for (text, field) in cases {
             let err = Config::from_toml(text, "x").unwrap_err();
@@ -236,6 +255,8 @@ mod tests {
     #[test]
     fn round_trips_through_toml() {
         let mut c = Config::default();
+        c.aac.gripper.clear();
+        c.aac.rotation = vec![3];
         c.tempo.n_p = 4;
         c.executor.max_steps = Some(300);
         let back = Config::from_toml(&c.to_toml(), "x").unwrap();

@@ -69,8 +69,9 @@ pub use report::{
     ChunkEnd, ChunkRecord, DecisionRecord, EpisodeReport, StopReason, TraceWriter, write_trace,
 };
 pub use scheme::{
-    BoxScheme, ChunkContext, ChunkPlan, Decision, DecisionContext, DecisionOutcome, ExecutionScheme,
-    FixedScheme, SchemeNeeds, Signals, TempoScheme,
+    AacParams, AacScheme, AacVariant, AutoHorizonParams, AutoHorizonScheme, AutoHorizonVariant, BoxScheme,
+    ChunkContext, ChunkPlan, Decision, DecisionContext, DecisionOutcome, ExecutionScheme, FixedScheme,
+    SchemeNeeds, Signals, TempoScheme,
 };
 pub use spec::{EnvSpec, ModelSpec, TaskInfo};
 

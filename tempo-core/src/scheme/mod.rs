@@ -6,9 +6,13 @@
 //! (AAC reads [`ChunkOutput::samples`], Auto-Horizon [`ChunkOutput::attention`]) and never decide;
 //! TempoWAM runs `n_p` and then decides every slice with its monitor.
 
+mod aac;
+mod auto_horizon;
 mod fixed;
 mod tempo;
 
+pub use aac::{AacParams, AacScheme, AacVariant, aac_horizon, entropy_horizon, motion_floor, step_entropies};
+pub use auto_horizon::{AutoHorizonParams, AutoHorizonScheme, AutoHorizonVariant, auto_horizon};
 pub use fixed::FixedScheme;
 pub use tempo::TempoScheme;
 
