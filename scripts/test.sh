@@ -28,5 +28,6 @@ cargo test --locked -p tempo-adapters --features renderer --test camera
 
 step "examples (smoke tests)"
 cargo run --locked --example quickstart -- 5
+cargo run --locked --example custom_wam -- 3
 
 echo; echo "all checks passed"

@@ -54,6 +54,12 @@ fn tempo(monitor: impl tempo_core::ProgressMonitor + 'static) -> TempoScheme {
         .expect("the default tempo config is valid")
 }
 
+/// [`tempo`] with `on_monitor_error = fail`: a monitor failure stops the episode with its error.
+fn strict_tempo(monitor: impl tempo_core::ProgressMonitor + 'static) -> TempoScheme {
+    let cfg = TempoConfig { on_monitor_error: tempo_core::OnMonitorError::Fail, ..TempoConfig::default() };
+    cfg.build(monitor, KappaTable::default(), SharedDeltaBook::in_memory()).expect("valid")
+}
+
 /// Runs one episode and returns its error.
 fn episode_error<M: WorldActionModel, S: ExecutionScheme>(model: M, scheme: S, env: &mut ToyEnv) -> Error {
     let mut exec = Executor::builder(model).scheme(scheme).build().expect("the executor builds");
@@ -158,7 +164,7 @@ fn empty_chunks_are_rejected() {
 fn monitor_output_outside_the_unit_interval_is_rejected() {
     for bad in [-0.1, 1.5, f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
         let mut env = toy();
-        let err = episode_error(MockWam::for_env(&env), tempo(fn_monitor(move |_| Ok(bad))), &mut env);
+        let err = episode_error(MockWam::for_env(&env), strict_tempo(fn_monitor(move |_| Ok(bad))), &mut env);
         match &err {
             Error::MonitorOutput { value, decision: 0 } => {
                 assert!(value.to_bits() == bad.to_bits(), "{value} != {bad}")
@@ -178,7 +184,7 @@ fn monitor_output_names_the_decision_it_broke_at() {
         n += 1;
         Ok(if n <= 2 { 0.0 } else { 2.0 })
     });
-    let err = episode_error(MockWam::for_env(&env), tempo(monitor), &mut env);
+    let err = episode_error(MockWam::for_env(&env), strict_tempo(monitor), &mut env);
     assert!(matches!(err, Error::MonitorOutput { value: 2.0, decision: 2 }), "{err:?}");
     assert!(err.to_string().contains("at decision 2"), "{err}");
 }
@@ -343,4 +349,27 @@ fn environment_and_model_action_dims_must_agree() {
     assert!(msg.contains("use a model trained for this environment's action space"), "{msg}");
     assert_eq!(exec.model().calls, 0, "the model was never called");
     assert_eq!(env.observation().step, 0, "nothing ran");
+}
+
+#[test]
+fn by_default_a_failing_monitor_falls_back_and_is_counted() {
+    let mut env = toy();
+    let mut n = 0;
+    // NaN at every third decision, sane otherwise.
+    let monitor = fn_monitor(move |q| {
+        n += 1;
+        Ok(if n % 3 == 0 { f32::NAN } else { ((q.u + q.n_t) as f32 / q.task.t_bar).min(1.0) })
+    });
+    let mut exec = Executor::builder(MockWam::for_env(&env)).scheme(tempo(monitor)).build().expect("builds");
+    let report = exec.run_episode(&mut env, 11).expect("the episode runs to its end");
+    assert!(report.monitor_failures > 0, "{report:?}");
+    assert!(report.decisions.iter().any(|d| d.fallback));
+    assert_eq!(
+        report.monitor_failures,
+        report
+            .chunks
+            .iter()
+            .filter(|c| report.decisions.iter().any(|d| d.call == c.call && d.fallback))
+            .count()
+    );
 }

@@ -320,7 +320,15 @@ fn config() -> impl Strategy<Value = Config> {
         .prop_map(|(n_p, threshold, rho_floor, ema_lambda, kappa_floor, delta, k, max_steps)| Config {
             executor: ExecutorConfig { max_steps },
             fixed: FixedConfig { k },
-            tempo: TempoConfig { n_p, threshold, rho_floor, ema_lambda, kappa_floor, delta },
+            tempo: TempoConfig {
+                n_p,
+                threshold,
+                rho_floor,
+                ema_lambda,
+                kappa_floor,
+                delta,
+                ..TempoConfig::default()
+            },
             ..Config::default()
         })
 }

@@ -14,6 +14,7 @@
 //! rho_floor = 0.2
 //! ema_lambda = 0.5
 //! kappa_floor = 0.05
+//! on_monitor_error = "fallback"   # or "fail"
 //!
 //! [aac]                  # defaults: LIBERO's 7-D actions (xyz, axis-angle, gripper)
 //! samples = 5
@@ -43,7 +44,7 @@ use crate::calibrate::{Calibrator, DeltaCalibrator, DeltaParams, EmaKappa, Kappa
 use crate::error::{Error, Result};
 use crate::monitor::ProgressMonitor;
 use crate::rate::AepRate;
-use crate::scheme::{AacParams, AutoHorizonParams, FixedScheme, TempoScheme};
+use crate::scheme::{AacParams, AutoHorizonParams, FixedScheme, OnMonitorError, TempoScheme};
 
 /// The TempoWAM constants (paper Sec. "Implementation details").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -59,6 +60,9 @@ pub struct TempoConfig {
     pub ema_lambda: f32,
     /// Lower bound of `kappa` (0.05; not in the paper, keeps the factor positive).
     pub kappa_floor: f32,
+    /// What a monitor failure does: `fallback` (fixed execution for the rest of the chunk, counted
+    /// in the report) or `fail` (the episode stops with the error).
+    pub on_monitor_error: OnMonitorError,
     /// Cross-episode `delta'` update.
     pub delta: DeltaParams,
 }
@@ -71,6 +75,7 @@ impl Default for TempoConfig {
             rho_floor: 0.2,
             ema_lambda: 0.5,
             kappa_floor: 0.05,
+            on_monitor_error: OnMonitorError::default(),
             delta: DeltaParams::default(),
         }
     }
@@ -111,7 +116,8 @@ impl TempoConfig {
         ];
         Ok(TempoScheme::new(monitor, AepRate { floor: self.rho_floor }, calibrators)
             .with_n_p(self.n_p)
-            .with_threshold(self.threshold))
+            .with_threshold(self.threshold)
+            .with_on_monitor_error(self.on_monitor_error))
     }
 }
 

@@ -65,10 +65,10 @@ impl<M, S> ExecutorBuilder<M, S> {
 
 impl<M: WorldActionModel, S: ExecutionScheme> ExecutorBuilder<M, S> {
     /// Checks the model's spec and the scheme against it.
-    pub fn build(self) -> Result<Executor<M, S>> {
+    pub fn build(mut self) -> Result<Executor<M, S>> {
         let spec = self.model.spec();
         spec.validate()?;
-        self.scheme.check(spec)?;
+        self.scheme.bind(spec)?;
         if self.max_steps == Some(0) {
             return Err(Error::config("executor.max_steps", "= 0: must be >= 1"));
         }
@@ -256,6 +256,7 @@ impl<M: WorldActionModel, S: ExecutionScheme> Executor<M, S> {
             let mut end = ChunkEnd::Exhausted;
             if let Some(slice) = plan.slice.filter(|_| p.stop.is_none()) {
                 let slice = slice.max(1);
+                let mut fell_back = false;
                 while i < horizon {
                     let n_t = slice.min(horizon - i);
                     let t0 = self.clock.now();
@@ -270,6 +271,10 @@ impl<M: WorldActionModel, S: ExecutionScheme> Executor<M, S> {
                     };
                     let outcome = self.scheme.decide(&cx)?;
                     decide_time += self.clock.now().saturating_sub(t0);
+                    if outcome.fallback && !fell_back {
+                        fell_back = true;
+                        report.monitor_failures += 1;
+                    }
                     report.decisions.push(DecisionRecord {
                         call,
                         t,
@@ -277,6 +282,7 @@ impl<M: WorldActionModel, S: ExecutionScheme> Executor<M, S> {
                         n_t,
                         decision: outcome.decision,
                         stage: p.stage.clone(),
+                        fallback: outcome.fallback,
                         signals: outcome.signals,
                     });
                     t += 1;
@@ -328,6 +334,7 @@ fn reset_report(r: &mut EpisodeReport, scheme: &str, model: &str, task: &TaskInf
     r.total_reward = 0.0;
     r.model_seconds = 0.0;
     r.decide_seconds = 0.0;
+    r.monitor_failures = 0;
     r.chunks.clear();
     r.decisions.clear();
 }

@@ -71,7 +71,7 @@ pub use report::{
 pub use scheme::{
     AacParams, AacScheme, AacVariant, AutoHorizonParams, AutoHorizonScheme, AutoHorizonVariant, BoxScheme,
     ChunkContext, ChunkPlan, Decision, DecisionContext, DecisionOutcome, ExecutionScheme, FixedScheme,
-    SchemeNeeds, Signals, TempoScheme,
+    OnMonitorError, SchemeNeeds, Signals, TempoScheme,
 };
 pub use spec::{EnvSpec, ModelSpec, TaskInfo};
 

@@ -68,6 +68,9 @@ pub struct DecisionRecord {
     pub decision: Decision,
     /// The environment's stage at the decision.
     pub stage: Stage,
+    /// The monitor had failed in this chunk: the decision is fixed execution's.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub fallback: bool,
     /// `v_t`, rates, kappa, delta' and the calibrated ratio.
     #[serde(flatten)]
     pub signals: Signals,
@@ -100,6 +103,9 @@ pub struct EpisodeReport {
     pub model_seconds: f64,
     /// Seconds spent in scheme decisions (monitor included), by the executor's clock.
     pub decide_seconds: f64,
+    /// Chunks whose monitor failed and that fell back to fixed execution.
+    #[serde(default)]
+    pub monitor_failures: usize,
     /// Every chunk, in order.
     pub chunks: Vec<ChunkRecord>,
     /// Every slice decision, in order.
@@ -121,6 +127,7 @@ impl Default for EpisodeReport {
             total_reward: 0.0,
             model_seconds: 0.0,
             decide_seconds: 0.0,
+            monitor_failures: 0,
             chunks: Vec::new(),
             decisions: Vec::new(),
         }
@@ -156,7 +163,13 @@ enum TraceLine<'a> {
         steps: usize,
         calls: usize,
         total_reward: f32,
+        #[serde(skip_serializing_if = "is_zero")]
+        monitor_failures: usize,
     },
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 /// Writes episode reports as JSON lines: for each chunk a `chunk` line followed by its `decision`
@@ -184,6 +197,7 @@ pub fn write_trace(report: &EpisodeReport, out: &mut impl Write) -> std::io::Res
         steps: report.steps,
         calls: report.calls,
         total_reward: report.total_reward,
+        monitor_failures: report.monitor_failures,
     })
 }
 

@@ -14,7 +14,7 @@ mod tempo;
 pub use aac::{AacParams, AacScheme, AacVariant, aac_horizon, entropy_horizon, motion_floor, step_entropies};
 pub use auto_horizon::{AutoHorizonParams, AutoHorizonScheme, AutoHorizonVariant, auto_horizon};
 pub use fixed::FixedScheme;
-pub use tempo::TempoScheme;
+pub use tempo::{OnMonitorError, TempoScheme};
 
 use serde::{Deserialize, Serialize};
 
@@ -207,6 +207,15 @@ pub struct DecisionOutcome {
     pub decision: Decision,
     /// Why.
     pub signals: Signals,
+    /// The scheme could not decide (its monitor failed) and fell back to fixed execution.
+    pub fallback: bool,
+}
+
+impl DecisionOutcome {
+    /// A decision with its signals.
+    pub fn new(decision: Decision, signals: Signals) -> Self {
+        DecisionOutcome { decision, signals, fallback: false }
+    }
 }
 
 /// Decides how much of each chunk runs.
@@ -221,6 +230,11 @@ pub trait ExecutionScheme: Send {
     fn check(&self, spec: &ModelSpec) -> Result<()> {
         self.needs().check(self.name(), spec)
     }
+    /// Binds the scheme to the model it will run with; the executor calls it once, when built.
+    /// Defaults to [`check`](Self::check).
+    fn bind(&mut self, spec: &ModelSpec) -> Result<()> {
+        self.check(spec)
+    }
     /// An episode of `task` starts.
     fn on_episode_start(&mut self, _task: &TaskInfo) -> Result<()> {
         Ok(())
@@ -229,7 +243,7 @@ pub trait ExecutionScheme: Send {
     fn plan_chunk(&mut self, cx: &ChunkContext<'_>) -> Result<ChunkPlan>;
     /// Decide one candidate slice (only called after a plan with `slice: Some(_)`).
     fn decide(&mut self, _cx: &DecisionContext<'_>) -> Result<DecisionOutcome> {
-        Ok(DecisionOutcome { decision: Decision::Replan, signals: Signals::NONE })
+        Ok(DecisionOutcome::new(Decision::Replan, Signals::NONE))
     }
     /// The episode ended.
     fn on_episode_end(&mut self, _success: bool) -> Result<()> {
@@ -246,6 +260,9 @@ impl<S: ExecutionScheme + ?Sized> ExecutionScheme for Box<S> {
     }
     fn check(&self, spec: &ModelSpec) -> Result<()> {
         (**self).check(spec)
+    }
+    fn bind(&mut self, spec: &ModelSpec) -> Result<()> {
+        (**self).bind(spec)
     }
     fn on_episode_start(&mut self, task: &TaskInfo) -> Result<()> {
         (**self).on_episode_start(task)

@@ -7,6 +7,20 @@ use crate::monitor::{MonitorQuery, ProgressMonitor};
 use crate::rate::{RateContext, RateRule};
 use crate::spec::{ModelSpec, TaskInfo};
 
+/// What a TempoWAM episode does when its monitor fails (returns an error, NaN or a value outside
+/// [0, 1]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OnMonitorError {
+    /// Run the rest of the chunk as fixed execution would (up to the model's default execution
+    /// horizon, in whole slices), count the failure in the report, and try the monitor again on the
+    /// next chunk.
+    #[default]
+    Fallback,
+    /// Stop the episode with the monitor's error.
+    Fail,
+}
+
 /// TempoWAM (paper Sec. "Method"): a [`ProgressMonitor`] estimates the progress a slice would reach,
 /// a [`RateRule`] turns it into the raw ratio `r~_t`, the [`Calibrator`]s give
 /// `kappa_final = kappa * delta'`, and the slice runs if `r~_t / kappa_final >= threshold` (1).
@@ -24,6 +38,9 @@ use crate::spec::{ModelSpec, TaskInfo};
 /// ```
 pub struct TempoScheme {
     monitor: Box<dyn ProgressMonitor>,
+    on_error: OnMonitorError,
+    fallback_k: usize,
+    falling_back: bool,
     rule: Box<dyn RateRule>,
     calibrators: Vec<Box<dyn Calibrator>>,
     n_p: usize,
@@ -42,6 +59,9 @@ impl TempoScheme {
     ) -> Self {
         TempoScheme {
             monitor: Box::new(monitor),
+            on_error: OnMonitorError::default(),
+            fallback_k: usize::MAX,
+            falling_back: false,
             rule: Box::new(rule),
             calibrators,
             n_p: 10,
@@ -70,49 +90,19 @@ impl TempoScheme {
         self
     }
 
+    /// Sets what a monitor failure does (default: fall back to fixed execution for the chunk).
+    pub fn with_on_monitor_error(mut self, on_error: OnMonitorError) -> Self {
+        self.on_error = on_error;
+        self
+    }
+
     /// `n_p`.
     pub fn n_p(&self) -> usize {
         self.n_p
     }
-}
 
-impl ExecutionScheme for TempoScheme {
-    fn name(&self) -> &str {
-        &self.name
-    }
-
-    fn check(&self, spec: &ModelSpec) -> Result<()> {
-        if self.n_p == 0 || self.n_p >= spec.horizon {
-            return Err(Error::config(
-                "tempo.n_p",
-                format!(
-                    "= {}: must be in 1..{} (below the horizon of model `{}`)",
-                    self.n_p, spec.horizon, spec.name
-                ),
-            ));
-        }
-        if !(self.threshold.is_finite() && self.threshold > 0.0) {
-            return Err(Error::config("tempo.threshold", format!("= {}: must be positive", self.threshold)));
-        }
-        Ok(())
-    }
-
-    fn on_episode_start(&mut self, task: &TaskInfo) -> Result<()> {
-        task.validate()?;
-        self.t_bar = task.t_bar;
-        self.v_prev = None;
-        self.monitor.reset();
-        for c in &mut self.calibrators {
-            c.on_episode_start(task)?;
-        }
-        Ok(())
-    }
-
-    fn plan_chunk(&mut self, _cx: &ChunkContext<'_>) -> Result<ChunkPlan> {
-        Ok(ChunkPlan::monitored(self.n_p))
-    }
-
-    fn decide(&mut self, cx: &DecisionContext<'_>) -> Result<DecisionOutcome> {
+    /// One decision from the monitor; `Err` when the monitor fails.
+    fn monitored(&mut self, cx: &DecisionContext<'_>) -> Result<DecisionOutcome> {
         let action_dim = cx.output.actions.action_dim();
         let q = MonitorQuery::new(cx.obs, cx.task, cx.remaining, action_dim, cx.n_t, self.v_prev, cx.t, cx.u)
             .with_features(cx.output.features.as_deref());
@@ -120,6 +110,21 @@ impl ExecutionScheme for TempoScheme {
         if !(v_t.is_finite() && (0.0..=1.0).contains(&v_t)) {
             return Err(Error::MonitorOutput { value: v_t, decision: cx.t });
         }
+        self.rate_decision(cx, v_t)
+    }
+
+    /// Fixed execution for the rest of a chunk whose monitor failed: continue while the next slice
+    /// stays within the model's default execution horizon.
+    fn fixed_fallback(&self, cx: &DecisionContext<'_>) -> DecisionOutcome {
+        let d = cx.output.actions.action_dim();
+        let executed = cx.output.actions.horizon() - cx.remaining.len() / d;
+        let decision =
+            if executed + cx.n_t <= self.fallback_k { Decision::Continue } else { Decision::Replan };
+        DecisionOutcome { decision, signals: Signals::NONE, fallback: true }
+    }
+
+    /// The AEP decision for estimate `v_t`.
+    fn rate_decision(&mut self, cx: &DecisionContext<'_>, v_t: f32) -> Result<DecisionOutcome> {
         let v_prev = self.v_prev.unwrap_or(0.0);
         let rates = self.rule.rates(&RateContext { v_prev, v_t, n_t: cx.n_t, u: cx.u, t_bar: self.t_bar });
         if !rates.raw_ratio.is_finite() {
@@ -159,7 +164,65 @@ impl ExecutionScheme for TempoScheme {
             delta,
             ratio,
         };
-        Ok(DecisionOutcome { decision, signals })
+        Ok(DecisionOutcome::new(decision, signals))
+    }
+}
+
+impl ExecutionScheme for TempoScheme {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn check(&self, spec: &ModelSpec) -> Result<()> {
+        if self.n_p == 0 || self.n_p >= spec.horizon {
+            return Err(Error::config(
+                "tempo.n_p",
+                format!(
+                    "= {}: must be in 1..{} (below the horizon of model `{}`)",
+                    self.n_p, spec.horizon, spec.name
+                ),
+            ));
+        }
+        if !(self.threshold.is_finite() && self.threshold > 0.0) {
+            return Err(Error::config("tempo.threshold", format!("= {}: must be positive", self.threshold)));
+        }
+        Ok(())
+    }
+
+    fn bind(&mut self, spec: &ModelSpec) -> Result<()> {
+        self.check(spec)?;
+        self.fallback_k = spec.default_execution;
+        Ok(())
+    }
+
+    fn on_episode_start(&mut self, task: &TaskInfo) -> Result<()> {
+        task.validate()?;
+        self.t_bar = task.t_bar;
+        self.v_prev = None;
+        self.monitor.reset();
+        for c in &mut self.calibrators {
+            c.on_episode_start(task)?;
+        }
+        Ok(())
+    }
+
+    fn plan_chunk(&mut self, _cx: &ChunkContext<'_>) -> Result<ChunkPlan> {
+        self.falling_back = false;
+        Ok(ChunkPlan::monitored(self.n_p))
+    }
+
+    fn decide(&mut self, cx: &DecisionContext<'_>) -> Result<DecisionOutcome> {
+        if self.falling_back {
+            return Ok(self.fixed_fallback(cx));
+        }
+        match self.monitored(cx) {
+            Ok(outcome) => Ok(outcome),
+            Err(e) if self.on_error == OnMonitorError::Fail => Err(e),
+            Err(_) => {
+                self.falling_back = true;
+                Ok(self.fixed_fallback(cx))
+            }
+        }
     }
 
     fn on_episode_end(&mut self, success: bool) -> Result<()> {
@@ -178,6 +241,7 @@ mod tests {
     use crate::monitor::fn_monitor;
     use crate::observation::Observation;
     use crate::rate::AepRate;
+    use crate::scheme::ChunkContext;
 
     /// A calibrator with a fixed factor.
     struct Fixed(f32, CalibratorRole);
@@ -191,7 +255,8 @@ mod tests {
     }
 
     fn decide_with(v: f32, calibrators: Vec<Box<dyn Calibrator>>) -> Result<DecisionOutcome> {
-        let mut s = TempoScheme::new(fn_monitor(move |_| Ok(v)), AepRate::default(), calibrators);
+        let mut s = TempoScheme::new(fn_monitor(move |_| Ok(v)), AepRate::default(), calibrators)
+            .with_on_monitor_error(OnMonitorError::Fail);
         let task = TaskInfo::new("t", "", "clean", 100.0);
         s.on_episode_start(&task).unwrap();
         let obs = Observation::new(vec![0.0], "t", "");
@@ -270,6 +335,34 @@ mod tests {
         assert_eq!(seen[2].v_prev, 0.25);
         // EMA: kappa_0 = 1, r~_0 = 0.03 * 90 = 2.7 -> kappa_1 = 1.85.
         assert!((seen[1].kappa - 1.85).abs() < 1e-5, "{}", seen[1].kappa);
+    }
+
+    #[test]
+    fn a_failed_monitor_falls_back_to_fixed_execution_for_the_chunk() {
+        let mut calls = 0;
+        let monitor = fn_monitor(move |_| {
+            calls += 1;
+            if calls == 1 { Err(Error::backend("test", "monitor crashed")) } else { Ok(0.2) }
+        });
+        let mut s = TempoScheme::new(monitor, AepRate::default(), vec![]);
+        s.bind(&ModelSpec::new("m", 1, 32, 24)).unwrap();
+        let task = TaskInfo::new("t", "", "clean", 100.0);
+        s.on_episode_start(&task).unwrap();
+        let obs = Observation::new(vec![0.0], "t", "");
+        let out = ChunkOutput::new(ActionChunk::new(vec![0.0; 32], 32, 1).unwrap());
+        let cx = ChunkContext::new(&out, &obs, &task, 0, 0);
+        s.plan_chunk(&cx).unwrap();
+        // 10 executed: 10 + 10 <= 24 -> continue; 20 executed: 20 + 10 > 24 -> replan.
+        let at = |executed: usize| {
+            DecisionContext::new(&obs, &task, &out, out.actions.steps(executed, 32), 10, executed, 0)
+        };
+        let d = s.decide(&at(10)).unwrap();
+        assert!(d.fallback && d.decision == Decision::Continue);
+        let d = s.decide(&at(20)).unwrap();
+        assert!(d.fallback && d.decision == Decision::Replan);
+        // The next chunk asks the monitor again.
+        s.plan_chunk(&cx).unwrap();
+        assert!(!s.decide(&at(10)).unwrap().fallback);
     }
 
     #[test]
