@@ -21,6 +21,7 @@ pub mod demo;
 pub mod demos;
 #[cfg(feature = "mujoco")]
 pub mod diagnose;
+pub mod eval;
 #[cfg(feature = "mujoco")]
 pub mod experts;
 pub mod plot;

@@ -37,6 +37,27 @@ enum Command {
         #[arg(long)]
         no_out: bool,
     },
+    /// Compares execution schemes: backbones x runtimes x schemes x tasks x settings x trials from a
+    /// TOML config; resumable; writes results.jsonl, summary.{md,json} and plots.
+    Eval {
+        /// Evaluation config (TOML); defaults: the toy with the mock WAM, fixed-24 / fixed-12 / tempowam.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Run folder (an existing one resumes, if its config is the same).
+        #[arg(long, default_value = "runs/eval")]
+        out: PathBuf,
+        /// Override the config's trials.
+        #[arg(long)]
+        trials: Option<usize>,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+    /// Regenerates summary.md, summary.json and the plots of a run folder from its results alone.
+    Report {
+        /// Run folder written by `tempo eval`.
+        dir: PathBuf,
+    },
     /// Runs every task's scripted expert and reports its success rate and episode length.
     #[cfg(feature = "mujoco")]
     Experts {
@@ -187,6 +208,34 @@ fn main() -> anyhow::Result<()> {
             if let Some(dir) = &opts.out {
                 println!("results written to {}", dir.display());
             }
+            Ok(())
+        }
+        Command::Eval { config, out, trials, threads } => {
+            let mut cfg = match &config {
+                Some(p) => tempowam::eval::EvalConfig::load(p)?,
+                None => tempowam::eval::EvalConfig::default(),
+            };
+            if let Some(t) = trials {
+                cfg.trials = t;
+            }
+            let threads = default_threads(threads);
+            let stats = tempowam::eval::run(&cfg, &out, threads, tty()).context("tempo eval failed")?;
+            let md = tempowam::eval::write_report(&out)?;
+            println!(
+                "tempo eval: {} episodes run, {} found done (resumed), {:.1} s on {threads} threads; seeds {}..{}\n",
+                stats.ran,
+                stats.resumed,
+                stats.wall_seconds,
+                cfg.seed,
+                cfg.seed + cfg.trials as u64
+            );
+            println!("{}", md.split_once("```\n\n").map_or(md.as_str(), |(_, rest)| rest));
+            println!("written to {}", out.display());
+            Ok(())
+        }
+        Command::Report { dir } => {
+            let md = tempowam::eval::write_report(&dir).context("tempo report failed")?;
+            println!("{}", md.split_once("```\n\n").map_or(md.as_str(), |(_, rest)| rest));
             Ok(())
         }
         #[cfg(feature = "mujoco")]

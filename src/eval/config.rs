@@ -1,0 +1,140 @@
+//! The evaluation config: backbones x runtimes x schemes x tasks x settings x trials.
+
+use std::path::Path;
+
+use anyhow::{Context, bail};
+use serde::{Deserialize, Serialize};
+use tempo_core::Config;
+
+/// An execution scheme named in the config.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SchemeSpec {
+    /// `fixed:K`, or `fixed` for the model's default execution horizon.
+    Fixed(Option<usize>),
+    /// `tempowam`.
+    Tempo,
+    /// `aac`.
+    Aac,
+    /// `auto-horizon`.
+    AutoHorizon,
+}
+
+impl SchemeSpec {
+    /// Parses `fixed`, `fixed:24`, `tempowam`, `aac` or `auto-horizon`.
+    pub fn parse(s: &str) -> anyhow::Result<Self> {
+        Ok(match s {
+            "fixed" => SchemeSpec::Fixed(None),
+            "tempowam" => SchemeSpec::Tempo,
+            "aac" => SchemeSpec::Aac,
+            "auto-horizon" => SchemeSpec::AutoHorizon,
+            _ => match s.strip_prefix("fixed:").map(str::parse::<usize>) {
+                Some(Ok(k)) if k > 0 => SchemeSpec::Fixed(Some(k)),
+                _ => {
+                    bail!("unknown scheme `{s}`: use fixed, fixed:K (K >= 1), tempowam, aac or auto-horizon")
+                }
+            },
+        })
+    }
+}
+
+/// What `tempo eval` runs. Unknown keys are errors.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvalConfig {
+    /// First evaluation seed; trial `i` uses `seed + i` under every scheme.
+    pub seed: u64,
+    /// Episodes per (backbone, runtime, scheme, task, setting).
+    pub trials: usize,
+    /// Backbones (this build: `mock`, the toy's mock WAM).
+    pub backbones: Vec<String>,
+    /// Runtimes (`native` for the mock).
+    pub runtimes: Vec<String>,
+    /// Schemes; the first is the baseline the tables compare against.
+    pub schemes: Vec<String>,
+    /// Tasks of the backbone's environment.
+    pub tasks: Vec<String>,
+    /// Settings.
+    pub settings: Vec<String>,
+    /// Scheme constants.
+    pub core: Config,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        EvalConfig {
+            seed: 0,
+            trials: 50,
+            backbones: vec!["mock".into()],
+            runtimes: vec!["native".into()],
+            schemes: vec!["fixed:24".into(), "fixed:12".into(), "tempowam".into()],
+            tasks: vec!["traverse".into(), "thread".into()],
+            settings: vec!["clean".into(), "randomized".into()],
+            core: Config::default(),
+        }
+    }
+}
+
+impl EvalConfig {
+    /// Reads and checks a TOML file.
+    pub fn load(path: &Path) -> anyhow::Result<Self> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+        let cfg: EvalConfig =
+            toml::from_str(&text).with_context(|| format!("cannot parse {}", path.display()))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Checks every field.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        if self.trials == 0 {
+            bail!("invalid config: `trials` = 0: must be >= 1");
+        }
+        for (field, list) in [
+            ("backbones", &self.backbones),
+            ("runtimes", &self.runtimes),
+            ("schemes", &self.schemes),
+            ("tasks", &self.tasks),
+            ("settings", &self.settings),
+        ] {
+            if list.is_empty() {
+                bail!("invalid config: `{field}` is empty: list at least one");
+            }
+        }
+        for s in &self.schemes {
+            SchemeSpec::parse(s)?;
+        }
+        self.core.validate()?;
+        Ok(())
+    }
+
+    /// The resolved config as TOML.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("the eval config serialises")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn schemes_parse_and_bad_ones_list_the_valid_names() {
+        assert_eq!(SchemeSpec::parse("fixed:24").unwrap(), SchemeSpec::Fixed(Some(24)));
+        assert_eq!(SchemeSpec::parse("fixed").unwrap(), SchemeSpec::Fixed(None));
+        assert_eq!(SchemeSpec::parse("auto-horizon").unwrap(), SchemeSpec::AutoHorizon);
+        let err = SchemeSpec::parse("fixed:0").unwrap_err().to_string();
+        assert!(err.contains("tempowam, aac or auto-horizon"), "{err}");
+        assert!(SchemeSpec::parse("tempo").is_err());
+    }
+
+    #[test]
+    fn config_round_trips_and_rejects_unknown_keys() {
+        let c = EvalConfig::default();
+        let back: EvalConfig = toml::from_str(&c.to_toml()).unwrap();
+        assert_eq!(back, c);
+        assert!(toml::from_str::<EvalConfig>("trails = 3\n").is_err());
+        let empty = EvalConfig { schemes: vec![], ..EvalConfig::default() };
+        assert!(empty.validate().unwrap_err().to_string().contains("`schemes` is empty"));
+    }
+}

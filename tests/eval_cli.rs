@@ -1,0 +1,98 @@
+//! `tempo eval` and `tempo report`: results, resume after an interruption, and bad input.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("tempo-eval-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn tempo(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_tempo")).args(args).output().expect("tempo runs")
+}
+
+fn stdout_ok(out: &Output) -> String {
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout.clone()).unwrap()
+}
+
+fn lines(dir: &std::path::Path) -> usize {
+    std::fs::read_to_string(dir.join("results.jsonl")).unwrap().lines().count()
+}
+
+#[test]
+fn eval_writes_results_resumes_and_reports() {
+    let dir = scratch("run");
+    let d = dir.to_str().unwrap();
+    let text = stdout_ok(&tempo(&["eval", "--out", d, "--trials", "6", "--threads", "2"]));
+    // 3 schemes x 2 tasks x 2 settings x 6 trials.
+    assert!(text.contains("72 episodes run, 0 found done"), "{text}");
+    assert!(text.contains("| short | tempowam | clean |"), "{text}");
+    assert_eq!(lines(&dir), 72);
+    for f in [
+        "config.toml",
+        "summary.md",
+        "summary.json",
+        "calls_vs_sr_mock_native.png",
+        "delta/mock-native-tempowam-clean.json",
+    ] {
+        assert!(dir.join(f).is_file(), "{f}");
+    }
+    // Nothing left to do.
+    let text = stdout_ok(&tempo(&["eval", "--out", d, "--trials", "6"]));
+    assert!(text.contains("0 episodes run, 72 found done"), "{text}");
+    // An interrupted write: the last line torn in half is dropped and its episode run again.
+    let path = dir.join("results.jsonl");
+    let full = std::fs::read_to_string(&path).unwrap();
+    let cut = full.len() - full.lines().last().unwrap().len() / 2 - 1;
+    std::fs::write(&path, &full[..cut]).unwrap();
+    let text = stdout_ok(&tempo(&["eval", "--out", d, "--trials", "6"]));
+    assert!(text.contains("1 episodes run, 71 found done"), "{text}");
+    assert_eq!(lines(&dir), 72);
+    // The report comes from the results alone.
+    let before = std::fs::read_to_string(dir.join("summary.md")).unwrap();
+    std::fs::remove_file(dir.join("summary.md")).unwrap();
+    stdout_ok(&tempo(&["report", d]));
+    assert_eq!(std::fs::read_to_string(dir.join("summary.md")).unwrap(), before);
+    // Another config in the same folder is refused.
+    let out = tempo(&["eval", "--out", d, "--trials", "7"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("holds results of another config"));
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn bad_eval_configs_say_what_is_wrong() {
+    let dir = scratch("bad");
+    std::fs::create_dir_all(&dir).unwrap();
+    let cases = [
+        ("backbones = [\"fastwam\"]\n", "this build knows mock"),
+        ("schemes = [\"fixed:0\"]\n", "tempowam, aac or auto-horizon"),
+        ("trails = 3\n", "trails"),
+        ("seed = 1000001\n", "overlap"),
+        ("schemes = [\"auto-horizon\"]\n", "attention"),
+        ("tasks = [\"juggle\"]\n", "traverse, thread"),
+    ];
+    for (i, (toml, want)) in cases.iter().enumerate() {
+        let cfg = dir.join(format!("c{i}.toml"));
+        std::fs::write(&cfg, toml).unwrap();
+        let out_dir = dir.join(format!("out{i}"));
+        let out = tempo(&[
+            "eval",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--out",
+            out_dir.to_str().unwrap(),
+            "--trials",
+            "1",
+        ]);
+        assert!(!out.status.success(), "{toml}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(want), "{toml}: {err}");
+    }
+    let out = tempo(&["report", dir.join("nothing").to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("run `tempo eval` first"));
+    std::fs::remove_dir_all(dir).unwrap();
+}
