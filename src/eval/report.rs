@@ -168,6 +168,47 @@ pub fn write_report(dir: &Path) -> anyhow::Result<String> {
                 &series,
             )?;
         }
+        // delta' over episodes: the value each TempoWAM episode started with, in seed order.
+        let mut trajectories: Vec<Series> = Vec::new();
+        let mut keys: Vec<(&str, &str, &str)> = reports
+            .iter()
+            .filter(|r| r.decisions.iter().any(|d| d.signals.delta.is_finite()))
+            .map(|r| (r.scheme.as_str(), r.task.as_str(), r.setting.as_str()))
+            .collect();
+        keys.sort();
+        keys.dedup();
+        for (scheme, task, setting) in keys {
+            let mut eps: Vec<&EpisodeReport> = reports
+                .iter()
+                .filter(|r| r.scheme == scheme && r.task == task && r.setting == setting)
+                .collect();
+            eps.sort_by_key(|r| r.seed);
+            let points = eps
+                .iter()
+                .enumerate()
+                .filter_map(|(i, r)| {
+                    r.decisions
+                        .iter()
+                        .find(|d| d.signals.delta.is_finite())
+                        .map(|d| (i as f64, d.signals.delta as f64))
+                })
+                .collect();
+            trajectories.push(Series {
+                label: format!("{scheme}: {task}, {setting}"),
+                points,
+                dashed: false,
+            });
+        }
+        if trajectories.iter().any(|s| s.points.len() > 1) {
+            line_chart(
+                &dir.join(format!("delta_{backbone}_{runtime}.png")),
+                &format!("{backbone} / {runtime}: cross-episode delta' per task"),
+                "episode",
+                "delta' at the episode's first decision",
+                (0.0, 1.05),
+                &trajectories,
+            )?;
+        }
         all.push(BackboneResults { backbone: backbone.clone(), runtime: runtime.clone(), summary, groups });
     }
     write_atomic(&dir.join("summary.json"), serde_json::to_string_pretty(&all)?.as_bytes())?;
