@@ -75,3 +75,69 @@ pub fn line_chart(
     std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
 }
+
+/// One episode's calibrated ratio `r_t` against the continue threshold, with replans marked and the
+/// hard stages shaded (the paper's trace figure). `points` are `(u, r_t)`, `replans` the steps where
+/// the remainder was discarded, `hard` the `[start, end)` step spans of hard stages.
+pub fn trace_chart(
+    path: &Path,
+    title: &str,
+    points: &[(f64, f64)],
+    replans: &[f64],
+    hard: &[(f64, f64)],
+    threshold: f64,
+) -> anyhow::Result<()> {
+    register_font();
+    anyhow::ensure!(!points.is_empty(), "nothing to plot for {title}");
+    let x1 = points.iter().map(|p| p.0).fold(1.0f64, f64::max) + 1.0;
+    let finite: Vec<f64> = points.iter().map(|p| p.1).filter(|v| v.is_finite()).collect();
+    let (lo, hi) = finite.iter().fold((0.0f64, 2.0f64), |(a, b), &v| (a.min(v), b.max(v)));
+    let (y0, y1) = (lo.max(-3.0) - 0.1, hi.min(6.0) + 0.1);
+    let tmp = path.with_extension("png.tmp.png");
+    {
+        let root = BitMapBackend::new(&tmp, (900, 420)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 20))
+            .margin(14)
+            .x_label_area_size(40)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0..x1, y0..y1)?;
+        chart
+            .configure_mesh()
+            .x_desc("step u")
+            .y_desc("calibrated ratio r_t")
+            .label_style(("sans-serif", 14))
+            .draw()?;
+        let shade = RGBColor(255, 200, 150).mix(0.5);
+        chart
+            .draw_series(hard.iter().map(|&(a, b)| Rectangle::new([(a, y0), (b, y1)], shade.filled())))?
+            .label("hard stage")
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], shade.filled()));
+        chart
+            .draw_series(LineSeries::new([(0.0, threshold), (x1, threshold)], BLACK.stroke_width(1)))?
+            .label("threshold")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+        let blue = RGBColor(30, 90, 200);
+        let clipped: Vec<(f64, f64)> = points.iter().map(|&(u, r)| (u, r.clamp(y0, y1))).collect();
+        chart
+            .draw_series(LineSeries::new(clipped.iter().copied(), blue.stroke_width(2)))?
+            .label("r_t")
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], blue.stroke_width(2)));
+        chart.draw_series(clipped.iter().map(|&p| Circle::new(p, 3, blue.filled())))?;
+        let red = RGBColor(210, 30, 30);
+        chart
+            .draw_series(replans.iter().map(|&u| Cross::new((u, threshold), 6, red.stroke_width(2))))?
+            .label("replan (remainder discarded)")
+            .legend(move |(x, y)| Cross::new((x + 10, y), 6, red.stroke_width(2)));
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .draw()?;
+        root.present().context("cannot render the chart")?;
+    }
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}

@@ -7,7 +7,7 @@ use serde::Serialize;
 use tempo_core::{EpisodeReport, Summary, write_atomic};
 
 use super::run::read_results;
-use crate::plot::{Series, line_chart};
+use crate::plot::{Series, line_chart, trace_chart};
 
 /// Averages of one (group, scheme, setting) over the group's tasks.
 #[derive(Debug, Clone, Serialize)]
@@ -99,6 +99,18 @@ fn groups(summary: &Summary) -> Vec<GroupRow> {
     out
 }
 
+/// The (scheme, task, setting) groups whose episodes made TempoWAM decisions, sorted.
+fn tempo_keys(reports: &[EpisodeReport]) -> Vec<(&str, &str, &str)> {
+    let mut keys: Vec<(&str, &str, &str)> = reports
+        .iter()
+        .filter(|r| r.decisions.iter().any(|d| d.signals.ratio.is_finite()))
+        .map(|r| (r.scheme.as_str(), r.task.as_str(), r.setting.as_str()))
+        .collect();
+    keys.sort();
+    keys.dedup();
+    keys
+}
+
 fn groups_markdown(rows: &[GroupRow]) -> String {
     let mut s = String::from(
         "| group | scheme | setting | tasks | SR | Calls | Steps |\n|---|---|---|---:|---:|---:|---:|\n",
@@ -168,16 +180,48 @@ pub fn write_report(dir: &Path) -> anyhow::Result<String> {
                 &series,
             )?;
         }
+        // The paper's trace figure: r_t of the first (lowest-seed) episode of every TempoWAM
+        // (scheme, task, setting), replans marked and hard stages shaded.
+        for (scheme, task, setting) in tempo_keys(reports) {
+            let Some(ep) = reports
+                .iter()
+                .filter(|r| r.scheme == scheme && r.task == task && r.setting == setting)
+                .min_by_key(|r| r.seed)
+            else {
+                continue;
+            };
+            let points: Vec<(f64, f64)> =
+                ep.decisions.iter().map(|d| (d.u as f64, d.signals.ratio as f64)).collect();
+            let replans: Vec<f64> = ep
+                .decisions
+                .iter()
+                .filter(|d| d.decision == tempo_core::Decision::Replan)
+                .map(|d| d.u as f64)
+                .collect();
+            let mut hard: Vec<(f64, f64)> = Vec::new();
+            for (i, d) in ep.decisions.iter().enumerate() {
+                if d.stage.hard {
+                    let end = ep.decisions.get(i + 1).map_or(ep.steps, |n| n.u) as f64;
+                    match hard.last_mut() {
+                        Some(last) if last.1 >= d.u as f64 => last.1 = end,
+                        _ => hard.push((d.u as f64, end)),
+                    }
+                }
+            }
+            if !points.is_empty() {
+                let name = format!("trace_{backbone}_{runtime}_{scheme}_{task}_{setting}.png")
+                    .replace([':', '/'], "_");
+                let title = format!(
+                    "{scheme} on {task} ({setting}), seed {}: {}",
+                    ep.seed,
+                    if ep.success { "success" } else { "failure" }
+                );
+                trace_chart(&dir.join(name), &title, &points, &replans, &hard, 1.0)?;
+            }
+        }
         // delta' over episodes: the value each TempoWAM episode started with, in seed order.
         let mut trajectories: Vec<Series> = Vec::new();
-        let mut keys: Vec<(&str, &str, &str)> = reports
-            .iter()
-            .filter(|r| r.decisions.iter().any(|d| d.signals.delta.is_finite()))
-            .map(|r| (r.scheme.as_str(), r.task.as_str(), r.setting.as_str()))
-            .collect();
-        keys.sort();
-        keys.dedup();
-        for (scheme, task, setting) in keys {
+        for (scheme, task, setting) in tempo_keys(reports) {
             let mut eps: Vec<&EpisodeReport> = reports
                 .iter()
                 .filter(|r| r.scheme == scheme && r.task == task && r.setting == setting)
