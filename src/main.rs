@@ -109,7 +109,6 @@ enum Command {
         threads: Option<usize>,
     },
     /// Benchmarks (results as JSON).
-    #[cfg(feature = "mujoco")]
     Bench {
         #[command(subcommand)]
         what: BenchWhat,
@@ -156,6 +155,16 @@ enum DiagnoseWhat {
 
 #[derive(Subcommand)]
 enum BenchWhat {
+    /// Evaluation throughput on 1 and 2 workers for fixed and TempoWAM, and the share of wall time
+    /// spent in model, environment, scheme + monitor and executor.
+    Eval {
+        /// Episodes per scheme and worker count.
+        #[arg(long, default_value_t = 400)]
+        episodes: usize,
+        /// Write the results as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
     /// TempoBench environment steps per second, per task, on 1 and 2 threads.
     #[cfg(feature = "mujoco")]
     Env {
@@ -316,6 +325,18 @@ fn main() -> anyhow::Result<()> {
             );
             println!("{}", r.to_markdown());
             println!("stage success in %; written to {}", o.out.display());
+            Ok(())
+        }
+        Command::Bench { what: BenchWhat::Eval { episodes, json } } => {
+            let b =
+                tempowam::bench_eval::run(episodes, json.as_deref()).context("tempo bench eval failed")?;
+            println!(
+                "tempo bench eval: backbone {}, {} episodes per scheme over {}\n",
+                b.backbone,
+                b.episodes,
+                b.tasks.join(", ")
+            );
+            println!("{}", b.to_markdown());
             Ok(())
         }
         #[cfg(feature = "mujoco")]

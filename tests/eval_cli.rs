@@ -96,3 +96,24 @@ fn bad_eval_configs_say_what_is_wrong() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("run `tempo eval` first"));
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+#[test]
+fn eval_benchmark_writes_json() {
+    let dir = scratch("bench");
+    std::fs::create_dir_all(&dir).unwrap();
+    let json = dir.join("eval.json");
+    let text = stdout_ok(&tempo(&["bench", "eval", "--episodes", "40", "--json", json.to_str().unwrap()]));
+    assert!(text.contains("| tempowam |"), "{text}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let schemes = v["schemes"].as_array().unwrap();
+    assert_eq!(schemes.len(), 2);
+    for s in schemes {
+        let total = ["model_share", "env_share", "scheme_share", "executor_share"]
+            .iter()
+            .map(|k| s[k].as_f64().unwrap())
+            .sum::<f64>();
+        assert!((total - 1.0).abs() < 1e-9, "{s}");
+        assert!(s["episodes_per_s_2_workers"].as_f64().unwrap() > 0.0);
+    }
+    std::fs::remove_dir_all(dir).unwrap();
+}

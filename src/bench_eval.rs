@@ -1,0 +1,181 @@
+//! `tempo bench eval`: evaluation throughput (episodes per second on 1 and 2 workers) for fixed
+//! execution and TempoWAM on the same tasks, and where an episode's wall time goes.
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+use tempo_core::{EnvSpec, Environment, Executor, Observation, Result, StepOutcome, write_atomic};
+
+use crate::eval::{EvalConfig, SchemeSpec, instance};
+
+/// Times the environment it wraps.
+struct TimedEnv {
+    inner: Box<dyn Environment>,
+    spent: Duration,
+}
+
+impl Environment for TimedEnv {
+    fn spec(&self) -> &EnvSpec {
+        self.inner.spec()
+    }
+    fn reset(&mut self, seed: u64) -> Result<()> {
+        let t = Instant::now();
+        let r = self.inner.reset(seed);
+        self.spent += t.elapsed();
+        r
+    }
+    fn observation(&self) -> &Observation {
+        self.inner.observation()
+    }
+    fn step(&mut self, action: &[f32]) -> Result<StepOutcome> {
+        let t = Instant::now();
+        let r = self.inner.step(action);
+        self.spent += t.elapsed();
+        r
+    }
+}
+
+/// One scheme's figures.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalRate {
+    /// Scheme.
+    pub scheme: String,
+    /// Episodes per second, one worker.
+    pub episodes_per_s_1_worker: f64,
+    /// Episodes per second, two workers together.
+    pub episodes_per_s_2_workers: f64,
+    /// Two-worker over one-worker throughput (ideal: 2).
+    pub scaling: f64,
+    /// Share of episode wall time inside the model.
+    pub model_share: f64,
+    /// Share inside the environment.
+    pub env_share: f64,
+    /// Share inside the scheme's decisions, monitor included.
+    pub scheme_share: f64,
+    /// The executor's own share (the rest).
+    pub executor_share: f64,
+}
+
+/// The benchmark.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalBench {
+    /// Backbone.
+    pub backbone: String,
+    /// Tasks, settings.
+    pub tasks: Vec<String>,
+    /// Episodes per scheme and worker count.
+    pub episodes: usize,
+    /// Per scheme.
+    pub schemes: Vec<EvalRate>,
+}
+
+/// Runs `episodes` episodes (spread over the tasks and settings) of scheme `name`; returns wall
+/// seconds and (model, env, scheme) seconds.
+fn episodes(cfg: &EvalConfig, name: &str, seeds: std::ops::Range<u64>) -> anyhow::Result<(f64, [f64; 3])> {
+    let spec = SchemeSpec::parse(name)?;
+    let mut parts = [0.0; 3];
+    let combos: Vec<(&String, &String)> =
+        cfg.tasks.iter().flat_map(|t| cfg.settings.iter().map(move |s| (t, s))).collect();
+    let per = (seeds.end - seeds.start).div_ceil(combos.len() as u64);
+    // Build every environment, model and scheme first: construction is not what is measured.
+    let mut runs = Vec::new();
+    for (i, (task, setting)) in combos.iter().enumerate() {
+        let inst = instance(&cfg.backbones[0], &cfg.runtimes[0], task, setting)?;
+        let k = inst.model.spec().default_execution;
+        let scheme: tempo_core::BoxScheme = match spec {
+            SchemeSpec::Tempo => Box::new(cfg.core.tempo.build(
+                inst.monitor,
+                tempo_core::KappaTable::default(),
+                tempo_core::SharedDeltaBook::in_memory(),
+            )?),
+            SchemeSpec::Fixed(kk) => Box::new(tempo_core::FixedScheme::new(kk.unwrap_or(k))),
+            _ => anyhow::bail!("tempo bench eval compares fixed and tempowam"),
+        };
+        let exec = Executor::builder(inst.model).scheme(scheme).build()?;
+        let env = TimedEnv { inner: inst.env, spent: Duration::ZERO };
+        let from = seeds.start + i as u64 * per;
+        runs.push((exec, env, from..(from + per).min(seeds.end)));
+    }
+    let start = Instant::now();
+    for (exec, env, range) in &mut runs {
+        for seed in range.clone() {
+            let r = exec.run_episode(env, seed)?;
+            parts[0] += r.model_seconds;
+            parts[2] += r.decide_seconds;
+        }
+        parts[1] += env.spent.as_secs_f64();
+    }
+    Ok((start.elapsed().as_secs_f64(), parts))
+}
+
+/// Runs the benchmark on the default eval config's backbone, tasks and settings. The shares come
+/// from `Instant` readings around every environment call, model call and decision, whose own cost
+/// (tens of ns) lands in the executor's share: on the toy, where a step costs little more, that
+/// share is an upper bound.
+pub fn run(n: usize, json: Option<&Path>) -> anyhow::Result<EvalBench> {
+    anyhow::ensure!(n >= 2, "--episodes must be at least 2");
+    let cfg = EvalConfig::default();
+    let mut out = Vec::new();
+    for name in ["fixed:24", "tempowam"] {
+        episodes(&cfg, name, 0..(n as u64 / 10).max(1))?; // warm-up
+        let (wall, parts) = episodes(&cfg, name, 0..n as u64)?;
+        let half = n as u64 / 2;
+        let results: Vec<anyhow::Result<(f64, [f64; 3])>> = std::thread::scope(|s| {
+            let a = s.spawn(|| episodes(&cfg, name, 0..half));
+            let b = s.spawn(|| episodes(&cfg, name, half..n as u64));
+            vec![a.join().expect("worker panicked"), b.join().expect("worker panicked")]
+        });
+        // The two workers run side by side: the slower one's wall time is the pair's.
+        let mut slowest: f64 = 0.0;
+        for r in results {
+            slowest = slowest.max(r?.0);
+        }
+        let two = n as f64 / slowest;
+        let one = n as f64 / wall;
+        let share = |x: f64| x / wall;
+        out.push(EvalRate {
+            scheme: name.into(),
+            episodes_per_s_1_worker: one,
+            episodes_per_s_2_workers: two,
+            scaling: two / one,
+            model_share: share(parts[0]),
+            env_share: share(parts[1]),
+            scheme_share: share(parts[2]),
+            executor_share: 1.0 - share(parts[0] + parts[1] + parts[2]),
+        });
+    }
+    let bench = EvalBench {
+        backbone: cfg.backbones[0].clone(),
+        tasks: cfg.tasks.iter().flat_map(|t| cfg.settings.iter().map(move |s| format!("{t}/{s}"))).collect(),
+        episodes: n,
+        schemes: out,
+    };
+    if let Some(p) = json {
+        write_atomic(p, serde_json::to_string_pretty(&bench)?.as_bytes())?;
+    }
+    Ok(bench)
+}
+
+impl EvalBench {
+    /// A markdown table.
+    pub fn to_markdown(&self) -> String {
+        let mut s = String::from(
+            "| scheme | episodes/s, 1 worker | episodes/s, 2 workers | scaling | model | env | scheme + monitor | executor |\n|---|---:|---:|---:|---:|---:|---:|---:|\n",
+        );
+        for r in &self.schemes {
+            s.push_str(&format!(
+                "| {} | {:.0} | {:.0} | {:.2} | {:.1} % | {:.1} % | {:.1} % | {:.1} % |\n",
+                r.scheme,
+                r.episodes_per_s_1_worker,
+                r.episodes_per_s_2_workers,
+                r.scaling,
+                100.0 * r.model_share,
+                100.0 * r.env_share,
+                100.0 * r.scheme_share,
+                100.0 * r.executor_share
+            ));
+        }
+        s
+    }
+}
