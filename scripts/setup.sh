@@ -43,6 +43,18 @@ PY
     ln -sfn "libmujoco.so.$MUJOCO_VERSION" "$mj_dir/libmujoco.so"
 fi
 
+# Headless EGL through Mesa (feature `renderer`, which the test command exercises): Debian's
+# packages, installed only when the libraries are missing.
+if ! ldconfig -p 2>/dev/null | grep -q 'libEGL_mesa.so.0'; then
+    if command -v apt-get >/dev/null && [ "$(id -u)" = 0 ]; then
+        echo "setup: installing Mesa EGL (libegl1 libegl-mesa0 libgl1-mesa-dri) from Debian's packages"
+        apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libegl1 libegl-mesa0 libgl1-mesa-dri >/dev/null \
+            || die "cannot install Mesa EGL with apt-get (needed by the renderer feature and its test)"
+    else
+        echo "setup: warning: Mesa EGL (libEGL_mesa.so.0) is missing; install libegl1 libegl-mesa0 libgl1-mesa-dri for the renderer feature" >&2
+    fi
+fi
+
 # Native pieces of later features join here, each as its own idempotent step:
 #   libtorch 2.13.0 (`tch`), onnxruntime 1.31.1 (`ort`), Mesa lavapipe Vulkan (`burn-wgpu` on CPU).
 echo "setup: rustc $rust_version, $(python3 --version), MuJoCo $MUJOCO_VERSION in $mj_dir"
