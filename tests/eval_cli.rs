@@ -117,3 +117,13 @@ fn eval_benchmark_writes_json() {
     }
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+#[test]
+fn the_documented_example_config_is_valid() {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("configs/eval-toy.toml");
+    let cfg = tempowam::eval::EvalConfig::load(&path).expect("configs/eval-toy.toml loads");
+    assert_eq!(cfg.core.aac.translation, [0, 1]);
+    assert!(cfg.core.aac.gripper.is_empty());
+    let defaults = tempowam::eval::EvalConfig::default();
+    assert_eq!(cfg.core.tempo, defaults.core.tempo, "the file documents the defaults");
+}
