@@ -20,6 +20,8 @@ pub struct Sim {
     pub(crate) data: MjData<Arc<MjModel>>,
     tcp: usize,
     arm_q: [usize; 5],
+    /// qpos address of the right finger, coupled to the left one by an equality.
+    finger_r: usize,
     /// Actuator targets: `x, y, z, yaw, finger opening`.
     pub(crate) target: [f64; 5],
 }
@@ -39,8 +41,9 @@ impl Sim {
         for (slot, name) in arm_q.iter_mut().zip(["x", "y", "z", "yaw", "fl"]) {
             *slot = joint_qpos(&model, name)?;
         }
+        let finger_r = joint_qpos(&model, "fr")?;
         let data = MjData::new(model);
-        let mut sim = Sim { data, tcp, arm_q, target: HOME };
+        let mut sim = Sim { data, tcp, arm_q, finger_r, target: HOME };
         sim.reset();
         Ok(sim)
     }
@@ -52,8 +55,7 @@ impl Sim {
         for (i, &adr) in self.arm_q.iter().enumerate() {
             self.data.qpos_mut()[adr] = HOME[i];
         }
-        let fr = self.arm_q[4] + 1;
-        self.data.qpos_mut()[fr] = HOME[4];
+        self.data.qpos_mut()[self.finger_r] = HOME[4];
         self.data.ctrl_mut().copy_from_slice(&HOME);
         self.data.forward();
     }

@@ -33,10 +33,20 @@ pub struct TaskDef {
     pub bind: fn(&MjModel) -> Result<Box<dyn TaskLogic>>,
 }
 
-/// A task bound to a model: everything that reads or writes the simulation.
-pub trait TaskLogic: Send {
-    /// A copy, expert state included (for snapshots).
+/// Copies a task's logic, expert state included (for snapshots); implemented for every `Clone` task.
+pub trait CloneLogic {
+    /// A boxed copy.
     fn clone_box(&self) -> Box<dyn TaskLogic>;
+}
+
+impl<T: TaskLogic + Clone + 'static> CloneLogic for T {
+    fn clone_box(&self) -> Box<dyn TaskLogic> {
+        Box::new(self.clone())
+    }
+}
+
+/// A task bound to a model: everything that reads or writes the simulation.
+pub trait TaskLogic: Send + CloneLogic {
     /// Bodies whose mass, friction and size the randomised setting perturbs.
     fn objects(&self) -> &[usize];
     /// Places objects and goal for a new episode; resets the expert.

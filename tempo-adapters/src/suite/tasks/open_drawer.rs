@@ -74,10 +74,6 @@ impl Drawer {
 }
 
 impl TaskLogic for Drawer {
-    fn clone_box(&self) -> Box<dyn TaskLogic> {
-        Box::new(self.clone())
-    }
-
     fn objects(&self) -> &[usize] {
         std::slice::from_ref(&self.drawer)
     }

@@ -65,10 +65,6 @@ impl Peg {
 }
 
 impl TaskLogic for Peg {
-    fn clone_box(&self) -> Box<dyn TaskLogic> {
-        Box::new(self.clone())
-    }
-
     fn objects(&self) -> &[usize] {
         &self.peg
     }

@@ -43,10 +43,6 @@ fn bind(model: &MjModel) -> Result<Box<dyn TaskLogic>> {
 }
 
 impl TaskLogic for PickPlace {
-    fn clone_box(&self) -> Box<dyn TaskLogic> {
-        Box::new(self.clone())
-    }
-
     fn objects(&self) -> &[usize] {
         &self.bodies
     }

@@ -53,10 +53,6 @@ fn bind(model: &MjModel) -> Result<Box<dyn TaskLogic>> {
 }
 
 impl TaskLogic for Button {
-    fn clone_box(&self) -> Box<dyn TaskLogic> {
-        Box::new(self.clone())
-    }
-
     fn objects(&self) -> &[usize] {
         &[]
     }

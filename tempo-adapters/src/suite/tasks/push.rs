@@ -57,10 +57,6 @@ impl Push {
 }
 
 impl TaskLogic for Push {
-    fn clone_box(&self) -> Box<dyn TaskLogic> {
-        Box::new(self.clone())
-    }
-
     fn objects(&self) -> &[usize] {
         &self.bodies
     }

@@ -38,10 +38,6 @@ fn bind(_model: &MjModel) -> Result<Box<dyn TaskLogic>> {
 }
 
 impl TaskLogic for Reach {
-    fn clone_box(&self) -> Box<dyn TaskLogic> {
-        Box::new(self.clone())
-    }
-
     fn objects(&self) -> &[usize] {
         &[]
     }

@@ -50,10 +50,6 @@ impl Stack {
 }
 
 impl TaskLogic for Stack {
-    fn clone_box(&self) -> Box<dyn TaskLogic> {
-        Box::new(self.clone())
-    }
-
     fn objects(&self) -> &[usize] {
         &self.bodies
     }

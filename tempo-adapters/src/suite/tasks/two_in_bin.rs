@@ -80,10 +80,6 @@ impl Bin {
 }
 
 impl TaskLogic for Bin {
-    fn clone_box(&self) -> Box<dyn TaskLogic> {
-        Box::new(self.clone())
-    }
-
     fn objects(&self) -> &[usize] {
         &self.bodies
     }
