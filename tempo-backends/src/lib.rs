@@ -1,1 +1,27 @@
-//! tempo-backends
+//! Model runtimes for tempowam, each behind its cargo feature.
+//!
+//! An exported network is a [`Graph`]: `f32` tensors in, `f32` tensors out, in the order its
+//! [`ModelCard`] lists. [`open_graph`] loads one on the [`Runtime`] a config names:
+//! - `tch`: TorchScript through libtorch (feature `tch`);
+//! - `ort`: ONNX through ONNX Runtime, loaded at run time (feature `ort`);
+//! - `burn`: the architecture rebuilt in burn from safetensors weights, on burn's `flex` CPU backend
+//!   by default, `ndarray` selectable, `wgpu` with feature `burn-wgpu` (feature `burn`).
+//!
+//! A runtime that was not compiled in gives [`tempo_core::Error::FeatureDisabled`], which says which
+//! feature to rebuild with. The family conventions (normalisation, noise, chunk sizes) live in
+//! `tempo-adapters`; the tensor contract of each family is in `docs/ZOO.md`.
+
+pub mod card;
+pub mod graph;
+pub mod runtime;
+
+#[cfg(feature = "burn")]
+pub mod burn;
+#[cfg(feature = "ort")]
+pub mod ort;
+#[cfg(feature = "tch")]
+pub mod tch;
+
+pub use card::{CardFiles, Family, ModelCard, Normalization, Stats};
+pub use graph::{Graph, Part, Tensor, open_graph};
+pub use runtime::{BurnDevice, Runtime, RuntimeOptions};

@@ -127,6 +127,14 @@ pub enum Error {
         /// The cargo feature that enables it.
         feature: &'static str,
     },
+    /// A model or monitor file (weights, model card, fixture) is missing, truncated or inconsistent.
+    #[error("model file {}: {reason}", path.display())]
+    ModelFile {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong and what to do.
+        reason: String,
+    },
     /// A worker thread or remote peer that served a model went away.
     #[error("{what} disconnected; restart it (the episode in progress cannot continue)")]
     Disconnected {
@@ -144,6 +152,11 @@ impl Error {
     /// A backend error that keeps the native error as `source()`.
     pub fn backend(backend: &'static str, source: impl Into<BoxError>) -> Self {
         Error::Backend { backend, source: source.into() }
+    }
+
+    /// A [`Error::ModelFile`] for `path`.
+    pub fn model_file(path: impl Into<PathBuf>, reason: impl Into<String>) -> Self {
+        Error::ModelFile { path: path.into(), reason: reason.into() }
     }
 
     /// An I/O error on `path`.

@@ -1,0 +1,148 @@
+//! Which runtime runs a graph, as a config names it.
+
+use std::fmt;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+use tempo_core::{Error, Result};
+
+/// Where a burn graph runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum BurnDevice {
+    /// burn's pure-Rust CPU backend (the default: the fastest at batch 1 here).
+    #[default]
+    Flex,
+    /// burn's ndarray CPU backend.
+    Ndarray,
+    /// burn's wgpu backend (a GPU, or lavapipe on a CPU); needs feature `burn-wgpu`.
+    Wgpu,
+}
+
+/// A model runtime.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Runtime {
+    /// libtorch through tch (TorchScript).
+    Tch,
+    /// ONNX Runtime through ort.
+    Ort,
+    /// burn, on a device.
+    Burn(BurnDevice),
+}
+
+impl Runtime {
+    /// Every runtime name [`Runtime::from_str`] accepts.
+    pub const NAMES: [&'static str; 6] = ["tch", "ort", "burn", "burn-flex", "burn-ndarray", "burn-wgpu"];
+
+    /// The cargo feature this runtime needs.
+    pub fn feature(self) -> &'static str {
+        match self {
+            Runtime::Tch => "tch",
+            Runtime::Ort => "ort",
+            Runtime::Burn(BurnDevice::Wgpu) => "burn-wgpu",
+            Runtime::Burn(_) => "burn",
+        }
+    }
+
+    /// Whether this build contains the runtime.
+    pub fn compiled_in(self) -> bool {
+        match self {
+            Runtime::Tch => cfg!(feature = "tch"),
+            Runtime::Ort => cfg!(feature = "ort"),
+            Runtime::Burn(BurnDevice::Wgpu) => cfg!(feature = "burn-wgpu"),
+            Runtime::Burn(_) => cfg!(feature = "burn"),
+        }
+    }
+
+    /// [`Error::FeatureDisabled`] unless the runtime is compiled in.
+    pub fn ensure_compiled_in(self) -> Result<()> {
+        if self.compiled_in() {
+            Ok(())
+        } else {
+            Err(Error::FeatureDisabled { backend: self.name(), feature: self.feature() })
+        }
+    }
+
+    /// The runtime's name in configs and reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Runtime::Tch => "tch",
+            Runtime::Ort => "ort",
+            Runtime::Burn(BurnDevice::Flex) => "burn",
+            Runtime::Burn(BurnDevice::Ndarray) => "burn-ndarray",
+            Runtime::Burn(BurnDevice::Wgpu) => "burn-wgpu",
+        }
+    }
+}
+
+impl fmt::Display for Runtime {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Runtime {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        Ok(match s {
+            "tch" => Runtime::Tch,
+            "ort" => Runtime::Ort,
+            "burn" | "burn-flex" => Runtime::Burn(BurnDevice::Flex),
+            "burn-ndarray" => Runtime::Burn(BurnDevice::Ndarray),
+            "burn-wgpu" => Runtime::Burn(BurnDevice::Wgpu),
+            other => {
+                return Err(Error::config("runtime", format!("is {other:?}: pick one of {:?}", Runtime::NAMES)));
+            }
+        })
+    }
+}
+
+impl Serialize for Runtime {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.serialize_str(self.name())
+    }
+}
+
+impl<'de> Deserialize<'de> for Runtime {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        s.parse().map_err(serde::de::Error::custom)
+    }
+}
+
+/// Runtime settings shared by every runtime.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RuntimeOptions {
+    /// Intra-op threads (1 by default: lowest latency at batch 1 on a small machine).
+    pub threads: usize,
+}
+
+impl Default for RuntimeOptions {
+    fn default() -> Self {
+        RuntimeOptions { threads: 1 }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_round_trip() {
+        for name in Runtime::NAMES {
+            let r: Runtime = name.parse().unwrap();
+            let again: Runtime = r.name().parse().unwrap();
+            assert_eq!(r, again);
+        }
+        assert!("onnx".parse::<Runtime>().unwrap_err().to_string().contains("pick one of"));
+    }
+
+    #[test]
+    fn missing_runtime_says_which_feature() {
+        let r = Runtime::Burn(BurnDevice::Wgpu);
+        if !r.compiled_in() {
+            let e = r.ensure_compiled_in().unwrap_err().to_string();
+            assert!(e.contains("--features burn-wgpu"), "{e}");
+        }
+    }
+}
