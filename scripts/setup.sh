@@ -55,6 +55,52 @@ if ! ldconfig -p 2>/dev/null | grep -q 'libEGL_mesa.so.0'; then
     fi
 fi
 
+# libtorch 2.13.0 (feature `tch`; tch 0.26 binds exactly this version): the C++ libraries and headers
+# of the PyPI wheel `torch==2.13.0` plus the two CUDA runtime wheels its libraries link against, pip
+# installed with --no-deps into .deps/libtorch (no Python import; LIBTORCH=.deps/libtorch/torch, set
+# in .cargo/config.toml). Installed into a scratch folder and renamed into place once complete.
+TORCH_VERSION=2.13.0
+torch_dir=.deps/libtorch
+torch_marker="$torch_dir/.tempowam-torch-$TORCH_VERSION"
+if [ ! -f "$torch_marker" ]; then
+    echo "setup: installing libtorch $TORCH_VERSION into $torch_dir (from PyPI, about 500 MB)"
+    rm -rf "$torch_dir.part"
+    PIP_ROOT_USER_ACTION=ignore python3 -m pip install --quiet --disable-pip-version-check --no-deps --only-binary=:all: \
+        --target "$torch_dir.part" "torch==$TORCH_VERSION" nvidia-cuda-runtime==13.0.96 nvidia-cuda-cupti==13.0.85 \
+        || die "cannot install the torch==$TORCH_VERSION wheel from PyPI (pip install --target failed)"
+    [ -f "$torch_dir.part/torch/lib/libtorch_cpu.so" ] && [ -d "$torch_dir.part/torch/include/torch" ] \
+        || die "the torch==$TORCH_VERSION wheel has no torch/lib/libtorch_cpu.so or torch/include/torch"
+    touch "$torch_dir.part/.tempowam-torch-$TORCH_VERSION"
+    rm -rf "$torch_dir"
+    mv "$torch_dir.part" "$torch_dir"
+fi
+
+# ONNX Runtime 1.31.1 (feature `ort`, loaded at run time): the shared library from the PyPI wheel
+# `onnxruntime==1.31.1` (no Python import), into .deps/onnxruntime.
+ORT_VERSION=1.31.1
+ort_dir=.deps/onnxruntime
+if [ ! -f "$ort_dir/libonnxruntime.so.$ORT_VERSION" ]; then
+    echo "setup: installing ONNX Runtime $ORT_VERSION into $ort_dir (from PyPI)"
+    tmp_ort=$(mktemp -d)
+    trap 'rm -rf "${tmp:-}" "$tmp_ort"' EXIT
+    python3 -m pip download --quiet --disable-pip-version-check --no-deps --only-binary=:all: \
+        "onnxruntime==$ORT_VERSION" -d "$tmp_ort" \
+        || die "cannot download the onnxruntime==$ORT_VERSION wheel from PyPI (pip download failed)"
+    mkdir -p "$ort_dir"
+    python3 - "$tmp_ort" "$ort_dir" "$ORT_VERSION" <<'PY'
+import glob, os, sys, zipfile
+tmp, out, version = sys.argv[1:]
+wheel = glob.glob(os.path.join(tmp, "onnxruntime-*.whl"))[0]
+name = f"libonnxruntime.so.{version}"
+with zipfile.ZipFile(wheel) as z:
+    data = z.read(f"onnxruntime/capi/{name}")
+part = os.path.join(out, name + ".part")
+with open(part, "wb") as f:
+    f.write(data)
+os.replace(part, os.path.join(out, name))
+PY
+fi
+
 # Native pieces of later features join here, each as its own idempotent step:
-#   libtorch 2.13.0 (`tch`), onnxruntime 1.31.1 (`ort`), Mesa lavapipe Vulkan (`burn-wgpu` on CPU).
-echo "setup: rustc $rust_version, $(python3 --version), MuJoCo $MUJOCO_VERSION in $mj_dir"
+#   Mesa lavapipe Vulkan (`burn-wgpu` on CPU).
+echo "setup: rustc $rust_version, $(python3 --version), MuJoCo $MUJOCO_VERSION in $mj_dir, libtorch $TORCH_VERSION in $torch_dir, ONNX Runtime $ORT_VERSION in $ort_dir"

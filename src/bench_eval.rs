@@ -7,6 +7,7 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 use tempo_core::{EnvSpec, Environment, Executor, Observation, Result, StepOutcome, write_atomic};
 
+use anyhow::Context;
 use crate::eval::{EvalConfig, SchemeSpec, instance};
 
 /// Times the environment it wraps.
@@ -81,11 +82,11 @@ fn episodes(cfg: &EvalConfig, name: &str, seeds: std::ops::Range<u64>) -> anyhow
     // Build every environment, model and scheme first: construction is not what is measured.
     let mut runs = Vec::new();
     for (i, (task, setting)) in combos.iter().enumerate() {
-        let inst = instance(&cfg.backbones[0], &cfg.runtimes[0], task, setting)?;
+        let inst = instance(cfg, &cfg.backbones[0], &cfg.runtimes[0], task, setting)?;
         let k = inst.model.spec().default_execution;
         let scheme: tempo_core::BoxScheme = match spec {
             SchemeSpec::Tempo => Box::new(cfg.core.tempo.build(
-                inst.monitor,
+                inst.monitor.context("tempo bench eval needs a backbone with a progress monitor")?,
                 tempo_core::KappaTable::default(),
                 tempo_core::SharedDeltaBook::in_memory(),
             )?),

@@ -46,9 +46,27 @@ enum Command {
         /// Run folder (an existing one resumes, if its config is the same).
         #[arg(long, default_value = "runs/eval")]
         out: PathBuf,
-        /// Override the config's trials.
-        #[arg(long)]
+        /// Override the config's trials (episodes per combination).
+        #[arg(long, visible_alias = "episodes")]
         trials: Option<usize>,
+        /// Override the config's first seed.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Override the config's backbones (repeat the flag): `mock`, `fastwam`, `motus` or a model folder.
+        #[arg(long = "backbone")]
+        backbones: Vec<String>,
+        /// Override the config's runtimes (repeat): native (mock), ort, tch, burn, burn-ndarray, burn-wgpu.
+        #[arg(long = "runtime")]
+        runtimes: Vec<String>,
+        /// Override the config's schemes (repeat): fixed, fixed:K, tempowam, aac, auto-horizon.
+        #[arg(long = "scheme")]
+        schemes: Vec<String>,
+        /// Override the config's tasks (repeat); with a model backbone and no config: every TempoBench task.
+        #[arg(long = "task")]
+        tasks: Vec<String>,
+        /// Override the config's settings (repeat): clean, randomized.
+        #[arg(long = "setting")]
+        settings: Vec<String>,
         /// Worker threads (default: all cores).
         #[arg(long)]
         threads: Option<usize>,
@@ -219,7 +237,7 @@ fn main() -> anyhow::Result<()> {
             }
             Ok(())
         }
-        Command::Eval { config, out, trials, threads } => {
+        Command::Eval { config, out, trials, seed, backbones, runtimes, schemes, tasks, settings, threads } => {
             let mut cfg = match &config {
                 Some(p) => tempowam::eval::EvalConfig::load(p)?,
                 None => tempowam::eval::EvalConfig::default(),
@@ -227,6 +245,25 @@ fn main() -> anyhow::Result<()> {
             if let Some(t) = trials {
                 cfg.trials = t;
             }
+            if let Some(s) = seed {
+                cfg.seed = s;
+            }
+            let model_backbone = backbones.iter().any(|b| b != "mock");
+            for (list, over) in [
+                (&mut cfg.backbones, backbones),
+                (&mut cfg.runtimes, runtimes),
+                (&mut cfg.schemes, schemes),
+                (&mut cfg.tasks, tasks),
+                (&mut cfg.settings, settings),
+            ] {
+                if !over.is_empty() {
+                    *list = over;
+                }
+            }
+            if config.is_none() && model_backbone {
+                tempowam::eval::default_model_lists(&mut cfg);
+            }
+            cfg.validate()?;
             let threads = default_threads(threads);
             let stats = tempowam::eval::run(&cfg, &out, threads, tty()).context("tempo eval failed")?;
             let md = tempowam::eval::write_report(&out)?;

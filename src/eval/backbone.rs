@@ -1,45 +1,122 @@
 //! What a backbone name builds: the environment, the model and the monitor TempoWAM uses with it.
+//!
+//! `mock` is the toy's mock WAM on the toy environment (runtime `native`). Any other name is a
+//! model of the zoo: a key of the config's `models` table (`fastwam`, `motus` by default) or the
+//! folder of a model card, run on TempoBench with the runtime the config names.
 
-use anyhow::bail;
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
 use tempo_core::testing::{MockWam, ToyEnv, ToyTask};
 use tempo_core::{BoxModel, Environment, ProgressMonitor};
 
-/// One worker's environment, model and monitor.
+use super::config::EvalConfig;
+
+/// One worker's environment, model and (where one exists) monitor.
 pub struct Instance {
     /// The environment.
     pub env: Box<dyn Environment>,
     /// The model.
     pub model: BoxModel,
-    /// The progress monitor TempoWAM uses.
-    pub monitor: Box<dyn ProgressMonitor>,
+    /// The progress monitor TempoWAM uses, if this backbone has one.
+    pub monitor: Option<Box<dyn ProgressMonitor>>,
 }
 
-/// The backbones this build knows.
+/// The backbone names every build knows besides the config's `models`.
 pub const BACKBONES: [&str; 1] = ["mock"];
 
-/// Builds `backbone` on `runtime` for `task` in `setting`.
-pub fn instance(backbone: &str, runtime: &str, task: &str, setting: &str) -> anyhow::Result<Instance> {
-    match backbone {
-        "mock" => {
+/// The model folder a backbone name stands for, if it is not the mock.
+pub fn model_dir(cfg: &EvalConfig, backbone: &str) -> Option<PathBuf> {
+    if backbone == "mock" {
+        return None;
+    }
+    Some(cfg.models.get(backbone).cloned().unwrap_or_else(|| PathBuf::from(backbone)))
+}
+
+/// Checks a backbone's runtime, tasks and settings before any episode runs.
+pub fn check(cfg: &EvalConfig, backbone: &str, runtime: &str) -> anyhow::Result<()> {
+    let settings = ["clean", "randomized"];
+    if let Some(s) = cfg.settings.iter().find(|s| !settings.contains(&s.as_str())) {
+        bail!("unknown setting `{s}`: valid settings are {}", settings.join(", "));
+    }
+    match model_dir(cfg, backbone) {
+        None => {
             if runtime != "native" {
                 bail!("backbone `mock` runs on runtime `native` only (got `{runtime}`)");
             }
+            if let Some(t) = cfg.tasks.iter().find(|t| !["traverse", "thread"].contains(&t.as_str())) {
+                bail!("backbone `mock` has no task `{t}`: its toy tasks are traverse, thread");
+            }
+            Ok(())
+        }
+        Some(dir) => suite_check(cfg, backbone, &dir, runtime),
+    }
+}
+
+#[cfg(feature = "mujoco")]
+fn suite_check(cfg: &EvalConfig, backbone: &str, dir: &std::path::Path, runtime: &str) -> anyhow::Result<()> {
+    let card = tempo_backends::ModelCard::load(dir).with_context(|| {
+        format!(
+            "backbone `{backbone}` is neither `mock`, a key of `models` ({}) nor a model folder",
+            cfg.models.keys().cloned().collect::<Vec<_>>().join(", ")
+        )
+    })?;
+    card.check_env(tempo_adapters::suite::STATE_DIM, tempo_adapters::suite::ACTION_DIM)?;
+    let runtime: tempo_backends::Runtime = runtime.parse()?;
+    runtime.ensure_compiled_in()?;
+    for t in &cfg.tasks {
+        let def = tempo_adapters::suite::find(t)?;
+        card.task_index(def.instruction)?;
+    }
+    Ok(())
+}
+
+#[cfg(not(feature = "mujoco"))]
+fn suite_check(_cfg: &EvalConfig, backbone: &str, _dir: &std::path::Path, _runtime: &str) -> anyhow::Result<()> {
+    bail!("backbone `{backbone}` runs on TempoBench, which needs the `mujoco` feature: rebuild with `--features mujoco`")
+}
+
+/// Builds `backbone` on `runtime` for `task` in `setting`.
+pub fn instance(cfg: &EvalConfig, backbone: &str, runtime: &str, task: &str, setting: &str) -> anyhow::Result<Instance> {
+    match model_dir(cfg, backbone) {
+        None => {
             let task = match task {
                 "traverse" => ToyTask::Traverse,
                 "thread" => ToyTask::Thread,
                 _ => bail!("backbone `mock` has no task `{task}`: its toy tasks are traverse, thread"),
             };
-            if !["clean", "randomized"].contains(&setting) {
-                bail!("unknown setting `{setting}`: valid settings are clean, randomized");
-            }
             let env = ToyEnv::new(task, setting);
             let model: BoxModel = Box::new(MockWam::for_env(&env));
             let monitor: Box<dyn ProgressMonitor> = Box::new(env.oracle());
-            Ok(Instance { env: Box::new(env), model, monitor })
+            Ok(Instance { env: Box::new(env), model, monitor: Some(monitor) })
         }
-        _ => bail!(
-            "unknown backbone `{backbone}`: this build knows {} (the FastWAM-style and Motus-style backbones arrive with the WAM zoo)",
-            BACKBONES.join(", ")
-        ),
+        Some(dir) => suite_instance(cfg, &dir, runtime, task, setting),
     }
+}
+
+#[cfg(feature = "mujoco")]
+fn suite_instance(
+    cfg: &EvalConfig,
+    dir: &std::path::Path,
+    runtime: &str,
+    task: &str,
+    setting: &str,
+) -> anyhow::Result<Instance> {
+    use tempo_adapters::suite::{BenchEnv, Setting};
+    let env = BenchEnv::new(task, Setting::named(setting)?)?;
+    let opts = tempo_backends::RuntimeOptions { threads: cfg.intra_threads };
+    let model = tempo_adapters::zoo::load(dir, runtime.parse()?, opts)
+        .with_context(|| format!("cannot load the model in {}", dir.display()))?;
+    Ok(Instance { env: Box::new(env), model, monitor: None })
+}
+
+#[cfg(not(feature = "mujoco"))]
+fn suite_instance(
+    _cfg: &EvalConfig,
+    dir: &std::path::Path,
+    _runtime: &str,
+    _task: &str,
+    _setting: &str,
+) -> anyhow::Result<Instance> {
+    bail!("model {} runs on TempoBench, which needs the `mujoco` feature: rebuild with `--features mujoco`", dir.display())
 }

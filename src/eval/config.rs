@@ -1,6 +1,7 @@
 //! The evaluation config: backbones x runtimes x schemes x tasks x settings x trials.
 
-use std::path::Path;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
@@ -45,10 +46,14 @@ pub struct EvalConfig {
     pub seed: u64,
     /// Episodes per (backbone, runtime, scheme, task, setting).
     pub trials: usize,
-    /// Backbones (this build: `mock`, the toy's mock WAM).
+    /// Backbones: `mock` (the toy's mock WAM), a key of `models`, or a model card's folder.
     pub backbones: Vec<String>,
-    /// Runtimes (`native` for the mock).
+    /// Runtimes: `native` for the mock; `ort`, `tch`, `burn`, `burn-ndarray`, `burn-wgpu` for models.
     pub runtimes: Vec<String>,
+    /// Model folders by backbone name.
+    pub models: BTreeMap<String, PathBuf>,
+    /// Intra-op threads of each model instance (one instance per worker).
+    pub intra_threads: usize,
     /// Schemes; the first is the baseline the tables compare against.
     pub schemes: Vec<String>,
     /// Tasks of the backbone's environment.
@@ -66,6 +71,11 @@ impl Default for EvalConfig {
             trials: 50,
             backbones: vec!["mock".into()],
             runtimes: vec!["native".into()],
+            models: BTreeMap::from([
+                ("fastwam".to_string(), PathBuf::from("zoo/fastwam-s")),
+                ("motus".to_string(), PathBuf::from("zoo/motus-s")),
+            ]),
+            intra_threads: 1,
             schemes: vec!["fixed:24".into(), "fixed:12".into(), "tempowam".into()],
             tasks: vec!["traverse".into(), "thread".into()],
             settings: vec!["clean".into(), "randomized".into()],
@@ -104,6 +114,9 @@ impl EvalConfig {
         for s in &self.schemes {
             SchemeSpec::parse(s)?;
         }
+        if self.intra_threads == 0 {
+            bail!("invalid config: `intra_threads` = 0: must be >= 1");
+        }
         self.core.validate()?;
         Ok(())
     }
@@ -111,6 +124,19 @@ impl EvalConfig {
     /// The resolved config as TOML.
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("the eval config serialises")
+    }
+}
+
+/// For a one-off run of a model backbone without a config file: replaces the toy's defaults that
+/// flags did not override (runtime `native` becomes `ort`, the toy tasks become every TempoBench task).
+pub fn default_model_lists(cfg: &mut EvalConfig) {
+    let toy = EvalConfig::default();
+    if cfg.runtimes == toy.runtimes {
+        cfg.runtimes = vec!["ort".into()];
+    }
+    #[cfg(feature = "mujoco")]
+    if cfg.tasks == toy.tasks {
+        cfg.tasks = tempo_adapters::suite::all().iter().map(|t| t.id.to_string()).collect();
     }
 }
 

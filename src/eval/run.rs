@@ -17,7 +17,7 @@ use tempo_core::{
     SharedDeltaBook, write_atomic,
 };
 
-use super::backbone::instance;
+use super::backbone::{check, instance};
 use super::config::{EvalConfig, SchemeSpec};
 use crate::pool::run_jobs;
 
@@ -66,6 +66,26 @@ pub fn read_results(dir: &Path) -> anyhow::Result<Vec<EpisodeLine>> {
     Ok(out)
 }
 
+/// Evaluation seeds must be disjoint from every demonstration seed range (the toy's and TempoBench's),
+/// so no evaluation episode repeats one the monitor or the model was trained or calibrated on.
+pub fn check_seeds(cfg: &EvalConfig) -> anyhow::Result<()> {
+    let last = cfg.seed + cfg.trials as u64;
+    let mut ranges = vec![("the toy's", DEMO_SEEDS)];
+    #[cfg(feature = "mujoco")]
+    ranges.push(("TempoBench's", tempo_adapters::suite::DEMO_SEEDS));
+    for (whose, range) in ranges {
+        if cfg.seed < range.end && last > range.start {
+            bail!(
+                "evaluation seeds {}..{last} overlap {whose} demonstration seeds {}..{}: pick another `seed`",
+                cfg.seed,
+                range.start,
+                range.end
+            );
+        }
+    }
+    Ok(())
+}
+
 /// One unit of work: every trial of one combination.
 struct Job {
     backbone: String,
@@ -79,7 +99,8 @@ fn build_scheme(
     spec: &SchemeSpec,
     name: &str,
     cfg: &EvalConfig,
-    monitor: Box<dyn tempo_core::ProgressMonitor>,
+    monitor: Option<Box<dyn tempo_core::ProgressMonitor>>,
+    backbone: &str,
     default_k: usize,
     book: Option<SharedDeltaBook>,
 ) -> anyhow::Result<BoxScheme> {
@@ -87,6 +108,9 @@ fn build_scheme(
         SchemeSpec::Fixed(k) => Box::new(FixedScheme::new(k.unwrap_or(default_k))),
         SchemeSpec::Tempo => {
             let book = book.expect("tempowam jobs get a delta' book");
+            let Some(monitor) = monitor else {
+                bail!("scheme `{name}` needs a progress monitor, and this build has none for backbone `{backbone}`")
+            };
             Box::new(cfg.core.tempo.build(monitor, KappaTable::default(), book)?.with_name(name))
         }
         SchemeSpec::Aac => Box::new(AacScheme::new(cfg.core.aac.clone())),
@@ -107,14 +131,11 @@ pub struct RunStats {
 /// Runs every episode of `cfg` not yet in `out/results.jsonl`.
 pub fn run(cfg: &EvalConfig, out: &Path, threads: usize, progress: bool) -> anyhow::Result<RunStats> {
     cfg.validate()?;
-    let last = cfg.seed + cfg.trials as u64;
-    if cfg.seed < DEMO_SEEDS.end && last > DEMO_SEEDS.start {
-        bail!(
-            "evaluation seeds {}..{last} overlap the toy's demonstration seeds {}..{}: pick another `seed`",
-            cfg.seed,
-            DEMO_SEEDS.start,
-            DEMO_SEEDS.end
-        );
+    check_seeds(cfg)?;
+    for b in &cfg.backbones {
+        for r in &cfg.runtimes {
+            check(cfg, b, r).with_context(|| format!("backbone `{b}` on runtime `{r}`"))?;
+        }
     }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let resolved = cfg.to_toml();
@@ -174,11 +195,11 @@ pub fn run(cfg: &EvalConfig, out: &Path, threads: usize, progress: bool) -> anyh
     let sink = Mutex::new((file, 0usize, 0usize));
     let start = Instant::now();
     let ran = run_jobs(&jobs, threads, |_, j| -> anyhow::Result<usize> {
-        let inst = instance(&j.backbone, &j.runtime, &j.task, &j.setting)?;
+        let inst = instance(cfg, &j.backbone, &j.runtime, &j.task, &j.setting)?;
         let spec = SchemeSpec::parse(&j.scheme)?;
         let default_k = inst.model.spec().default_execution;
         let book = books.get(&format!("{}-{}-{}-{}", j.backbone, j.runtime, j.scheme, j.setting)).cloned();
-        let scheme = build_scheme(&spec, &j.scheme, cfg, inst.monitor, default_k, book)?;
+        let scheme = build_scheme(&spec, &j.scheme, cfg, inst.monitor, &j.backbone, default_k, book)?;
         let mut builder = Executor::builder(inst.model).scheme(scheme);
         if let Some(m) = cfg.core.executor.max_steps {
             builder = builder.max_steps(m);

@@ -1,15 +1,17 @@
 //! # tempo-adapters
 //!
-//! Environments, datasets and (to come) model families for tempowam.
+//! Model families, environments and datasets for tempowam.
 //!
 //! | module | feature | what it holds |
 //! |---|---|---|
 //! | `dataset` | (always) | LeRobot datasets: a v3.0 writer and a v3.0 / v2.1 reader |
 //! | `suite` | `mujoco` | TempoBench: the MuJoCo manipulation suite, its settings and scripted experts |
 //! | `suite::camera` | `renderer` | offscreen 64x64 RGB images of TempoBench (headless EGL) |
+//! | `zoo` | (always; runtimes by `tempo-backends` features) | the FastWAM-style and Motus-style model adapters |
 //!
 //! The `remote` feature (remote WAMs over the openpi websocket protocol) is reserved.
 
 pub mod dataset;
 #[cfg(feature = "mujoco")]
 pub mod suite;
+pub mod zoo;

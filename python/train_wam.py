@@ -1,0 +1,498 @@
+#!/usr/bin/env python3
+"""Train a WAM-zoo stand-in (FastWAM-style or Motus-style) on LeRobot demonstrations and export it.
+
+    .venv/bin/python python/train_wam.py --family fastwam --dataset runs/demos/clean \
+        --dataset runs/demos/randomized --out zoo/fastwam-s --name fastwam-s --seed 0
+
+Exports into --out: card.json, model.pt (TorchScript), model.onnx (opset 17, single file),
+model.safetensors and, for fastwam, encoder.{pt,onnx,safetensors}. docs/ZOO.md is the contract.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import io
+import json
+import math
+import os
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import wam_models  # noqa: E402
+
+CARD_FORMAT = "tempowam-model-card/1"
+STD_FLOOR = 0.01
+OPSET = 17
+PARITY_TOL = 1e-5
+
+
+# --------------------------------------------------------------------------------------------
+# Export
+# --------------------------------------------------------------------------------------------
+
+
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
+
+def _tmp(path: Path) -> Path:
+    return path.with_name(f".{path.name}.{os.getpid()}.tmp")
+
+
+def _atomic(path: Path, write) -> None:
+    """write(tmp_path) then os.replace(tmp_path, path)."""
+    tmp = _tmp(path)
+    try:
+        write(tmp)
+        os.chmod(tmp, 0o666 & ~_UMASK)  # some writers (safetensors) create 0600 files
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def write_json_atomic(path: Path, obj) -> None:
+    def w(tmp: Path) -> None:
+        with open(tmp, "w") as f:
+            json.dump(obj, f, indent=2)
+            f.write("\n")
+
+    _atomic(path, w)
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 16), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def example_inputs(model: nn.Module, batch: int, gen: torch.Generator, part: str = "model") -> tuple[torch.Tensor, ...]:
+    """Random graph inputs: normal states, one-hot tasks (cycling), normal noise (fastwam model)."""
+    state = torch.randn(batch, model.state_dim, generator=gen)
+    task = torch.zeros(batch, model.num_tasks)
+    task[torch.arange(batch), torch.arange(batch) % model.num_tasks] = 1.0
+    if part == "model" and model.family == "fastwam":
+        noise = torch.randn(batch, model.horizon, model.action_dim, generator=gen)
+        return state, task, noise
+    return state, task
+
+
+def _as_tuple(out) -> tuple[torch.Tensor, ...]:
+    return tuple(out) if isinstance(out, (tuple, list)) else (out,)
+
+
+def _max_diff(a: tuple[torch.Tensor, ...], b) -> float:
+    return max(float((x - torch.as_tensor(np.asarray(y))).abs().max()) for x, y in zip(a, b))
+
+
+def _export_part(module: nn.Module, ref_model: nn.Module, part: str, out_dir: Path, stem: str,
+                 input_names: list[str], output_names: list[str]) -> dict[str, str]:
+    """TorchScript + ONNX + safetensors of one module, each checked at batch 1 and 5."""
+    import onnx
+    import onnxruntime as ort
+    from safetensors.torch import save_file
+
+    module.eval()
+    gen = torch.Generator().manual_seed(1234)
+    trace_inputs = example_inputs(ref_model, 2, gen, part)
+    checks = [example_inputs(ref_model, b, gen, part) for b in (1, 5)]
+    files = {"torchscript": f"{stem}.pt", "onnx": f"{stem}.onnx", "safetensors": f"{stem}.safetensors"}
+
+    with torch.no_grad():
+        expected = [_as_tuple(module(*x)) for x in checks]
+        for exp in expected:
+            if len(exp) != len(output_names):
+                raise RuntimeError(f"{stem}: forward returned {len(exp)} outputs, the card lists {output_names}")
+
+        # TorchScript (trace; every reshape in wam_models is batch-generic).
+        traced = torch.jit.trace(module, trace_inputs, check_trace=False)
+        # Through a buffer: a zip archive saved to a path is named after the (temporary) file.
+        buf = io.BytesIO()
+        torch.jit.save(traced, buf)
+        _atomic(out_dir / files["torchscript"], lambda p: p.write_bytes(buf.getvalue()))
+        loaded = torch.jit.load(str(out_dir / files["torchscript"]))
+        for x, exp in zip(checks, expected):
+            got = _as_tuple(loaded(*x))
+            diff = _max_diff(exp, got)
+            if diff > PARITY_TOL:
+                raise RuntimeError(f"{files['torchscript']}: differs from PyTorch by {diff:.3g} at batch {x[0].shape[0]}")
+
+        # ONNX, opset 17, one file, dynamic batch on every input and output.
+        dyn = {n: {0: "batch"} for n in input_names + output_names}
+
+        def onnx_write(p: Path) -> None:
+            with warnings.catch_warnings():
+                # The GRU's initial state is computed inside the graph (not a graph input), and
+                # no sequence lengths are passed: the graph is batch-generic, checked below.
+                warnings.filterwarnings("ignore", message=".*batch_size other than 1.*GRU.*")
+                # dynamo=False (the TorchScript-based exporter) is the documented choice here.
+                warnings.filterwarnings("ignore", message=".*legacy TorchScript-based ONNX export.*")
+                _onnx_export(p)
+            m = onnx.load(str(p))
+            onnx.checker.check_model(m)
+
+        def _onnx_export(p: Path) -> None:
+            torch.onnx.export(module, trace_inputs, str(p), dynamo=False, opset_version=OPSET,
+                              input_names=input_names, output_names=output_names, dynamic_axes=dyn,
+                              do_constant_folding=True, export_params=True)
+
+        _atomic(out_dir / files["onnx"], onnx_write)
+        sess = ort.InferenceSession(str(out_dir / files["onnx"]), providers=["CPUExecutionProvider"])
+        got_names = [o.name for o in sess.get_outputs()]
+        if got_names != output_names or [i.name for i in sess.get_inputs()] != input_names:
+            raise RuntimeError(f"{files['onnx']}: graph I/O names differ from the card")
+        for x, exp in zip(checks, expected):
+            got = sess.run(output_names, {n: t.numpy() for n, t in zip(input_names, x)})
+            diff = _max_diff(exp, got)
+            if diff > PARITY_TOL:
+                raise RuntimeError(f"{files['onnx']}: differs from PyTorch by {diff:.3g} at batch {x[0].shape[0]}")
+
+    # safetensors: the state_dict, float32, contiguous.
+    tensors = {k: v.detach().to(torch.float32).contiguous().clone() for k, v in module.state_dict().items()}
+    _atomic(out_dir / files["safetensors"], lambda p: save_file(tensors, str(p), metadata={"format": "pt"}))
+    return files
+
+
+def export_model(model: nn.Module, out_dir: str | Path, *, name: str, instructions: list[str],
+                 normalization: dict, training: dict, default_execution: int | None = None) -> dict:
+    """Writes every weight file and card.json (last) into out_dir; returns the card."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    model = model.eval()
+    family = model.family
+    if len(instructions) != model.num_tasks:
+        raise ValueError(f"{len(instructions)} instructions for a model with {model.num_tasks} tasks")
+    inputs = ["state", "task", "noise"] if family == "fastwam" else ["state", "task"]
+    outputs = (["actions", "features", "attention", "future_states"] if family == "fastwam"
+               else ["actions", "features", "latent"])
+    if default_execution is None:
+        default_execution = wam_models.FASTWAM_EXECUTION if family == "fastwam" else wam_models.MOTUS_EXECUTION
+    default_execution = min(default_execution, model.horizon)
+
+    files = _export_part(model, model, "model", out_dir, "model", inputs, outputs)
+    card = {
+        "format": CARD_FORMAT,
+        "name": name,
+        "family": family,
+        "horizon": model.horizon,
+        "default_execution": default_execution,
+        "state_dim": model.state_dim,
+        "action_dim": model.action_dim,
+        "feature_dim": model.feature_dim,
+        "instructions": list(instructions),
+        "arch": model.arch.to_dict(),
+        "normalization": normalization,
+        "inputs": inputs,
+        "outputs": outputs,
+        "files": files,
+    }
+    weight_files = list(files.values())
+    if family == "fastwam":
+        enc_files = _export_part(model.encoder(), model, "encoder", out_dir, "encoder", ["state", "task"], ["features"])
+        card["encoder"] = {"inputs": ["state", "task"], "outputs": ["features"], "files": enc_files}
+        weight_files += list(enc_files.values())
+    card["sha256"] = {f: sha256_file(out_dir / f) for f in weight_files}
+    card["training"] = training
+    write_json_atomic(out_dir / "card.json", card)
+    return card
+
+
+# --------------------------------------------------------------------------------------------
+# Data
+# --------------------------------------------------------------------------------------------
+
+ROOT = Path(__file__).resolve().parent.parent
+HOLDOUT_FRACTION = 0.05
+# Default optimisation length per family, sized so the default command fits its wall-time budget
+# on 2 CPU cores (fastwam ~20 min, motus ~8 min, export included); see python/README.md.
+DEFAULT_STEPS = {"fastwam": 3000, "motus": 6000}
+WARMUP_STEPS = 200
+MIN_LR_FRACTION = 0.02
+GRAD_CLIP = 1.0
+WEIGHT_DECAY = 1e-4
+
+
+def _display_path(p: str) -> str:
+    path = Path(p).resolve()
+    try:
+        return str(path.relative_to(ROOT))
+    except ValueError:
+        return str(path)
+
+
+class Samples:
+    """Every frame of every episode of the datasets, normalised, as torch tensors.
+
+    For a frame u: state s[u], the one-hot task, the action chunk a[u:u+H] (the episode's last
+    action repeats past its end) and the future states s[u + 4 (j+1)] (the last state repeats).
+    """
+
+    def __init__(self, dirs: list[str], seed: int):
+        import lerobot
+
+        self.datasets = [lerobot.LeRobotDataset(d) for d in dirs]
+        for d in self.datasets:
+            if d.state_dim != wam_models.STATE_DIM or d.action_dim != wam_models.ACTION_DIM:
+                raise SystemExit(f"{d.root}: state/action sizes {d.state_dim}/{d.action_dim}, the zoo expects "
+                                 f"{wam_models.STATE_DIM}/{wam_models.ACTION_DIM}")
+        self.instructions, maps = lerobot.unify_instructions(self.datasets)
+        if any(not np.array_equal(m, np.arange(len(m))) or len(m) != len(self.instructions) for m in maps):
+            print("note: the datasets list different instructions (or orders); task indices remapped by string:")
+            for d in self.datasets:
+                print(f"  {d.root}: {d.instructions}")
+        self.state_stats = lerobot.pool_stats([d.stats[lerobot.STATE] for d in self.datasets])
+        self.action_stats = lerobot.pool_stats([d.stats[lerobot.ACTION] for d in self.datasets])
+        s_mean = np.asarray(self.state_stats["mean"], np.float32)
+        s_scale = np.maximum(np.asarray(self.state_stats["std"], np.float32), STD_FLOOR)
+        a_mean = np.asarray(self.action_stats["mean"], np.float32)
+        a_scale = np.maximum(np.asarray(self.action_stats["std"], np.float32), STD_FLOOR)
+
+        states, actions, tasks, ends, ep_rows = [], [], [], [], []
+        offset = 0
+        for d, m in zip(self.datasets, maps):
+            states.append((d.states - s_mean) / s_scale)
+            actions.append((d.actions - a_mean) / a_scale)
+            tasks.append(m[d.task_index])
+            end = np.empty(d.num_frames, np.int64)
+            for e in d.episodes:
+                end[e.start:e.end] = offset + e.end
+                ep_rows.append((offset + e.start, offset + e.end))
+            ends.append(end)
+            offset += d.num_frames
+        self.states = torch.from_numpy(np.concatenate(states).astype(np.float32))
+        self.actions = torch.from_numpy(np.concatenate(actions).astype(np.float32))
+        self.task = torch.from_numpy(np.concatenate(tasks))
+        self.end = torch.from_numpy(np.concatenate(ends))
+        self.num_tasks = len(self.instructions)
+        self.frames = offset
+
+        rng = np.random.default_rng(seed)
+        order = rng.permutation(len(ep_rows))
+        n_hold = max(1, int(round(HOLDOUT_FRACTION * len(ep_rows))))
+        hold = set(order[:n_hold].tolist())
+        self.episodes = len(ep_rows)
+        self.heldout_episodes = n_hold
+        rows = lambda keep: torch.from_numpy(np.concatenate(
+            [np.arange(s, e) for i, (s, e) in enumerate(ep_rows) if (i in hold) == keep]).astype(np.int64))
+        self.train_rows = rows(False)
+        self.heldout_rows = rows(True)
+
+    def normalization(self) -> dict:
+        return {"std_floor": STD_FLOOR,
+                "state": {"mean": self.state_stats["mean"], "std": self.state_stats["std"]},
+                "action": {"mean": self.action_stats["mean"], "std": self.action_stats["std"]}}
+
+    def batch(self, u: torch.Tensor, horizon: int, future: int = 0) -> dict[str, torch.Tensor]:
+        last = (self.end[u] - 1)[:, None]
+        chunk = torch.minimum(u[:, None] + torch.arange(horizon)[None, :], last)
+        out = {
+            "state": self.states[u],
+            "task": torch.nn.functional.one_hot(self.task[u], self.num_tasks).to(torch.float32),
+            "actions": self.actions[chunk],
+        }
+        if future:
+            fut = torch.minimum(u[:, None] + wam_models.FUTURE_STRIDE * torch.arange(1, future + 1)[None, :], last)
+            out["future"] = self.states[fut]
+        return out
+
+
+# --------------------------------------------------------------------------------------------
+# Training
+# --------------------------------------------------------------------------------------------
+
+
+def fastwam_loss(model: wam_models.FastWam, b: dict, gen: torch.Generator | None = None) -> torch.Tensor:
+    a = b["actions"]
+    noise = torch.randn(a.shape, generator=gen)
+    tau = torch.rand(a.shape[0], 1, generator=gen)
+    x_tau = (1.0 - tau[:, :, None]) * noise + tau[:, :, None] * a
+    features = model.enc(b["state"], b["task"])
+    ctx = model.context(features, b["task"])
+    v = model.velocity(x_tau, tau, ctx)
+    flow = torch.mean((v - (a - noise)) ** 2)
+    fut = torch.mean((model.future_states(features) - b["future"]) ** 2)
+    return flow + 0.1 * fut
+
+
+def motus_loss(model: wam_models.Motus, b: dict, gen: torch.Generator | None = None) -> torch.Tensor:
+    return torch.mean((model(b["state"], b["task"])[0] - b["actions"]) ** 2)
+
+
+def loss_fn(model, b, gen=None):
+    return fastwam_loss(model, b, gen) if model.family == "fastwam" else motus_loss(model, b, gen)
+
+
+def _batch_for(model, data: Samples, u: torch.Tensor) -> dict:
+    return data.batch(u, model.horizon, model.arch.future if model.family == "fastwam" else 0)
+
+
+@torch.no_grad()
+def evaluate(model, data: Samples, rows: torch.Tensor, execution: int, max_action_rows: int = 2048,
+             batch_size: int = 1024) -> tuple[float, float]:
+    """(the training loss on `rows` with fixed noise, MSE of the model's actions over the first
+    `execution` steps on at most max_action_rows of them), both on normalised actions."""
+    model.eval()
+    gen = torch.Generator().manual_seed(99)
+    total, n = 0.0, 0
+    for i in range(0, len(rows), batch_size):
+        u = rows[i:i + batch_size]
+        total += float(loss_fn(model, _batch_for(model, data, u), gen)) * len(u)
+        n += len(u)
+    sel = rows[torch.randperm(len(rows), generator=gen)[:max_action_rows]]
+    err, m = 0.0, 0
+    for i in range(0, len(sel), batch_size):
+        u = sel[i:i + batch_size]
+        b = _batch_for(model, data, u)
+        if model.family == "fastwam":
+            noise = torch.randn(b["actions"].shape, generator=gen)
+            pred = model(b["state"], b["task"], noise)[0]
+        else:
+            pred = model(b["state"], b["task"])[0]
+        err += float(torch.mean((pred[:, :execution] - b["actions"][:, :execution]) ** 2)) * len(u)
+        m += len(u)
+    model.train()
+    return total / max(n, 1), err / max(m, 1)
+
+
+def lr_at(step: int, steps: int, lr: float) -> float:
+    """Linear warm-up, then cosine decay to MIN_LR_FRACTION * lr."""
+    warm = min(WARMUP_STEPS, max(1, steps // 10))
+    if step < warm:
+        return lr * (step + 1) / warm
+    t = (step - warm) / max(1, steps - warm)
+    return lr * (MIN_LR_FRACTION + (1 - MIN_LR_FRACTION) * 0.5 * (1 + math.cos(math.pi * t)))
+
+
+def train(args) -> None:
+    from tqdm import tqdm
+
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    np.random.seed(args.seed)
+    t_load = time.time()
+    data = Samples(args.dataset, args.seed)
+    print(f"data: {data.frames} frames, {data.episodes} episodes ({len(data.train_rows)} train frames, "
+          f"{len(data.heldout_rows)} held-out frames in {data.heldout_episodes} episodes), "
+          f"{data.num_tasks} tasks, loaded in {time.time() - t_load:.1f} s")
+
+    arch = json.loads(Path(args.arch_json).read_text()) if args.arch_json and Path(args.arch_json).is_file() \
+        else json.loads(args.arch_json or "{}")
+    torch.manual_seed(args.seed)
+    model = wam_models.build(args.family, data.num_tasks, arch).train()
+    n_params = sum(p.numel() for p in model.parameters())
+    execution = wam_models.FASTWAM_EXECUTION if args.family == "fastwam" else wam_models.MOTUS_EXECUTION
+    per_epoch = math.ceil(len(data.train_rows) / args.batch_size)
+    if args.steps is not None:
+        steps = args.steps
+    elif args.epochs is not None:
+        steps = int(round(args.epochs * per_epoch))
+    else:
+        steps = DEFAULT_STEPS[args.family]
+    steps = max(1, steps)
+    print(f"model: {args.family} {model.arch.to_dict()}, {n_params} parameters; {steps} steps of "
+          f"batch {args.batch_size} ({steps / per_epoch:.2f} epochs), lr {args.lr} (warm-up + cosine), "
+          f"clip {GRAD_CLIP}, {args.threads} threads")
+
+    opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=WEIGHT_DECAY)
+    perm_gen = torch.Generator().manual_seed(args.seed)
+    perm = torch.randperm(len(data.train_rows), generator=perm_gen)
+    pos = 0
+    recent: list[float] = []
+    ema = None
+    t0 = time.time()
+    bar = tqdm(range(steps), desc=f"train {args.name}", dynamic_ncols=True, mininterval=1.0)
+    for step in bar:
+        if pos + args.batch_size > len(perm):
+            perm = torch.randperm(len(data.train_rows), generator=perm_gen)
+            pos = 0
+        u = data.train_rows[perm[pos:pos + args.batch_size]]
+        pos += args.batch_size
+        for g in opt.param_groups:
+            g["lr"] = lr_at(step, steps, args.lr)
+        loss = loss_fn(model, _batch_for(model, data, u))
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), GRAD_CLIP)
+        opt.step()
+        value = loss.item()
+        if not math.isfinite(value):
+            raise SystemExit(f"training diverged at step {step} (loss {value}); try a lower --lr")
+        recent.append(value)
+        recent = recent[-100:]
+        ema = value if ema is None else 0.98 * ema + 0.02 * value
+        bar.set_postfix(loss=f"{ema:.4f}", lr=f"{opt.param_groups[0]['lr']:.2e}", refresh=False)
+    bar.close()
+    seconds = time.time() - t0
+    final_loss = float(np.mean(recent))
+    t_eval = time.time()
+    heldout_loss, heldout_action = evaluate(model, data, data.heldout_rows, execution)
+    print(f"training: {seconds:.1f} s wall ({seconds / steps * 1000:.0f} ms/step); final train loss "
+          f"{final_loss:.5f} (mean of the last {len(recent)} steps); held-out loss {heldout_loss:.5f}; "
+          f"held-out action MSE over the first {execution} steps {heldout_action:.5f} (normalised; "
+          f"evaluated in {time.time() - t_eval:.1f} s)")
+
+    training = {
+        "datasets": [_display_path(d) for d in args.dataset],
+        "frames": data.frames,
+        "train_frames": len(data.train_rows),
+        "heldout_frames": len(data.heldout_rows),
+        "episodes": data.episodes,
+        "heldout_episodes": data.heldout_episodes,
+        "seed": args.seed,
+        "epochs": round(steps / per_epoch, 3),
+        "steps": steps,
+        "batch_size": args.batch_size,
+        "lr": args.lr,
+        "lr_schedule": f"linear warm-up {min(WARMUP_STEPS, max(1, steps // 10))} steps, cosine to {MIN_LR_FRACTION} x lr",
+        "optimizer": f"AdamW (weight decay {WEIGHT_DECAY}), grad-norm clip {GRAD_CLIP}",
+        "threads": args.threads,
+        "seconds": round(seconds, 1),
+        "final_loss": final_loss,
+        "heldout_loss": heldout_loss,
+        "heldout_action_mse": heldout_action,
+        "heldout_action_steps": execution,
+        "torch": torch.__version__.split("+")[0],
+    }
+    t_exp = time.time()
+    export_model(model, args.out, name=args.name, instructions=data.instructions,
+                 normalization=data.normalization(), training=training)
+    out = Path(args.out)
+    size = sum(p.stat().st_size for p in out.iterdir() if p.is_file())
+    print(f"exported to {out} ({size / 1e6:.2f} MB) in {time.time() - t_exp:.1f} s; "
+          f"total wall time {time.time() - t_load:.1f} s")
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--family", choices=["fastwam", "motus"], required=True)
+    ap.add_argument("--dataset", action="append", required=True, help="LeRobot dataset folder (repeatable)")
+    ap.add_argument("--out", required=True, help="output folder (card.json and weight files)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--epochs", type=float, default=None, help="train this many passes over the training frames")
+    ap.add_argument("--steps", type=int, default=None,
+                    help=f"optimizer steps (overrides --epochs; default {DEFAULT_STEPS})")
+    ap.add_argument("--batch-size", type=int, default=256)
+    ap.add_argument("--lr", type=float, default=3e-4)
+    ap.add_argument("--name", default=None, help="model name in the card (default: the --out folder's name)")
+    ap.add_argument("--arch-json", default=None, help="JSON object (or a file holding one) overriding arch sizes")
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args(argv)
+    args.name = args.name or Path(args.out).resolve().name
+    for d in args.dataset:
+        if not (Path(d) / "meta" / "info.json").is_file():
+            ap.error(f"--dataset {d}: no meta/info.json there (expected a LeRobot dataset folder)")
+    train(args)
+
+
+if __name__ == "__main__":
+    main()
