@@ -1,9 +1,11 @@
-//! `tempo diagnose open-loop`: how fast open-loop execution of the expert degrades, by stage and
-//! setting (the benchmark's structural check).
+//! `tempo diagnose open-loop` and `tempo diagnose chunk-reliability`: how fast open-loop execution
+//! degrades with depth into the plan, by stage and setting. The first plans with the expert (the
+//! benchmark's structural check), the second with a WAM (the paper's Fig. 1 for a backbone).
 //!
-//! From states along closed-loop expert episodes (every `stride` steps), the expert plans its next
-//! `k` actions open loop in a nominal world (the same physics, but no action noise, unit actuator
-//! gain and no push: what a planner assumes); those actions then run in the real environment, after
+//! From states along closed-loop expert episodes (every `stride` steps), a planner gives the next
+//! `k` actions: the expert open loop in a nominal world (the same physics, but no action noise,
+//! unit actuator gain and no push: what a planner assumes), or the first `k` actions of one WAM
+//! chunk for the observation there. Those actions then run in the real environment, after
 //! which the closed-loop expert takes over again. The stage *succeeds* when the episode still ends
 //! in success no more than `slack` steps after the closed-loop reference did; a recovery that costs
 //! more counts as a failure of the stage. While the open-loop actions run, the closed-loop expert
@@ -18,16 +20,47 @@ use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use tempo_adapters::suite::{BenchEnv, Setting, SuiteTask};
-use tempo_core::{Environment, write_atomic};
+use tempo_core::{BoxModel, Environment, InferRequest, call_seed, write_atomic};
 
 use crate::plot::{Series, line_chart};
 use crate::pool::run_jobs;
 
+/// Who plans the open-loop actions.
+#[derive(Debug, Clone, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Planner {
+    /// The scripted expert, in the nominal world.
+    Expert,
+    /// A WAM: the first `k` actions of its chunk.
+    Model {
+        /// Backbone name (reports).
+        backbone: String,
+        /// The model card's folder.
+        dir: PathBuf,
+        /// Runtime.
+        runtime: String,
+    },
+}
+
+impl Planner {
+    fn open(&self) -> anyhow::Result<Option<BoxModel>> {
+        Ok(match self {
+            Planner::Expert => None,
+            Planner::Model { dir, runtime, .. } => Some(
+                tempo_adapters::zoo::load(dir, runtime.parse()?, Default::default())
+                    .with_context(|| format!("cannot load the model in {}", dir.display()))?,
+            ),
+        })
+    }
+}
+
 /// What to run.
 #[derive(Debug, Clone, Serialize)]
 pub struct OpenLoopOptions {
-    /// Task id.
-    pub task: String,
+    /// Task ids.
+    pub tasks: Vec<String>,
+    /// Who plans.
+    pub planner: Planner,
     /// Reference expert episodes per setting.
     pub episodes: usize,
     /// First seed.
@@ -117,11 +150,42 @@ struct Trial {
     errors: Vec<(bool, f64)>,
 }
 
+/// The open-loop plan of `k` actions from the environment's current state.
+fn plan(env: &mut BenchEnv, model: Option<&mut BoxModel>, seed: u64, k: usize) -> anyhow::Result<Vec<[f32; 5]>> {
+    let mut plan = Vec::with_capacity(k);
+    match model {
+        None => {
+            let snap = env.snapshot();
+            env.set_nominal(true);
+            for _ in 0..k {
+                let a = env.expert_action();
+                plan.push(a);
+                if env.step(&a)?.done {
+                    break;
+                }
+            }
+            env.restore(&snap)?;
+            env.set_nominal(false);
+        }
+        Some(model) => {
+            let out = model.infer(&InferRequest::new(env.observation(), &env.spec().task, seed))?;
+            let chunk = out.actions;
+            for i in 0..k.min(chunk.horizon()) {
+                let mut a = [0.0; 5];
+                a.copy_from_slice(chunk.action(i));
+                plan.push(a);
+            }
+        }
+    }
+    Ok(plan)
+}
+
 fn episode_trials(
     task: &std::sync::Arc<SuiteTask>,
     setting: &Setting,
     seed: u64,
     o: &OpenLoopOptions,
+    mut model: Option<BoxModel>,
 ) -> anyhow::Result<Vec<Trial>> {
     let mut env = BenchEnv::with_task(task.clone(), setting.clone())?;
     let max = env.spec().max_steps;
@@ -143,25 +207,20 @@ fn episode_trials(
     }
     let Some(ref_len) = ref_len else { return Ok(Vec::new()) };
     let mut trials = Vec::new();
+    let longest = o.ks.iter().copied().max().unwrap_or(0);
     for (step, stage, hard, snap) in &starts {
+        env.restore(snap)?;
+        // One plan per start, of the longest k: each k runs its prefix (for a WAM, one chunk whose
+        // deeper actions are the ones the larger k reach).
+        let full = plan(&mut env, model.as_mut(), call_seed(seed, *step), longest)?;
         for &k in &o.ks {
             env.restore(snap)?;
-            env.set_nominal(true);
-            let mut plan = Vec::with_capacity(k);
-            for _ in 0..k {
-                let a = env.expert_action();
-                plan.push(a);
-                if env.step(&a)?.done {
-                    break;
-                }
-            }
-            env.restore(snap)?;
-            env.set_nominal(false);
+            let plan = &full[..k.min(full.len())];
             let mut t = *step;
             let mut success = false;
             let mut done = false;
             let mut errors = Vec::with_capacity(plan.len());
-            for a in &plan {
+            for a in plan {
                 let closed = env.expert_action();
                 let err = a.iter().zip(&closed).map(|(x, y)| ((x - y) as f64).powi(2)).sum::<f64>().sqrt();
                 errors.push((env.stage().hard, err));
@@ -195,23 +254,34 @@ fn episode_trials(
     Ok(trials)
 }
 
-/// Runs the diagnostic and writes `open_loop_<task>.json` and `.png` into `o.out`.
+/// The name the output files start with: `open_loop_<task>` for the expert, `chunk_reliability_<backbone>`.
+pub fn file_stem(o: &OpenLoopOptions) -> String {
+    match &o.planner {
+        Planner::Expert => format!("open_loop_{}", o.tasks.join("_")),
+        Planner::Model { backbone, .. } => format!("chunk_reliability_{}", backbone.replace(['/', '.'], "_")),
+    }
+}
+
+/// Runs the diagnostic and writes `<stem>.json` and its plots into `o.out`.
 pub fn run(o: &OpenLoopOptions) -> anyhow::Result<OpenLoopReport> {
     anyhow::ensure!(
-        o.episodes > 0 && o.stride > 0 && !o.ks.is_empty(),
-        "need --episodes, --stride >= 1 and at least one k"
+        o.episodes > 0 && o.stride > 0 && !o.ks.is_empty() && !o.tasks.is_empty(),
+        "need --episodes, --stride >= 1, at least one task and at least one k"
     );
-    let task = SuiteTask::load(&o.task)?;
+    anyhow::ensure!(o.ks.iter().all(|&k| k > 0), "every k must be at least 1");
+    o.planner.open()?; // fail before any work when the model cannot load
+    let tasks = o.tasks.iter().map(|t| SuiteTask::load(t)).collect::<Result<Vec<_>, _>>()?;
     let settings = [Setting::clean(), Setting::randomized()];
-    let jobs: Vec<(usize, u64)> =
-        (0..settings.len()).flat_map(|s| (0..o.episodes).map(move |e| (s, o.seed + e as u64))).collect();
+    let jobs: Vec<(usize, usize, u64)> = (0..tasks.len())
+        .flat_map(|t| (0..settings.len()).flat_map(move |s| (0..o.episodes).map(move |e| (t, s, o.seed + e as u64))))
+        .collect();
     let bar = if o.progress { ProgressBar::new(jobs.len() as u64) } else { ProgressBar::hidden() };
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} reference episodes  eta {eta}").expect("valid"),
     );
-    let trials = run_jobs(&jobs, o.threads, |_, &(s, seed)| {
-        let t = episode_trials(&task, &settings[s], seed, o)
-            .with_context(|| format!("{} seed {seed}", settings[s].name));
+    let trials = run_jobs(&jobs, o.threads, |_, &(t, s, seed)| {
+        let t = episode_trials(&tasks[t], &settings[s], seed, o, o.planner.open()?)
+            .with_context(|| format!("{} {} seed {seed}", o.tasks[t], settings[s].name));
         bar.inc(1);
         t
     })?;
@@ -262,12 +332,18 @@ pub fn run(o: &OpenLoopOptions) -> anyhow::Result<OpenLoopReport> {
         }
     }
     let report = OpenLoopReport { options: o.clone(), by_stage, by_difficulty, by_segment, action_error };
-    let json = o.out.join(format!("open_loop_{}.json", o.task));
+    let stem = file_stem(o);
+    let (who, what) = match &o.planner {
+        Planner::Expert => (o.tasks.join(", "), "expert actions"),
+        Planner::Model { backbone, .. } => (backbone.clone(), "actions of one chunk"),
+    };
+    std::fs::create_dir_all(&o.out).with_context(|| format!("cannot create {}", o.out.display()))?;
+    let json = o.out.join(format!("{stem}.json"));
     write_atomic(&json, serde_json::to_string_pretty(&report)?.as_bytes())?;
     let success = curves(&report.by_segment, |c| c.sr);
     line_chart(
-        &o.out.join(format!("open_loop_{}.png", o.task)),
-        &format!("{}: success after k open-loop expert actions, by the stages run open loop", o.task),
+        &o.out.join(format!("{stem}.png")),
+        &format!("{who}: success after k open-loop {what}, by the stages run open loop"),
         "open-loop actions k",
         "stage success (%)",
         (0.0, 102.0),
@@ -276,8 +352,8 @@ pub fn run(o: &OpenLoopOptions) -> anyhow::Result<OpenLoopReport> {
     let errors = curves(&report.action_error, |c| c.mean);
     let top = errors.iter().flat_map(|s| s.points.iter().map(|p| p.1)).fold(0.0f64, f64::max);
     line_chart(
-        &o.out.join(format!("open_loop_{}_action_error.png", o.task)),
-        &format!("{}: open-loop action error vs the closed-loop expert", o.task),
+        &o.out.join(format!("{stem}_action_error.png")),
+        &format!("{who}: open-loop action error vs the closed-loop expert"),
         "open-loop actions k",
         "mean L2 action error",
         (0.0, top * 1.1 + 1e-6),

@@ -147,28 +147,51 @@ enum DiagnoseWhat {
         /// Task id.
         #[arg(long)]
         task: String,
-        /// Reference expert episodes per setting.
-        #[arg(long, default_value_t = 20)]
-        episodes: usize,
-        /// First seed.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Open-loop lengths.
-        #[arg(long, value_delimiter = ',', default_value = "4,8,16,24,32")]
-        k: Vec<usize>,
-        /// Steps between start states along each reference episode.
-        #[arg(long, default_value_t = 4)]
-        stride: usize,
-        /// Extra steps a recovery may take before the stage counts as failed.
-        #[arg(long, default_value_t = 10)]
-        slack: usize,
-        /// Worker threads (default: all cores).
-        #[arg(long)]
-        threads: Option<usize>,
-        /// Output folder.
-        #[arg(long, default_value = "runs/diagnose")]
-        out: PathBuf,
+        #[command(flatten)]
+        common: OpenLoopArgs,
     },
+    /// Stage success after the first k actions of one WAM chunk, by easy / hard stage and setting,
+    /// over every task (the paper's Fig. 1 for a backbone; JSON + PNG).
+    #[cfg(feature = "mujoco")]
+    ChunkReliability {
+        /// Backbone: `fastwam`, `motus` or a model card's folder.
+        #[arg(long)]
+        backbone: String,
+        /// Runtime: ort, tch, burn, burn-ndarray, burn-wgpu.
+        #[arg(long, default_value = "ort")]
+        runtime: String,
+        /// Only these tasks (repeat the flag); default all.
+        #[arg(long = "task")]
+        tasks: Vec<String>,
+        #[command(flatten)]
+        common: OpenLoopArgs,
+    },
+}
+
+/// What both open-loop diagnostics take.
+#[derive(clap::Args)]
+struct OpenLoopArgs {
+    /// Reference expert episodes per task and setting.
+    #[arg(long, default_value_t = 20)]
+    episodes: usize,
+    /// First seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Open-loop lengths.
+    #[arg(long, value_delimiter = ',', default_value = "4,8,16,24,32")]
+    k: Vec<usize>,
+    /// Steps between start states along each reference episode.
+    #[arg(long, default_value_t = 4)]
+    stride: usize,
+    /// Extra steps a recovery may take before the stage counts as failed.
+    #[arg(long, default_value_t = 10)]
+    slack: usize,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Output folder.
+    #[arg(long, default_value = "runs/diagnose")]
+    out: PathBuf,
 }
 
 #[derive(Subcommand)]
@@ -336,24 +359,37 @@ fn main() -> anyhow::Result<()> {
             Ok(())
         }
         #[cfg(feature = "mujoco")]
-        Command::Diagnose {
-            what: DiagnoseWhat::OpenLoop { task, episodes, seed, k, stride, slack, threads, out },
-        } => {
-            let o = tempowam::diagnose::OpenLoopOptions {
-                task,
-                episodes,
-                seed,
-                ks: k,
-                stride,
-                slack,
-                threads: default_threads(threads),
-                out,
+        Command::Diagnose { what } => {
+            use tempowam::diagnose::{OpenLoopOptions, Planner};
+            let (name, tasks, planner, c) = match what {
+                DiagnoseWhat::OpenLoop { task, common } => ("open-loop", vec![task], Planner::Expert, common),
+                DiagnoseWhat::ChunkReliability { backbone, runtime, tasks, common } => {
+                    let dir = tempowam::eval::model_dir(&tempowam::eval::EvalConfig::default(), &backbone)
+                        .context("the mock has no TempoBench chunks: pick fastwam, motus or a model folder")?;
+                    let tasks = if tasks.is_empty() {
+                        tempo_adapters::suite::all().iter().map(|t| t.id.to_string()).collect()
+                    } else {
+                        tasks
+                    };
+                    ("chunk-reliability", tasks, Planner::Model { backbone, dir, runtime }, common)
+                }
+            };
+            let o = OpenLoopOptions {
+                tasks,
+                planner,
+                episodes: c.episodes,
+                seed: c.seed,
+                ks: c.k,
+                stride: c.stride,
+                slack: c.slack,
+                threads: default_threads(c.threads),
+                out: c.out,
                 progress: tty(),
             };
-            let r = tempowam::diagnose::run(&o).context("tempo diagnose open-loop failed")?;
+            let r = tempowam::diagnose::run(&o).with_context(|| format!("tempo diagnose {name} failed"))?;
             println!(
-                "tempo diagnose open-loop: task {}, {} reference episodes per setting (seeds {}..{}), start every {} steps, slack {}\n",
-                o.task,
+                "tempo diagnose {name}: {}, {} reference episodes per task and setting (seeds {}..{}), start every {} steps, slack {}\n",
+                o.tasks.join(", "),
                 o.episodes,
                 o.seed,
                 o.seed + o.episodes as u64,
