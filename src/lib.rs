@@ -17,6 +17,7 @@ pub use tempo_core;
 #[cfg(feature = "mujoco")]
 pub mod bench_env;
 pub mod bench_eval;
+pub mod bench_model;
 pub mod demo;
 #[cfg(feature = "mujoco")]
 pub mod demos;

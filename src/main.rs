@@ -206,6 +206,22 @@ enum BenchWhat {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// Per-call latency p50 / p99 of every zoo model on every runtime compiled in, batch 1 and 5,
+    /// one intra-op thread, side by side in one run.
+    Model {
+        /// Model folders (repeat the flag); default the shipped zoo.
+        #[arg(long = "model")]
+        models: Vec<PathBuf>,
+        /// Runtimes (repeat); default every runtime compiled in.
+        #[arg(long = "runtime")]
+        runtimes: Vec<String>,
+        /// Timed calls per (model, runtime, batch).
+        #[arg(long, default_value_t = 300)]
+        calls: usize,
+        /// Write the results as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
     /// TempoBench environment steps per second, per task, on 1 and 2 threads.
     #[cfg(feature = "mujoco")]
     Env {
@@ -398,6 +414,19 @@ fn main() -> anyhow::Result<()> {
             );
             println!("{}", r.to_markdown());
             println!("stage success in %; written to {}", o.out.display());
+            Ok(())
+        }
+        Command::Bench { what: BenchWhat::Model { models, runtimes, calls, json } } => {
+            let models = if models.is_empty() { tempowam::eval::EvalConfig::default().models.into_values().collect() } else { models };
+            let runtimes = if runtimes.is_empty() {
+                tempowam::bench_model::compiled_runtimes()
+            } else {
+                runtimes.iter().map(|r| r.parse()).collect::<Result<Vec<_>, _>>()?
+            };
+            let b = tempowam::bench_model::run(&models, &runtimes, calls, json.as_deref())
+                .context("tempo bench model failed")?;
+            println!("tempo bench model: {calls} calls per cell, {} intra-op thread, interleaved in 10 rounds\n", b.threads);
+            println!("{}", b.to_markdown());
             Ok(())
         }
         Command::Bench { what: BenchWhat::Eval { episodes, json } } => {

@@ -1,0 +1,184 @@
+//! `tempo bench model`: per-call latency (p50 / p99) of every zoo model on every runtime compiled
+//! in, at batch 1 and at the batch AAC draws (5 samples, FastWAM-style only), one intra-op thread.
+//!
+//! All (model, runtime, batch) cells are measured in one process, interleaved in rounds, so that
+//! drift of the machine's speed over the run touches every cell alike and the ratios between cells
+//! are comparable.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context;
+use serde::Serialize;
+use tempo_backends::{BurnDevice, ModelCard, Runtime, RuntimeOptions};
+use tempo_core::{BoxModel, InferRequest, Observation, TaskInfo, write_atomic};
+
+/// The batch sizes measured: one chunk, and AAC's five samples in one batched forward.
+pub const BATCHES: [usize; 2] = [1, 5];
+
+/// Every runtime of this build.
+pub fn compiled_runtimes() -> Vec<Runtime> {
+    [
+        Runtime::Ort,
+        Runtime::Tch,
+        Runtime::Burn(BurnDevice::Flex),
+        Runtime::Burn(BurnDevice::Ndarray),
+        Runtime::Burn(BurnDevice::Wgpu),
+    ]
+    .into_iter()
+    .filter(|r| r.compiled_in())
+    .collect()
+}
+
+/// One (model, runtime, batch) cell.
+#[derive(Debug, Clone, Serialize)]
+pub struct LatencyRow {
+    /// Model name (from its card).
+    pub model: String,
+    /// Family.
+    pub family: String,
+    /// Runtime.
+    pub runtime: String,
+    /// Samples per call.
+    pub batch: usize,
+    /// Timed calls.
+    pub calls: usize,
+    /// Median latency (ms).
+    pub p50_ms: f64,
+    /// 99th percentile latency (ms).
+    pub p99_ms: f64,
+    /// Mean latency (ms).
+    pub mean_ms: f64,
+}
+
+/// The benchmark's result.
+#[derive(Debug, Clone, Serialize)]
+pub struct ModelBench {
+    /// Intra-op threads per model.
+    pub threads: usize,
+    /// Model folders measured.
+    pub models: Vec<PathBuf>,
+    /// Runtimes measured.
+    pub runtimes: Vec<String>,
+    /// One row per cell.
+    pub rows: Vec<LatencyRow>,
+}
+
+struct Cell {
+    model: BoxModel,
+    card: ModelCard,
+    runtime: Runtime,
+    batch: usize,
+    obs: Observation,
+    task: TaskInfo,
+    times: Vec<f64>,
+}
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
+    sorted[i]
+}
+
+/// Measures `calls` calls per cell (after 10 warm-up calls), in 10 interleaved rounds.
+pub fn run(models: &[PathBuf], runtimes: &[Runtime], calls: usize, json: Option<&Path>) -> anyhow::Result<ModelBench> {
+    anyhow::ensure!(calls >= 10, "--calls must be at least 10");
+    anyhow::ensure!(!runtimes.is_empty(), "no runtime is compiled in: rebuild with `--features ort,tch,burn`");
+    let opts = RuntimeOptions { threads: 1 };
+    let mut cells = Vec::new();
+    for dir in models {
+        let card = ModelCard::load(dir)?;
+        let instruction = card.instructions[0].clone();
+        // A typical state: the training data's mean.
+        let obs = Observation::new(card.normalization.state.mean.clone(), "bench", instruction.clone());
+        let task = TaskInfo::new("bench", instruction, "clean", 100.0);
+        for &runtime in runtimes {
+            for batch in BATCHES {
+                let model = tempo_adapters::zoo::load(dir, runtime, opts)
+                    .with_context(|| format!("cannot load {} on {runtime}", dir.display()))?;
+                if batch > model.spec().max_samples {
+                    continue;
+                }
+                let (obs, task) = (obs.clone(), task.clone());
+                cells.push(Cell { model, card: card.clone(), runtime, batch, obs, task, times: Vec::with_capacity(calls) });
+            }
+        }
+    }
+    let call = |c: &mut Cell, seed: u64| -> anyhow::Result<f64> {
+        let req = InferRequest::new(&c.obs, &c.task, seed).with_samples(c.batch);
+        let t = Instant::now();
+        c.model.infer(&req)?;
+        Ok(t.elapsed().as_secs_f64() * 1e3)
+    };
+    for c in &mut cells {
+        for seed in 0..10 {
+            call(c, seed)?;
+        }
+    }
+    let rounds = 10;
+    let mut seed = 100;
+    for round in 0..rounds {
+        let n = calls / rounds + usize::from(round < calls % rounds);
+        for c in &mut cells {
+            for _ in 0..n {
+                seed += 1;
+                let ms = call(c, seed)?;
+                c.times.push(ms);
+            }
+        }
+    }
+    let rows = cells
+        .into_iter()
+        .map(|mut c| {
+            c.times.sort_by(f64::total_cmp);
+            LatencyRow {
+                model: c.card.name.clone(),
+                family: c.card.family.to_string(),
+                runtime: c.runtime.to_string(),
+                batch: c.batch,
+                calls: c.times.len(),
+                p50_ms: percentile(&c.times, 0.5),
+                p99_ms: percentile(&c.times, 0.99),
+                mean_ms: c.times.iter().sum::<f64>() / c.times.len() as f64,
+            }
+        })
+        .collect();
+    let bench = ModelBench {
+        threads: opts.threads,
+        models: models.to_vec(),
+        runtimes: runtimes.iter().map(|r| r.to_string()).collect(),
+        rows,
+    };
+    if let Some(path) = json {
+        write_atomic(path, serde_json::to_string_pretty(&bench)?.as_bytes())?;
+    }
+    Ok(bench)
+}
+
+impl ModelBench {
+    /// A markdown table, one row per cell, with each cell's p50 relative to the fastest runtime's
+    /// p50 for the same model and batch.
+    pub fn to_markdown(&self) -> String {
+        let mut s = String::from(
+            "| model | runtime | batch | p50 (ms) | p99 (ms) | mean (ms) | p50 / best p50 |\n|---|---|---:|---:|---:|---:|---:|\n",
+        );
+        for r in &self.rows {
+            let best = self
+                .rows
+                .iter()
+                .filter(|x| x.model == r.model && x.batch == r.batch)
+                .map(|x| x.p50_ms)
+                .fold(f64::INFINITY, f64::min);
+            s.push_str(&format!(
+                "| {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.2} |\n",
+                r.model,
+                r.runtime,
+                r.batch,
+                r.p50_ms,
+                r.p99_ms,
+                r.mean_ms,
+                r.p50_ms / best
+            ));
+        }
+        s
+    }
+}
