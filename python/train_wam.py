@@ -21,9 +21,13 @@ import time
 import warnings
 from pathlib import Path
 
-import numpy as np
-import torch
-from torch import nn
+# Idle OpenMP workers sleep instead of spinning: on 2 cores shared with other jobs (Rust builds)
+# spinning workers slow training down by an order of magnitude. Must precede `import torch`.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from torch import nn  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import wam_models  # noqa: E402
@@ -215,7 +219,7 @@ ROOT = Path(__file__).resolve().parent.parent
 HOLDOUT_FRACTION = 0.05
 # Default optimisation length per family, sized so the default command fits its wall-time budget
 # on 2 CPU cores (fastwam ~20 min, motus ~8 min, export included); see python/README.md.
-DEFAULT_STEPS = {"fastwam": 3000, "motus": 6000}
+DEFAULT_STEPS = {"fastwam": 2000, "motus": 6000}
 WARMUP_STEPS = 200
 MIN_LR_FRACTION = 0.02
 GRAD_CLIP = 1.0

@@ -56,7 +56,8 @@ FUTURE_STRIDE = 4
 
 
 def silu(x: torch.Tensor) -> torch.Tensor:
-    return x * torch.sigmoid(x)
+    """SiLU(x) = x * sigmoid(x) (the fused kernel; ONNX exports it as Sigmoid and Mul)."""
+    return torch.nn.functional.silu(x)
 
 
 # --------------------------------------------------------------------------------------------
@@ -107,10 +108,16 @@ class Attention(nn.Module):
         # [B, L, d] -> [B, heads, L, head_dim]
         return x.reshape(-1, x.size(1), self.heads, self.head_dim).transpose(1, 2)
 
-    def forward(self, q_in: torch.Tensor, kv_in: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, q_in: torch.Tensor, kv_in: torch.Tensor,
+                need_probs: bool = True) -> tuple[torch.Tensor, torch.Tensor | None]:
         q = self._split(self.q(q_in))
         k = self._split(self.k(kv_in))
         v = self._split(self.v(kv_in))
+        if not need_probs:
+            # Training shortcut: the same softmax(Q K^T / sqrt(head_dim)) V, fused. The exported
+            # graphs always take the explicit path below (they return the probabilities).
+            out = torch.nn.functional.scaled_dot_product_attention(q, k, v, scale=self.scale).transpose(1, 2)
+            return self.o(out.reshape(-1, out.size(1), self.heads * self.head_dim)), None
         p = torch.softmax(torch.matmul(q, k.transpose(-2, -1)) * self.scale, dim=-1)
         out = torch.matmul(p, v).transpose(1, 2)  # [B, L, heads, head_dim]
         out = out.reshape(-1, out.size(1), self.heads * self.head_dim)
@@ -137,11 +144,12 @@ class DecoderLayer(nn.Module):
         self.ln3 = nn.LayerNorm(d, eps=LN_EPS)
         self.mlp = Mlp(d, mlp_hidden)
 
-    def forward(self, h: torch.Tensor, ctx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, h: torch.Tensor, ctx: torch.Tensor,
+                need_probs: bool = True) -> tuple[torch.Tensor, torch.Tensor | None]:
         x = self.ln1(h)
-        a, p = self.self_attn(x, x)
+        a, p = self.self_attn(x, x, need_probs)
         h = h + a
-        c, _ = self.cross_attn(self.ln2(h), ctx)
+        c, _ = self.cross_attn(self.ln2(h), ctx, need_probs)
         h = h + c
         h = h + self.mlp(self.ln3(h))
         return h, p
@@ -159,16 +167,19 @@ class Decoder(nn.Module):
         self.norm = nn.LayerNorm(d, eps=LN_EPS)
         self.out = nn.Linear(d, action_dim)
 
-    def forward(self, x: torch.Tensor, tau: torch.Tensor, ctx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """x [B, H, A], tau [B, 1], ctx [B, ctx, d] -> velocity [B, H, A], P [B, H, H]."""
+    def forward(self, x: torch.Tensor, tau: torch.Tensor, ctx: torch.Tensor,
+                need_probs: bool = True) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """x [B, H, A], tau [B, 1], ctx [B, ctx, d] -> velocity [B, H, A], P [B, H, H] (or None)."""
         h = self.in_proj(x) + self.pos_emb.unsqueeze(0) + self.time_fc2(silu(self.time_fc1(tau))).unsqueeze(1)
         probs = []
         for layer in self.layers:
-            h, p = layer(h, ctx)
+            h, p = layer(h, ctx, need_probs)
             probs.append(p)  # [B, heads, H, H]
+        v = self.out(self.norm(h))
+        if not need_probs:
+            return v, None
         # mean over layers and heads (every layer has the same number of heads)
-        attn = torch.stack(probs, dim=1).mean(dim=(1, 2))
-        return self.out(self.norm(h)), attn
+        return v, torch.stack(probs, dim=1).mean(dim=(1, 2))
 
 
 class FastWam(nn.Module):
@@ -206,7 +217,8 @@ class FastWam(nn.Module):
         return self.future_head(features).reshape(-1, self.arch.future, self.state_dim)
 
     def velocity(self, x: torch.Tensor, tau: torch.Tensor, ctx: torch.Tensor) -> torch.Tensor:
-        return self.dec(x, tau, ctx)[0]
+        """The decoder's velocity alone (training: no attention probabilities)."""
+        return self.dec(x, tau, ctx, need_probs=False)[0]
 
     def forward(self, state: torch.Tensor, task: torch.Tensor, noise: torch.Tensor):
         features = self.enc(state, task)

@@ -63,7 +63,7 @@ TORCH_VERSION=2.13.0
 torch_dir=.deps/libtorch
 torch_marker="$torch_dir/.tempowam-torch-$TORCH_VERSION"
 if [ ! -f "$torch_marker" ]; then
-    echo "setup: installing libtorch $TORCH_VERSION into $torch_dir (from PyPI, about 500 MB)"
+    echo "setup: installing libtorch $TORCH_VERSION into $torch_dir (from PyPI; about 1.2 GB once installed)"
     rm -rf "$torch_dir.part"
     PIP_ROOT_USER_ACTION=ignore python3 -m pip install --quiet --disable-pip-version-check --no-deps --only-binary=:all: \
         --target "$torch_dir.part" "torch==$TORCH_VERSION" nvidia-cuda-runtime==13.0.96 nvidia-cuda-cupti==13.0.85 \

@@ -12,6 +12,7 @@ cargo fmt --all --check
 
 step "cargo clippy (all targets, warnings are errors)"
 cargo clippy --workspace --all-targets --features renderer --locked -- -D warnings
+cargo clippy -p tempo-backends --all-targets --features tch,ort,burn --locked -- -D warnings
 
 step "cargo test (workspace)"
 cargo test --workspace --locked
@@ -22,6 +23,9 @@ if cargo tree -p tempo-core --edges normal --prefix none | grep -E '^(tch|ort|bu
     echo "tempo-core must not depend on a native library crate" >&2
     exit 1
 fi
+
+step "model runtimes against PyTorch's outputs, and broken model files (tempo-backends: tch, ort, burn)"
+cargo test --locked -p tempo-backends --features tch,ort,burn
 
 step "offscreen rendering (feature renderer, headless EGL)"
 cargo test --locked -p tempo-adapters --features renderer --test camera

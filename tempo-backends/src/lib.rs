@@ -19,6 +19,8 @@ pub mod runtime;
 pub mod burn;
 #[cfg(feature = "ort")]
 pub mod ort;
+#[cfg(feature = "burn")]
+pub mod rpm;
 #[cfg(feature = "tch")]
 pub mod tch;
 

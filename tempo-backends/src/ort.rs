@@ -21,7 +21,8 @@ use crate::runtime::{Runtime, RuntimeOptions};
 pub const ORT_DYLIB_PATH: &str = "ORT_DYLIB_PATH";
 
 /// Where `./scripts/setup.sh` installs the ONNX Runtime library.
-pub const DEFAULT_DYLIB: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../.deps/onnxruntime/libonnxruntime.so.1.31.1");
+pub const DEFAULT_DYLIB: &str =
+    concat!(env!("CARGO_MANIFEST_DIR"), "/../.deps/onnxruntime/libonnxruntime.so.1.31.1");
 
 static ENVIRONMENT: Mutex<Option<Environment>> = Mutex::new(None);
 
@@ -67,7 +68,8 @@ pub fn environment() -> Result<Environment> {
             ),
         )
     })?;
-    let env = builder.with_name("tempowam").with_telemetry(false).build().map_err(|e| Error::backend("ort", e))?;
+    let env =
+        builder.with_name("tempowam").with_telemetry(false).build().map_err(|e| Error::backend("ort", e))?;
     *slot = Some(env.clone());
     Ok(env)
 }
@@ -87,12 +89,26 @@ impl OrtGraph {
     /// names are the card's, in order.
     pub fn open(card: &ModelCard, part: Part, path: &Path, opts: RuntimeOptions) -> Result<Self> {
         let (inputs, outputs, _) = card.part(part)?;
+        Self::open_file(path, inputs, outputs, opts)
+    }
+
+    /// Opens the ONNX file at `path` with `opts.threads` intra-op threads and checks that the
+    /// graph's input and output names are `inputs` and `outputs` (as a card lists them), in order.
+    pub fn open_file(
+        path: &Path,
+        inputs: &[String],
+        outputs: &[String],
+        opts: RuntimeOptions,
+    ) -> Result<Self> {
         let env = environment()?;
         let session = Session::builder(&env)
             .and_then(|b| b.with_intra_threads(opts.threads.max(1)).map_err(ort::Error::from))
             .and_then(|mut b| b.commit_from_file(path))
             .map_err(|e| {
-                Error::model_file(path, format!("cannot be loaded by ONNX Runtime: {e}; re-export with python/train_wam.py"))
+                Error::model_file(
+                    path,
+                    format!("cannot be loaded by ONNX Runtime: {e}; re-export with python/train_wam.py"),
+                )
             })?;
         let got_in: Vec<&str> = session.inputs().iter().map(|o| o.name()).collect();
         let got_out: Vec<&str> = session.outputs().iter().map(|o| o.name()).collect();
@@ -133,7 +149,10 @@ impl Graph for OrtGraph {
             .iter()
             .map(|name| {
                 let value = out.get(name.as_str()).ok_or_else(|| {
-                    Error::model_file(&self.path, format!("returned no output `{name}`; re-export the model or fix card.json"))
+                    Error::model_file(
+                        &self.path,
+                        format!("returned no output `{name}`; re-export the model or fix card.json"),
+                    )
                 })?;
                 let (shape, data) = value
                     .try_extract_tensor::<f32>()

@@ -27,7 +27,8 @@ use crate::runtime::{Runtime, RuntimeOptions};
 pub struct TchGraph {
     module: CModule,
     path: PathBuf,
-    inputs: Vec<String>,
+    /// The card's input names, when opened from a card.
+    inputs: Option<Vec<String>>,
     outputs: Vec<String>,
 }
 
@@ -36,16 +37,25 @@ impl TchGraph {
     /// `part` of `card`, in eval mode, and sets libtorch's thread count to `opts.threads`.
     pub fn open(card: &ModelCard, part: Part, path: &Path, opts: RuntimeOptions) -> Result<Self> {
         let (inputs, outputs, _) = card.part(part)?;
+        let mut graph = Self::open_file(path, outputs, opts)?;
+        graph.inputs = Some(inputs.to_vec());
+        Ok(graph)
+    }
+
+    /// Loads the TorchScript file at `path` whose forward returns `outputs` (a tuple of that many
+    /// tensors, or one tensor), in eval mode, and sets libtorch's thread count to `opts.threads`.
+    /// Its inputs are not checked here: libtorch checks their count on every call.
+    pub fn open_file(path: &Path, outputs: &[String], opts: RuntimeOptions) -> Result<Self> {
         let threads = i32::try_from(opts.threads.max(1)).unwrap_or(i32::MAX);
         tch::set_num_threads(threads);
         let mut module = CModule::load_on_device(path, Device::Cpu).map_err(|e| {
             Error::model_file(
                 path,
-                format!("cannot be loaded by libtorch: {e}; re-export with python/train_wam.py"),
+                format!("cannot be loaded by libtorch: {}; re-export with python/train_wam.py", short(&e)),
             )
         })?;
         module.set_eval();
-        Ok(TchGraph { module, path: path.to_path_buf(), inputs: inputs.to_vec(), outputs: outputs.to_vec() })
+        Ok(TchGraph { module, path: path.to_path_buf(), inputs: None, outputs: outputs.to_vec() })
     }
 }
 
@@ -55,16 +65,18 @@ impl Graph for TchGraph {
     }
 
     fn run(&mut self, inputs: &[Tensor]) -> Result<Vec<Tensor>> {
-        if inputs.len() != self.inputs.len() {
+        if let Some(names) = &self.inputs
+            && inputs.len() != names.len()
+        {
             return Err(Error::Shape {
-                what: format!("inputs of {} (the card lists {:?})", self.path.display(), self.inputs),
-                expected: self.inputs.len(),
+                what: format!("inputs of {} (the card lists {names:?})", self.path.display()),
+                expected: names.len(),
                 got: inputs.len(),
                 hint: "pass one tensor per input the model card lists, in its order",
             });
         }
         let args = inputs.iter().map(to_ivalue).collect::<Result<Vec<_>>>()?;
-        let out = tch::no_grad(|| self.module.forward_is(&args)).map_err(|e| Error::backend("tch", e))?;
+        let out = tch::no_grad(|| self.module.forward_is(&args)).map_err(|e| tch_error(&e))?;
         let values = match out {
             IValue::Tuple(values) | IValue::GenericList(values) => values,
             IValue::TensorList(ts) => ts.into_iter().map(IValue::Tensor).collect(),
@@ -121,7 +133,7 @@ fn to_ivalue(t: &Tensor) -> Result<IValue> {
     let shape: Vec<i64> = t.shape.iter().map(|&d| d as i64).collect();
     let tensor = tch::Tensor::f_from_slice(&t.data)
         .and_then(|x| x.f_reshape(shape.as_slice()))
-        .map_err(|e| Error::backend("tch", e))?;
+        .map_err(|e| tch_error(&e))?;
     Ok(IValue::Tensor(tensor))
 }
 
@@ -130,12 +142,29 @@ fn from_tch(t: &tch::Tensor) -> Result<Tensor> {
         .f_to(Device::Cpu)
         .and_then(|x| x.f_to_kind(Kind::Float))
         .and_then(|x| x.f_contiguous())
-        .map_err(|e| Error::backend("tch", e))?;
+        .map_err(|e| tch_error(&e))?;
     let shape: Vec<usize> = t.size().iter().map(|&d| d as usize).collect();
     let n: usize = shape.iter().product();
     let mut data = vec![0f32; n];
-    t.f_copy_data(&mut data, n).map_err(|e| Error::backend("tch", e))?;
+    t.f_copy_data(&mut data, n).map_err(|e| tch_error(&e))?;
     Ok(Tensor { shape, data })
+}
+
+/// libtorch's message without the C++ stack trace (`Exception raised from ...`) or TorchScript
+/// traceback it carries: for a TorchScript error, its last line (`RuntimeError: ...`).
+fn short(e: &tch::TchError) -> String {
+    let text = e.to_string();
+    let text = &text[..text.find("\nException raised from").unwrap_or(text.len())];
+    if text.contains("Traceback of TorchScript")
+        && let Some(last) = text.lines().rev().map(str::trim).find(|l| !l.is_empty())
+    {
+        return format!("TorchScript: {last}");
+    }
+    text.trim().to_owned()
+}
+
+fn tch_error(e: &tch::TchError) -> Error {
+    Error::backend("tch", short(e))
 }
 
 fn ivalue_kind(v: &IValue) -> &'static str {

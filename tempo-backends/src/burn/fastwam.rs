@@ -23,7 +23,11 @@ impl FastWamEncoder {
     fn new(card: &ModelCard, device: &Device) -> Result<Self> {
         let a = card.fastwam_arch()?;
         let i = card.state_dim + card.instructions.len();
-        Ok(FastWamEncoder { fc1: linear(i, a.enc_hidden, device), fc2: linear(a.enc_hidden, a.d, device), norm: layer_norm(a.d, device) })
+        Ok(FastWamEncoder {
+            fc1: linear(i, a.enc_hidden, device),
+            fc2: linear(a.enc_hidden, a.d, device),
+            norm: layer_norm(a.d, device),
+        })
     }
 
     fn forward(&self, state: Tensor<2>, task: Tensor<2>) -> Tensor<2> {
@@ -174,7 +178,8 @@ impl Net for FastWam {
         let d = features.dims()[1];
         let obs = self.ctx_proj.forward(features.clone()).reshape([b, self.ctx - 1, d]);
         let ctx = Tensor::cat(vec![obs, self.task_proj.forward(task).unsqueeze_dim(1)], 1);
-        let future = self.future_head.forward(features.clone(), silu).reshape([b, self.future, self.state_dim]);
+        let future =
+            self.future_head.forward(features.clone(), silu).reshape([b, self.future, self.state_dim]);
 
         let k_steps = self.flow_steps as f64;
         let mut x = noise;

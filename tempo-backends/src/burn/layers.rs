@@ -1,5 +1,6 @@
 //! Pieces both families share: multi-head attention that also returns its probabilities, a
-//! two-layer MLP, and the conversion between [`crate::Tensor`] and burn tensors.
+//! two-layer MLP, and the conversion between [`crate::Tensor`] and burn tensors (graph inputs,
+//! checked against the card as they are read, and outputs).
 
 use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::prelude::*;
@@ -54,7 +55,13 @@ pub struct Attention {
 impl Attention {
     /// Attention of width `d` over `heads` heads (`d` divisible by `heads`, checked by the card).
     pub fn new(d: usize, heads: usize, device: &Device) -> Self {
-        Attention { q: linear(d, d, device), k: linear(d, d, device), v: linear(d, d, device), o: linear(d, d, device), heads }
+        Attention {
+            q: linear(d, d, device),
+            k: linear(d, d, device),
+            v: linear(d, d, device),
+            o: linear(d, d, device),
+            heads,
+        }
     }
 
     /// `q_in [B, Lq, d]`, `kv_in [B, Lk, d]` -> output `[B, Lq, d]` and probabilities
@@ -77,6 +84,7 @@ impl Attention {
 }
 
 /// A graph's inputs in the card's order, checked by name and shape as they are read.
+#[derive(Debug)]
 pub struct Inputs<'a> {
     inputs: &'a [crate::Tensor],
     names: &'a [String],
@@ -117,7 +125,10 @@ impl<'a> Inputs<'a> {
 
     /// The first two inputs, `state [B, state_dim]` and `task [B, instructions]`, of every part.
     pub fn state_task(&self, device: &Device) -> Result<(Tensor<2>, Tensor<2>)> {
-        Ok((self.get(0, [self.batch, self.state_dim], device)?, self.get(1, [self.batch, self.tasks], device)?))
+        Ok((
+            self.get(0, [self.batch, self.state_dim], device)?,
+            self.get(1, [self.batch, self.tasks], device)?,
+        ))
     }
 
     /// Input `i` on `device`; [`Error::Shape`] naming it unless its shape is `want`.
@@ -152,7 +163,10 @@ mod tests {
         let device = Device::flex();
         let attn = Attention::new(8, 2, &device);
         let q = Tensor::<3>::ones([3, 4, 8], &device);
-        let kv = Tensor::<3>::from_data(TensorData::new((0..3 * 5 * 8).map(|i| (i as f32 * 0.37).sin()).collect(), [3, 5, 8]), &device);
+        let kv = Tensor::<3>::from_data(
+            TensorData::new((0..3 * 5 * 8).map(|i| (i as f32 * 0.37).sin()).collect(), [3, 5, 8]),
+            &device,
+        );
         let (out, p) = attn.forward(q, kv);
         assert_eq!(out.dims(), [3, 4, 8]);
         assert_eq!(p.dims(), [3, 2, 4, 5]);

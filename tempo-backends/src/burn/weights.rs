@@ -14,6 +14,7 @@ use std::path::Path;
 use burn::prelude::*;
 use burn::store::burn_pack::Tensor as PackTensor;
 use burn::store::{ApplyResult, ModuleSnapshot, ModuleStore, PyTorchToBurnAdapter, SafetensorsStore, bridge};
+use burn::tensor::DType;
 use tempo_core::{Error, Result};
 
 /// PyTorch's fused GRU gate rows, in order, and burn's gate modules.
@@ -30,10 +31,12 @@ const GRU_PARTS: [(&str, &str); 4] = [
 pub fn load<M: ModuleSnapshot>(module: &mut M, path: &Path) -> Result<()> {
     let tensors = SafetensorsStore::from_file(path)
         .get_all_tensors()
-        .map_err(|e| Error::model_file(path, format!("is not a readable safetensors file ({e}); re-export the model")))?
+        .map_err(|e| {
+            Error::model_file(path, format!("is not a readable safetensors file ({e}); re-export the model"))
+        })?
         .values()
         .cloned()
-        .map(split_gru)
+        .map(prepare)
         .collect::<std::result::Result<Vec<_>, String>>()
         .map_err(|reason| Error::model_file(path, reason))?
         .into_iter()
@@ -43,15 +46,23 @@ pub fn load<M: ModuleSnapshot>(module: &mut M, path: &Path) -> Result<()> {
     check(&result).map_err(|reason| Error::model_file(path, reason))
 }
 
-/// A fused PyTorch GRU tensor as its three burn gate tensors; any other tensor as it is.
-fn split_gru(t: PackTensor) -> std::result::Result<Vec<PackTensor>, String> {
+/// Refuses a tensor that is not f32 (burn would keep its dtype and fail at the first op); returns
+/// a fused PyTorch GRU tensor as its three burn gate tensors and any other tensor as it is.
+fn prepare(t: PackTensor) -> std::result::Result<Vec<PackTensor>, String> {
+    if t.dtype != DType::F32 {
+        return Err(format!(
+            "key `{}` is {:?}; every tensor must be f32 (docs/ZOO.md): re-export the model",
+            t.name, t.dtype
+        ));
+    }
     let Some((prefix, part)) = GRU_PARTS.iter().find_map(|(fused, part)| {
         t.name.strip_suffix(fused).and_then(|p| p.strip_suffix('.')).map(|p| (p.to_owned(), *part))
     }) else {
         return Ok(vec![t]);
     };
     let data = bridge::to_data(&t).map_err(|e| format!("key `{}` cannot be read ({e})", t.name))?;
-    let values = data.as_slice::<f32>().map_err(|_| format!("key `{}` is {:?}, not f32; re-export the model", t.name, t.dtype))?;
+    let values =
+        data.as_slice::<f32>().map_err(|e| format!("key `{}` cannot be read as f32 ({e:?})", t.name))?;
     let dims = t.shape.as_slice();
     if dims.is_empty() || dims[0] % 3 != 0 {
         return Err(format!(
@@ -66,7 +77,11 @@ fn split_gru(t: PackTensor) -> std::result::Result<Vec<PackTensor>, String> {
         .iter()
         .zip(values.chunks(n))
         .map(|(gate, rows)| {
-            bridge::from_data(TensorData::new(rows.to_vec(), gate_dims.clone()), format!("{prefix}.{gate}.{part}"), None)
+            bridge::from_data(
+                TensorData::new(rows.to_vec(), gate_dims.clone()),
+                format!("{prefix}.{gate}.{part}"),
+                None,
+            )
         })
         .collect())
 }
@@ -89,11 +104,13 @@ fn pytorch_key(path: &str) -> String {
 
 /// Refuses a load that left a parameter unset, ignored a key or hit a shape mismatch.
 fn check(result: &ApplyResult) -> std::result::Result<(), String> {
-    const HINT: &str = "the file does not match the card's arch: re-export the model, or fix `arch` in card.json";
+    const HINT: &str =
+        "the file does not match the card's arch: re-export the model, or fix `arch` in card.json";
     if let Some(e) = result.errors.first() {
         return Err(format!("cannot be loaded: {e} ({} error(s) in all); {HINT}", result.errors.len()));
     }
-    let keys = |paths: &mut dyn Iterator<Item = &String>| paths.map(|p| pytorch_key(p)).collect::<BTreeSet<_>>();
+    let keys =
+        |paths: &mut dyn Iterator<Item = &String>| paths.map(|p| pytorch_key(p)).collect::<BTreeSet<_>>();
     for (what, set) in [
         ("missing", keys(&mut result.missing.iter().map(|(p, _)| p))),
         ("unexpected", keys(&mut result.unused.iter())),
@@ -119,7 +136,10 @@ pub(crate) mod tests {
         for (name, shape, values) in tensors {
             let start = body.len();
             body.extend(values.iter().flat_map(|v| v.to_le_bytes()));
-            header.insert(name.to_string(), serde_json::json!({"dtype": "F32", "shape": shape, "data_offsets": [start, body.len()]}));
+            header.insert(
+                name.to_string(),
+                serde_json::json!({"dtype": "F32", "shape": shape, "data_offsets": [start, body.len()]}),
+            );
         }
         let header = serde_json::to_vec(&header).unwrap();
         let mut file = (header.len() as u64).to_le_bytes().to_vec();
@@ -155,7 +175,8 @@ pub(crate) mod tests {
     }
 
     fn load_dict(name: &str, dict: &[(&str, Vec<usize>, Vec<f32>)]) -> Result<Net> {
-        let path = std::env::temp_dir().join(format!("tempowam-burn-weights-{}-{name}.safetensors", std::process::id()));
+        let path = std::env::temp_dir()
+            .join(format!("tempowam-burn-weights-{}-{name}.safetensors", std::process::id()));
         write_safetensors(&path, dict);
         let mut net = net(&Device::flex());
         let loaded = load(&mut net, &path);
@@ -178,7 +199,17 @@ pub(crate) mod tests {
             let w = values(&gate.input_transform.weight);
             assert_eq!(w.shape, [3, 2]);
             let first_row = 100.0 + (g * 6) as f32;
-            assert_eq!(w.data, [first_row, first_row + 3.0, first_row + 1.0, first_row + 4.0, first_row + 2.0, first_row + 5.0]);
+            assert_eq!(
+                w.data,
+                [
+                    first_row,
+                    first_row + 3.0,
+                    first_row + 1.0,
+                    first_row + 4.0,
+                    first_row + 2.0,
+                    first_row + 5.0
+                ]
+            );
             let b = to_tensor(gate.hidden_transform.bias.as_ref().unwrap().val()).unwrap();
             assert_eq!(b.data, [400.0 + (2 * g) as f32, 401.0 + (2 * g) as f32]);
         }
@@ -205,7 +236,8 @@ pub(crate) mod tests {
 
     #[test]
     fn an_unreadable_file_is_a_model_file_error() {
-        let path = std::env::temp_dir().join(format!("tempowam-burn-weights-{}-garbage.safetensors", std::process::id()));
+        let path = std::env::temp_dir()
+            .join(format!("tempowam-burn-weights-{}-garbage.safetensors", std::process::id()));
         std::fs::write(&path, b"not safetensors").unwrap();
         let e = load(&mut net(&Device::flex()), &path).unwrap_err();
         std::fs::remove_file(&path).unwrap();

@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# Idempotent set-up of the Python tools (training and export of the WAM zoo, python/):
+# creates .venv with `python3 -m venv` if missing and installs python/requirements.txt from PyPI
+# only when the requirements changed since the last successful install (stamp file
+# .venv/.requirements.sha256 = sha256 of python/requirements.txt). Safe to run any number of times.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+die() { echo "setup-python: $*" >&2; exit 1; }
+
+req=python/requirements.txt
+venv=.venv
+stamp=$venv/.requirements.sha256
+
+[ -f "$req" ] || die "$req not found (run this from a tempowam checkout)"
+command -v python3 >/dev/null || die "python3 not found: install Python 3.11 or newer"
+python3 -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else 1)' \
+    || die "python3 is $(python3 -c 'import platform; print(platform.python_version())'): Python 3.11 or newer is needed"
+command -v sha256sum >/dev/null || die "sha256sum not found (coreutils)"
+
+if [ ! -x "$venv/bin/python" ]; then
+    echo "setup-python: creating $venv"
+    python3 -m venv "$venv" \
+        || die "python3 -m venv failed: install the venv module (Debian/Ubuntu: apt-get install python3-venv)"
+fi
+
+want=$(sha256sum "$req" | awk '{print $1}')
+have=$(cat "$stamp" 2>/dev/null || true)
+if [ "$want" != "$have" ]; then
+    echo "setup-python: installing $req into $venv (from PyPI)"
+    "$venv/bin/python" -m pip install --quiet -r "$req" \
+        || die "pip install -r $req failed (see the pip output above; is PyPI reachable?)"
+    echo "$want" > "$stamp.tmp" && mv "$stamp.tmp" "$stamp"
+else
+    echo "setup-python: $venv is up to date with $req"
+fi
+
+"$venv/bin/python" -c 'import torch, onnx, onnxruntime, safetensors, numpy, pyarrow, tqdm' \
+    || die "$venv is missing a package from $req: delete $stamp and run this script again"

@@ -1,0 +1,60 @@
+//! The recurrent progress monitor (RPM) in burn: the network of `docs/MONITOR.md`, its training,
+//! its one-decision step graph and its weight files.
+//!
+//! - [`RpmConfig`]: the sizes, serialised as the monitor card's `config` object;
+//! - [`Rpm`]: the burn module, with [`Rpm::forward_step`] (one decision, carried state) and
+//!   [`Rpm::forward_sequence`] (a batch of episodes, teacher-forced, for training);
+//! - [`train()`], [`predict()`]: in-memory training on [`EpisodeSeq`]s and autoregressive
+//!   estimates; [`TrainedRpm`] saves and loads `rpm.safetensors` and `rpm.bpk`;
+//! - [`BurnRpmStep`]: the step graph as a [`crate::Graph`] on flex, ndarray or (feature
+//!   `burn-wgpu`) wgpu.
+//!
+//! Quick start:
+//! ```no_run
+//! use tempo_backends::rpm::{RpmConfig, TrainOptions, train, predict};
+//! # fn demo(episodes: Vec<tempo_backends::rpm::EpisodeSeq>) -> tempo_core::Result<()> {
+//! let cfg = RpmConfig::paper(128, 8, 5);
+//! let (heldout, train_set) = episodes.split_at(episodes.len() / 10);
+//! let (model, reports) = train(&cfg, train_set, heldout, &TrainOptions::default(), &mut |_| {})?;
+//! println!("{} parameters, held-out corr {:.3}", model.num_params(), reports.last().unwrap().heldout_corr);
+//! model.save("monitors/rpm-fastwam-s".as_ref())?;
+//! let v = predict(&model, &heldout[0])?;
+//! # let _ = v; Ok(()) }
+//! ```
+
+mod config;
+mod network;
+mod step;
+mod train;
+mod weights;
+
+use burn::prelude::Device;
+use tempo_core::Result;
+
+use crate::runtime::BurnDevice;
+
+pub use config::{Core, RpmConfig};
+pub use network::{CellState, Mlp, Prev, RnnCell, Rpm, SeqBatch, SeqControl, SeqOutput, StateDict, torch_shapes};
+pub use step::BurnRpmStep;
+pub use train::{
+    Decision, EpisodeSeq, EpochReport, Progress, TrainOptions, TrainedRpm, pearson, predict, predict_batch, train,
+};
+pub use weights::{check_state_dict, load_burn, load_safetensors, read_safetensors, save_burn, save_safetensors, write_safetensors};
+
+/// The weights in PyTorch names and layout, in a monitor folder.
+pub const SAFETENSORS_FILE: &str = "rpm.safetensors";
+/// The burn record, in a monitor folder.
+pub const BURN_FILE: &str = "rpm.bpk";
+
+/// The burn device a [`BurnDevice`] names (no autodiff).
+#[allow(deprecated)] // `Device::ndarray`: burn-ndarray is deprecated upstream but still selectable
+pub fn burn_device(device: BurnDevice) -> Result<Device> {
+    match device {
+        BurnDevice::Flex => Ok(Device::flex()),
+        BurnDevice::Ndarray => Ok(Device::ndarray()),
+        #[cfg(feature = "burn-wgpu")]
+        BurnDevice::Wgpu => Ok(Device::wgpu(burn::prelude::DeviceKind::DefaultDevice)),
+        #[cfg(not(feature = "burn-wgpu"))]
+        BurnDevice::Wgpu => Err(tempo_core::Error::FeatureDisabled { backend: "burn-wgpu", feature: "burn-wgpu" }),
+    }
+}

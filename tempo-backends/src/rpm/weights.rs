@@ -1,0 +1,371 @@
+//! The monitor's weight files: `rpm.safetensors` in PyTorch's names and layout (what a PyTorch
+//! rebuild of the network loads with `load_state_dict`), and `rpm.bpk`, the burn record.
+//!
+//! The safetensors file is written and read here directly (little-endian `F32` tensors, keys in
+//! sorted order, contiguous data, the header padded to 8 bytes), so the layout is exactly
+//! `torch.nn`'s: `Linear.weight [out, in]`, `GRU.weight_ih_l0 [3d, A]` with rows r, z, n,
+//! `GRUCell.weight_ih [3d, d]`, `LSTMCell.weight_ih [4d, d]` with rows i, f, g, o. A file that
+//! misses a key, holds one the network does not have, or has a tensor of another shape or dtype
+//! is refused with [`Error::ModelFile`]: a partial load would run with random weights.
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::Path;
+
+use burn::module::Module;
+use burn::prelude::*;
+use tempo_core::{Error, Result};
+
+use super::config::RpmConfig;
+use super::network::{Rpm, StateDict, torch_shapes};
+
+/// The `__metadata__` key naming the writer.
+const META_FORMAT: &str = "tempowam";
+/// Its value.
+const FORMAT: &str = "rpm/1";
+
+/// Writes `model`'s PyTorch `state_dict` to `path` (atomically), with the config in the
+/// metadata (`__metadata__.config`, JSON).
+pub fn save_safetensors(model: &Rpm, cfg: &RpmConfig, path: &Path) -> Result<()> {
+    let dict = model.to_torch()?;
+    let mut meta = BTreeMap::new();
+    meta.insert("format".to_owned(), "pt".to_owned());
+    meta.insert(META_FORMAT.to_owned(), FORMAT.to_owned());
+    meta.insert("config".to_owned(), serde_json::to_string(cfg).map_err(|e| Error::backend("burn", e))?);
+    write_safetensors(path, &dict, &meta)
+}
+
+/// Reads a PyTorch-named, PyTorch-layout safetensors file into a monitor of `cfg` on `device`.
+pub fn load_safetensors(cfg: &RpmConfig, path: &Path, device: &Device) -> Result<Rpm> {
+    let (dict, _meta) = read_safetensors(path)?;
+    check_state_dict(cfg, &dict).map_err(|reason| Error::model_file(path, reason))?;
+    Rpm::from_torch(cfg, &dict, device)
+}
+
+/// Writes the burn record of `model` to `path` (burn writes it atomically).
+pub fn save_burn(model: &Rpm, path: &Path) -> Result<()> {
+    model.clone().save_file(path).map_err(|e| Error::model_file(path, format!("cannot be written ({e})")))
+}
+
+/// Reads a burn record written by [`save_burn`] into a monitor of `cfg` on `device`.
+pub fn load_burn(cfg: &RpmConfig, path: &Path, device: &Device) -> Result<Rpm> {
+    if !path.is_file() {
+        return Err(Error::model_file(path, "does not exist; save the monitor first (`rpm.bpk`)"));
+    }
+    Rpm::new(cfg, 0, device)?.try_load_file(path).map_err(|e| {
+        Error::model_file(
+            path,
+            format!("cannot be loaded as a burn record of this monitor ({e}); the file does not match the monitor config"),
+        )
+    })
+}
+
+/// Fails (with the reason) unless `dict` holds exactly the keys and PyTorch shapes of `cfg`.
+pub fn check_state_dict(cfg: &RpmConfig, dict: &StateDict) -> std::result::Result<(), String> {
+    let want: BTreeMap<String, Vec<usize>> = torch_shapes(cfg).into_iter().collect();
+    let hint = format!(
+        "the file does not match the monitor config {}: re-export the monitor, or fix `config` in monitor.json",
+        serde_json::to_string(cfg).unwrap_or_default()
+    );
+    let listed = |keys: Vec<&String>, what: &str| -> Option<String> {
+        let first = keys.first()?;
+        let more = if keys.len() > 1 { format!(" (and {} more)", keys.len() - 1) } else { String::new() };
+        Some(format!("key `{first}` {what}{more}; {hint}"))
+    };
+    if let Some(e) = listed(want.keys().filter(|k| !dict.contains_key(*k)).collect(), "missing") {
+        return Err(e);
+    }
+    if let Some(e) = listed(dict.keys().filter(|k| !want.contains_key(*k)).collect(), "unexpected") {
+        return Err(e);
+    }
+    for (key, shape) in &want {
+        let got = &dict[key].shape;
+        if got != shape {
+            return Err(format!("key `{key}` has shape {got:?} where the monitor needs {shape:?}; {hint}"));
+        }
+    }
+    Ok(())
+}
+
+/// Writes `tensors` as an `F32` safetensors file with `metadata`, atomically (temp file + rename).
+pub fn write_safetensors(path: &Path, tensors: &StateDict, metadata: &BTreeMap<String, String>) -> Result<()> {
+    let mut header = serde_json::Map::new();
+    if !metadata.is_empty() {
+        header.insert("__metadata__".into(), serde_json::to_value(metadata).map_err(|e| Error::backend("burn", e))?);
+    }
+    let mut offset = 0;
+    for (name, t) in tensors {
+        let end = offset + 4 * t.data.len();
+        header.insert(name.clone(), serde_json::json!({"dtype": "F32", "shape": t.shape, "data_offsets": [offset, end]}));
+        offset = end;
+    }
+    let mut head = serde_json::to_vec(&header).map_err(|e| Error::backend("burn", e))?;
+    head.resize(head.len().div_ceil(8) * 8, b' ');
+    let mut bytes = Vec::with_capacity(8 + head.len() + offset);
+    bytes.extend((head.len() as u64).to_le_bytes());
+    bytes.extend(head);
+    for t in tensors.values() {
+        bytes.extend(t.data.iter().flat_map(|v| v.to_le_bytes()));
+    }
+    write_atomically(path, &bytes)
+}
+
+/// Reads an `F32` safetensors file: its tensors and its `__metadata__`.
+pub fn read_safetensors(path: &Path) -> Result<(StateDict, BTreeMap<String, String>)> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io("cannot read", path, e))?;
+    let bad = |reason: String| Error::model_file(path, format!("is not a valid safetensors file ({reason}); re-export the monitor"));
+    if bytes.len() < 8 {
+        return Err(bad(format!("{} bytes, shorter than the 8-byte header length", bytes.len())));
+    }
+    let n = u64::from_le_bytes(bytes[..8].try_into().expect("8 bytes")) as usize;
+    if n > bytes.len() - 8 {
+        return Err(bad(format!("the header claims {n} bytes but the file holds {}", bytes.len() - 8)));
+    }
+    let header: serde_json::Map<String, serde_json::Value> =
+        serde_json::from_slice(&bytes[8..8 + n]).map_err(|e| bad(format!("header: {e}")))?;
+    let data = &bytes[8 + n..];
+    let (mut dict, mut meta) = (StateDict::new(), BTreeMap::new());
+    #[derive(serde::Deserialize)]
+    struct Entry {
+        dtype: String,
+        shape: Vec<usize>,
+        data_offsets: [usize; 2],
+    }
+    for (name, value) in header {
+        if name == "__metadata__" {
+            meta = serde_json::from_value(value).map_err(|e| bad(format!("__metadata__: {e}")))?;
+            continue;
+        }
+        let e: Entry = serde_json::from_value(value).map_err(|e| bad(format!("entry `{name}`: {e}")))?;
+        if e.dtype != "F32" {
+            return Err(Error::model_file(
+                path,
+                format!("key `{name}` is {}; every tensor must be F32 (save the state dict with .float())", e.dtype),
+            ));
+        }
+        let [start, end] = e.data_offsets;
+        let len = 4 * e.shape.iter().product::<usize>();
+        if start > end || end > data.len() || end - start != len {
+            return Err(bad(format!(
+                "key `{name}` of shape {:?} has data_offsets [{start}, {end}] in {} data bytes",
+                e.shape,
+                data.len()
+            )));
+        }
+        let values = data[start..end].chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))).collect();
+        dict.insert(name, crate::Tensor { shape: e.shape, data: values });
+    }
+    Ok((dict, meta))
+}
+
+/// Writes `bytes` to `path` through a sibling temporary file and a rename.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
+    let write = || -> std::io::Result<()> {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    };
+    write().map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        Error::io("cannot write", path, e)
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rpm::network::tests::episodes;
+    use crate::rpm::{BURN_FILE, Core, SAFETENSORS_FILE, TrainedRpm, predict_batch};
+    use crate::runtime::BurnDevice;
+
+    fn tmp(name: &str) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("tempowam-rpm-weights-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    #[test]
+    fn save_then_load_gives_identical_outputs() {
+        for core in [Core::Gru, Core::Lstm] {
+            let cfg = RpmConfig::small(5, 2, 3).with_n_max(4).with_core(core);
+            let model = TrainedRpm::init(&cfg, 11, BurnDevice::Flex).unwrap();
+            let dir = tmp(core.name());
+            let files = model.save(&dir).unwrap();
+            assert_eq!(files, [dir.join(SAFETENSORS_FILE), dir.join(BURN_FILE)]);
+            let eps = episodes(&cfg, &[4, 2, 5]);
+            let want = predict_batch(&model, &eps).unwrap();
+            for path in [dir.clone(), dir.join(SAFETENSORS_FILE), dir.join(BURN_FILE)] {
+                let loaded = TrainedRpm::load(&cfg, &path, BurnDevice::Flex).unwrap();
+                assert_eq!(predict_batch(&loaded, &eps).unwrap(), want, "{}", path.display());
+                assert_eq!(loaded.model().to_torch().unwrap(), model.model().to_torch().unwrap());
+            }
+            // ndarray reads the same file.
+            let loaded = TrainedRpm::load(&cfg, &dir, BurnDevice::Ndarray).unwrap();
+            let got = predict_batch(&loaded, &eps).unwrap();
+            for (g, w) in got.iter().flatten().zip(want.iter().flatten()) {
+                assert!((g - w).abs() <= 1e-5);
+            }
+            std::fs::remove_dir_all(&dir).unwrap();
+        }
+    }
+
+    #[test]
+    fn the_file_is_plain_pytorch_safetensors() {
+        let cfg = RpmConfig::small(5, 2, 3).with_n_max(4);
+        let model = TrainedRpm::init(&cfg, 2, BurnDevice::Flex).unwrap();
+        let dir = tmp("layout");
+        model.save(&dir).unwrap();
+        let bytes = std::fs::read(dir.join(SAFETENSORS_FILE)).unwrap();
+        let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+        assert_eq!(n % 8, 0);
+        let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+        assert_eq!(header["obs.fc1.weight"]["shape"], serde_json::json!([32, 5]));
+        assert_eq!(header["obs.fc1.weight"]["dtype"], "F32");
+        assert_eq!(header["act_gru.weight_hh_l0"]["shape"], serde_json::json!([96, 32]));
+        assert_eq!(header["core.weight_ih"]["shape"], serde_json::json!([96, 32]));
+        assert_eq!(header["head.fc2.weight"]["shape"], serde_json::json!([1, 32]));
+        assert_eq!(header["e0"]["shape"], serde_json::json!([32]));
+        assert_eq!(header["__metadata__"]["format"], "pt");
+        let cfg_back: RpmConfig = serde_json::from_str(header["__metadata__"]["config"].as_str().unwrap()).unwrap();
+        assert_eq!(cfg_back, cfg);
+        // Data is contiguous, in key order, and covers the buffer.
+        let mut spans: Vec<(u64, u64)> = header
+            .as_object()
+            .unwrap()
+            .iter()
+            .filter(|(k, _)| *k != "__metadata__")
+            .map(|(_, v)| (v["data_offsets"][0].as_u64().unwrap(), v["data_offsets"][1].as_u64().unwrap()))
+            .collect();
+        spans.sort();
+        assert_eq!(spans[0].0, 0);
+        assert!(spans.windows(2).all(|w| w[0].1 == w[1].0));
+        assert_eq!(spans.last().unwrap().1 as usize, bytes.len() - 8 - n);
+        // A PyTorch Linear weight is [out, in]: row o of obs.fc1.weight is burn's column o.
+        let (dict, _) = read_safetensors(&dir.join(SAFETENSORS_FILE)).unwrap();
+        let burn_w = model.model().obs.fc1.weight.val().try_into_vec_as::<f32>().unwrap(); // [5, 32]
+        assert_eq!(dict["obs.fc1.weight"].data[3 * 5 + 2], burn_w[2 * 32 + 3]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// PyTorch parity: `python/make_monitor_fixtures.py` writes PyTorch-initialised weights and
+    /// the reference `Rpm.episode` estimates; the step graph and `predict` must match them.
+    #[test]
+    fn pytorch_fixtures_match_the_step_graph_and_predict() {
+        #[derive(serde::Deserialize)]
+        struct Ep {
+            task: usize,
+            decisions: Vec<Dec>,
+            v: Vec<f32>,
+        }
+        #[derive(serde::Deserialize)]
+        struct Dec {
+            features: Vec<f32>,
+            slice: Vec<f32>,
+            n_t: usize,
+            t: usize,
+            label: f32,
+        }
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+        for name in ["rpm", "rpm-lstm"] {
+            let dir = root.join(name);
+            if !dir.join("io.json").is_file() {
+                eprintln!("skipping: no fixture {} (python/make_monitor_fixtures.py writes it)", dir.display());
+                continue;
+            }
+            let card: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("monitor.json")).unwrap()).unwrap();
+            let cfg: RpmConfig = serde_json::from_value(card["config"].clone()).unwrap();
+            let io: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("io.json")).unwrap()).unwrap();
+            let eps: Vec<Ep> = serde_json::from_value(io["episodes"].clone()).unwrap();
+            let model = TrainedRpm::load(&cfg, &dir, BurnDevice::Flex).unwrap();
+            assert_eq!(card["parameters"].as_u64().unwrap() as usize, model.num_params());
+            let mut step = crate::rpm::BurnRpmStep::open(&cfg, &dir, BurnDevice::Ndarray).unwrap();
+            let mut worst = 0.0f32;
+            for ep in &eps {
+                let seq = crate::rpm::EpisodeSeq {
+                    task: ep.task,
+                    decisions: ep
+                        .decisions
+                        .iter()
+                        .map(|d| crate::rpm::Decision {
+                            features: d.features.clone(),
+                            slice: d.slice.clone(),
+                            n_t: d.n_t,
+                            t: d.t,
+                            label: d.label,
+                        })
+                        .collect(),
+                };
+                let got = crate::rpm::predict(&model, &seq).unwrap();
+                let (mut state, mut v_prev) = (step.initial_state(), 0.0);
+                for (l, (d, want)) in ep.decisions.iter().zip(&ep.v).enumerate() {
+                    let mut task = vec![0.0; cfg.tasks];
+                    task[ep.task] = 1.0;
+                    let t = |shape: Vec<usize>, data: Vec<f32>| crate::Tensor::new(shape, data).unwrap();
+                    let out = crate::Graph::run(
+                        &mut step,
+                        &[
+                            t(vec![1, cfg.feature_dim], d.features.clone()),
+                            t(vec![1, d.n_t, cfg.action_dim], d.slice.clone()),
+                            t(vec![1, 1], vec![if l == 0 { 1.0 } else { 0.0 }]),
+                            t(vec![1, 1], vec![v_prev]),
+                            t(vec![1], vec![d.t as f32]),
+                            t(vec![1, cfg.tasks], task),
+                            state,
+                        ],
+                    )
+                    .unwrap();
+                    v_prev = out[0].data[0];
+                    state = out[1].clone();
+                    worst = worst.max((v_prev - want).abs()).max((got[l] - want).abs());
+                }
+            }
+            eprintln!("{name}: max |burn - pytorch| = {worst:e}");
+            assert!(worst <= 1e-5, "{name}: {worst:e}");
+        }
+    }
+
+    #[test]
+    fn files_that_do_not_fit_are_refused() {
+        let cfg = RpmConfig::small(5, 2, 3).with_n_max(4);
+        let dir = tmp("bad");
+        let model = TrainedRpm::init(&cfg, 2, BurnDevice::Flex).unwrap();
+        let dict = model.model().to_torch().unwrap();
+        let path = dir.join(SAFETENSORS_FILE);
+        let dev = Device::flex();
+        let write_and_load = |dict: &StateDict| {
+            write_safetensors(&path, dict, &BTreeMap::new()).unwrap();
+            load_safetensors(&cfg, &path, &dev).map(|_| ()).unwrap_err()
+        };
+        let mut missing = dict.clone();
+        missing.remove("core.bias_hh");
+        missing.remove("e0");
+        let e = write_and_load(&missing);
+        assert!(matches!(e, Error::ModelFile { .. }));
+        assert!(e.to_string().contains("key `core.bias_hh` missing (and 1 more); the file does not match"), "{e}");
+        let mut extra = dict.clone();
+        extra.insert("core.weight_ih_l0".into(), crate::Tensor { shape: vec![1], data: vec![0.0] });
+        let e = write_and_load(&extra).to_string();
+        assert!(e.contains("key `core.weight_ih_l0` unexpected"), "{e}");
+        let e = load_safetensors(&cfg.with_core(Core::Lstm), &{
+            write_safetensors(&path, &dict, &BTreeMap::new()).unwrap();
+            path.clone()
+        }, &dev)
+        .map(|_| ())
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("key `core.bias_hh` has shape [96] where the monitor needs [128]"), "{e}");
+        std::fs::write(&path, b"\x10\x00\x00\x00\x00\x00\x00\x00{}").unwrap();
+        let e = load_safetensors(&cfg, &path, &dev).map(|_| ()).unwrap_err().to_string();
+        assert!(e.contains("is not a valid safetensors file"), "{e}");
+        let e = load_burn(&cfg, &dir.join("nothing.bpk"), &dev).map(|_| ()).unwrap_err().to_string();
+        assert!(e.contains("does not exist"), "{e}");
+        model.save(&dir).unwrap();
+        let e = load_burn(&cfg.with_hh(16), &dir.join(BURN_FILE), &dev).map(|_| ()).unwrap_err();
+        assert!(matches!(e, Error::ModelFile { .. }), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -1,0 +1,301 @@
+//! Broken model folders give errors that name the file and say what to do.
+//!
+//! Each test copies a committed fixture (`tests/fixtures/{fastwam,motus}/`) into its own folder
+//! under the system temp dir, breaks it, and checks the error: a missing or truncated weight file,
+//! a card whose tensor names are wrong, an ONNX graph whose names differ from its card, a runtime
+//! that this build does not contain, and (feature `ort`) an ONNX Runtime library that is not there.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use tempo_backends::{BurnDevice, ModelCard, Part, Runtime, RuntimeOptions, open_graph};
+use tempo_core::Error;
+
+/// Every runtime, compiled in or not.
+const ALL_RUNTIMES: [Runtime; 5] = [
+    Runtime::Tch,
+    Runtime::Ort,
+    Runtime::Burn(BurnDevice::Flex),
+    Runtime::Burn(BurnDevice::Ndarray),
+    Runtime::Burn(BurnDevice::Wgpu),
+];
+
+/// One runtime per weight-file kind (TorchScript, ONNX, safetensors).
+const ONE_PER_FILE: [Runtime; 3] = [Runtime::Tch, Runtime::Ort, Runtime::Burn(BurnDevice::Flex)];
+
+fn fixture_dir(family: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(family)
+}
+
+/// A copy of a fixture folder in the temp dir, removed on drop.
+struct Scratch(PathBuf);
+
+impl Scratch {
+    fn copy_of(family: &str, tag: &str) -> Scratch {
+        static NEXT: AtomicUsize = AtomicUsize::new(0);
+        let n = NEXT.fetch_add(1, Ordering::Relaxed);
+        let dir = std::env::temp_dir()
+            .join(format!("tempowam-bad-model-files-{}-{n}-{family}-{tag}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        fs::create_dir_all(&dir).unwrap();
+        for entry in fs::read_dir(fixture_dir(family)).unwrap() {
+            let entry = entry.unwrap();
+            if entry.file_type().unwrap().is_file() {
+                fs::copy(entry.path(), dir.join(entry.file_name())).unwrap();
+            }
+        }
+        Scratch(dir)
+    }
+
+    fn path(&self, name: &str) -> PathBuf {
+        self.0.join(name)
+    }
+
+    fn card(&self) -> ModelCard {
+        ModelCard::load(&self.0).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// Edits card.json as JSON.
+    fn edit_card(&self, edit: impl FnOnce(&mut serde_json::Value)) {
+        let path = self.path("card.json");
+        let mut card: serde_json::Value = serde_json::from_slice(&fs::read(&path).unwrap()).unwrap();
+        edit(&mut card);
+        fs::write(&path, serde_json::to_vec_pretty(&card).unwrap()).unwrap();
+    }
+
+    fn truncate(&self, name: &str) {
+        let path = self.path(name);
+        let len = fs::metadata(&path).unwrap().len();
+        fs::OpenOptions::new().write(true).open(&path).unwrap().set_len(len / 2).unwrap();
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = fs::remove_dir_all(&self.0);
+    }
+}
+
+#[cfg(feature = "ort")]
+fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::{Digest, Sha256};
+    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Asserts a [`Error::ModelFile`] for `path` whose message holds every one of `needles`.
+fn assert_model_file(result: Result<impl Sized, Error>, path: &Path, needles: &[&str]) {
+    let Err(err) = result else { panic!("expected a model-file error for {}, got Ok", path.display()) };
+    let text = err.to_string();
+    match &err {
+        Error::ModelFile { path: p, .. } => assert_eq!(p, path, "the error names another file: {text}"),
+        other => panic!("expected Error::ModelFile for {}, got {other:?}: {text}", path.display()),
+    }
+    assert!(text.contains(&path.display().to_string()), "the message does not name the file: {text}");
+    for needle in needles {
+        assert!(text.contains(needle), "the message lacks {needle:?}: {text}");
+    }
+}
+
+#[test]
+fn a_missing_weight_file_is_named() {
+    for (family, part) in [("motus", Part::Model), ("fastwam", Part::Model), ("fastwam", Part::Encoder)] {
+        for runtime in ONE_PER_FILE {
+            let dir = Scratch::copy_of(family, "missing");
+            let card = dir.card();
+            let name = card.part(part).unwrap().2.for_runtime(runtime).to_owned();
+            fs::remove_file(dir.path(&name)).unwrap();
+            let needles = ["cannot be opened", "restore it or re-export the model"];
+            assert_model_file(card.weights(part, runtime), &dir.path(&name), &needles);
+            if runtime.compiled_in() {
+                assert_model_file(
+                    open_graph(&card, part, runtime, RuntimeOptions::default()),
+                    &dir.path(&name),
+                    &needles,
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn a_truncated_weight_file_fails_its_sha256_check() {
+    for (family, part) in [("motus", Part::Model), ("fastwam", Part::Encoder)] {
+        for runtime in ONE_PER_FILE {
+            let dir = Scratch::copy_of(family, "truncated");
+            let card = dir.card();
+            let name = card.part(part).unwrap().2.for_runtime(runtime).to_owned();
+            dir.truncate(&name);
+            let needles = ["is truncated or was changed since export", "sha256", "re-export the model"];
+            assert_model_file(card.weights(part, runtime), &dir.path(&name), &needles);
+            if runtime.compiled_in() {
+                assert_model_file(
+                    open_graph(&card, part, runtime, RuntimeOptions::default()),
+                    &dir.path(&name),
+                    &needles,
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn a_truncated_weight_file_without_a_hash_is_rejected_by_the_runtime() {
+    for runtime in ONE_PER_FILE.into_iter().filter(|r| r.compiled_in()) {
+        let dir = Scratch::copy_of("motus", "unhashed");
+        let name = dir.card().files.for_runtime(runtime).to_owned();
+        dir.edit_card(|card| {
+            card["sha256"].as_object_mut().unwrap().remove(&name);
+        });
+        dir.truncate(&name);
+        let card = dir.card();
+        let result = open_graph(&card, Part::Model, runtime, RuntimeOptions::default());
+        match runtime {
+            Runtime::Tch => assert_model_file(
+                result,
+                &dir.path(&name),
+                &["cannot be loaded by libtorch", "re-export with python/train_wam.py"],
+            ),
+            Runtime::Ort => assert_model_file(
+                result,
+                &dir.path(&name),
+                &["cannot be loaded by ONNX Runtime", "re-export with python/train_wam.py"],
+            ),
+            _ => assert!(result.is_err(), "{runtime} opened a truncated {name}"),
+        }
+    }
+}
+
+#[test]
+fn a_card_with_wrong_tensor_names_is_rejected_when_loaded() {
+    let dir = Scratch::copy_of("fastwam", "names");
+    dir.edit_card(|card| card["inputs"] = serde_json::json!(["state", "task", "noize"]));
+    assert_model_file(
+        ModelCard::load(&dir.0),
+        &dir.path("card.json"),
+        &["lists inputs", "noize", "docs/ZOO.md"],
+    );
+
+    let dir = Scratch::copy_of("motus", "names");
+    dir.edit_card(|card| card["outputs"] = serde_json::json!(["actions", "latent", "features"]));
+    assert_model_file(ModelCard::load(&dir.0), &dir.path("card.json"), &["outputs", "latent", "docs/ZOO.md"]);
+
+    let dir = Scratch::copy_of("fastwam", "names");
+    dir.edit_card(|card| card["encoder"]["outputs"] = serde_json::json!(["feature"]));
+    assert_model_file(ModelCard::load(&dir.0), &dir.path("card.json"), &["encoder lists inputs", "feature"]);
+}
+
+/// An ONNX graph whose output `latent` was renamed `latenz` (a same-length rename of every string
+/// field that is exactly `latent`, so the protobuf stays valid), with the card's hash updated so
+/// that only the name check can catch it.
+#[cfg(feature = "ort")]
+#[test]
+fn an_onnx_graph_whose_names_differ_from_the_card_is_rejected() {
+    let dir = Scratch::copy_of("motus", "onnx-names");
+    let name = dir.card().files.onnx.clone();
+    let bytes = fs::read(dir.path(&name)).unwrap();
+    let (from, to) = (b"\x06latent", b"\x06latenz");
+    let mut renamed = bytes.clone();
+    let mut count = 0;
+    for i in 0..bytes.len().saturating_sub(from.len() - 1) {
+        if &bytes[i..i + from.len()] == from {
+            renamed[i..i + to.len()].copy_from_slice(to);
+            count += 1;
+        }
+    }
+    assert!(
+        count >= 2,
+        "the fixture's {name} names `latent` {count} times (graph output and node output expected)"
+    );
+    fs::write(dir.path(&name), &renamed).unwrap();
+    let hash = sha256_hex(&renamed);
+    dir.edit_card(|card| card["sha256"][name.as_str()] = serde_json::json!(hash));
+    let card = dir.card();
+    assert_eq!(
+        card.weights(Part::Model, Runtime::Ort).unwrap(),
+        dir.path(&name),
+        "the updated hash must pass"
+    );
+    assert_model_file(
+        open_graph(&card, Part::Model, Runtime::Ort, RuntimeOptions::default()),
+        &dir.path(&name),
+        &[
+            r#"has inputs ["state", "task"] / outputs ["actions", "features", "latenz"]"#,
+            r#"but the card lists ["state", "task"] / ["actions", "features", "latent"]"#,
+            "re-export the model or fix card.json",
+        ],
+    );
+}
+
+/// The encoder's ONNX file in place of the full model's: a valid graph with other names.
+#[cfg(feature = "ort")]
+#[test]
+fn an_onnx_file_of_another_part_is_rejected() {
+    let dir = Scratch::copy_of("fastwam", "onnx-part");
+    dir.edit_card(|card| card["files"]["onnx"] = serde_json::json!("encoder.onnx"));
+    let card = dir.card();
+    assert_model_file(
+        open_graph(&card, Part::Model, Runtime::Ort, RuntimeOptions::default()),
+        &dir.path("encoder.onnx"),
+        &[
+            r#"has inputs ["state", "task"] / outputs ["features"] but the card lists ["state", "task", "noise"]"#,
+        ],
+    );
+}
+
+#[test]
+fn a_runtime_not_compiled_in_says_which_feature_to_build_with() {
+    let card = ModelCard::load(fixture_dir("motus")).unwrap();
+    for runtime in ALL_RUNTIMES.into_iter().filter(|r| !r.compiled_in()) {
+        let err = open_graph(&card, Part::Model, runtime, RuntimeOptions::default())
+            .err()
+            .expect("expected an error");
+        let text = err.to_string();
+        assert!(
+            matches!(err, Error::FeatureDisabled { feature, .. } if feature == runtime.feature()),
+            "{runtime}: {err:?}"
+        );
+        assert!(text.contains(&format!("--features {}", runtime.feature())), "{runtime}: {text}");
+    }
+}
+
+/// Where the child process below looks for ONNX Runtime.
+#[cfg(feature = "ort")]
+const NO_SUCH_LIBRARY: &str = "/nonexistent/tempowam/libonnxruntime.so.1.31.1";
+
+/// The ONNX Runtime library is loaded once per process, so a missing one is tried in a child process:
+/// this test binary again, running only [`ort_library_child`] with `ORT_DYLIB_PATH` pointing nowhere.
+#[cfg(feature = "ort")]
+#[test]
+fn a_missing_onnx_runtime_library_says_how_to_install_it() {
+    let out = std::process::Command::new(std::env::current_exe().unwrap())
+        .args(["ort_library_child", "--exact", "--nocapture", "--test-threads=1"])
+        .env("ORT_DYLIB_PATH", NO_SUCH_LIBRARY)
+        .env("TEMPOWAM_ORT_CHILD", "1")
+        .output()
+        .unwrap();
+    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "the child test failed:\n{text}");
+    assert!(text.contains("ort child: checked"), "the child test did not run:\n{text}");
+}
+
+/// Runs only in the child process of [`a_missing_onnx_runtime_library_says_how_to_install_it`].
+#[cfg(feature = "ort")]
+#[test]
+fn ort_library_child() {
+    if std::env::var_os("TEMPOWAM_ORT_CHILD").is_none()
+        || std::env::var_os("ORT_DYLIB_PATH").is_none_or(|p| p != NO_SUCH_LIBRARY)
+    {
+        return;
+    }
+    let card = ModelCard::load(fixture_dir("motus")).unwrap();
+    let err = open_graph(&card, Part::Model, Runtime::Ort, RuntimeOptions::default())
+        .err()
+        .expect("expected an error");
+    let text = err.to_string();
+    assert!(matches!(err, Error::Backend { backend: "ort", .. }), "{err:?}");
+    for needle in [NO_SUCH_LIBRARY, "$ORT_DYLIB_PATH", "run ./scripts/setup.sh", "set ORT_DYLIB_PATH"] {
+        assert!(text.contains(needle), "the message lacks {needle:?}: {text}");
+    }
+    println!("ort child: checked: {text}");
+}
