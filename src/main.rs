@@ -131,6 +131,12 @@ enum Command {
         #[command(subcommand)]
         what: BenchWhat,
     },
+    /// The recurrent progress monitor: train, calibrate, diagnose.
+    #[cfg(feature = "burn")]
+    Monitor {
+        #[command(subcommand)]
+        what: MonitorWhat,
+    },
     /// Structural checks of the benchmark.
     #[cfg(feature = "mujoco")]
     Diagnose {
@@ -166,6 +172,114 @@ enum DiagnoseWhat {
         #[command(flatten)]
         common: OpenLoopArgs,
     },
+}
+
+#[cfg(feature = "burn")]
+#[derive(Subcommand)]
+enum MonitorWhat {
+    /// Trains the RPM in burn on demonstration decision sequences; writes the monitor folder
+    /// (rpm.safetensors, rpm.bpk, monitor.json) and per-epoch checkpoints (resumable).
+    Train {
+        /// LeRobot dataset (repeat the flag).
+        #[arg(long = "dataset", required = true)]
+        datasets: Vec<PathBuf>,
+        /// The model whose encoder gives the features.
+        #[arg(long, default_value = "zoo/fastwam-s")]
+        wam: PathBuf,
+        /// Runtime of the encoder.
+        #[arg(long, default_value = "burn")]
+        encoder_runtime: String,
+        /// Default feature source of the monitor: shared or own.
+        #[arg(long, default_value = "shared")]
+        source: String,
+        /// Deployment chunk size (default: the model's).
+        #[arg(long)]
+        horizon: Option<usize>,
+        /// Unconditional prefix n_p.
+        #[arg(long, default_value_t = 10)]
+        n_p: usize,
+        /// Replan probability per decision when laying sequences over demonstrations.
+        #[arg(long, default_value_t = 0.2)]
+        p_replan: f64,
+        /// Sequences per demonstration.
+        #[arg(long, default_value_t = 2)]
+        variants: usize,
+        /// Network size: paper (about 2.2M parameters) or small.
+        #[arg(long, default_value = "paper")]
+        size: String,
+        /// Core: gru or lstm (ablation).
+        #[arg(long, default_value = "gru")]
+        core: String,
+        /// Epochs.
+        #[arg(long, default_value_t = 20)]
+        epochs: usize,
+        /// Learning rate (Adam).
+        #[arg(long, default_value_t = 1e-3)]
+        lr: f64,
+        /// Episodes per batch.
+        #[arg(long, default_value_t = 32)]
+        batch_size: usize,
+        /// Teacher-forcing probability on v_{t-1} (0, 0.5, 1).
+        #[arg(long, default_value_t = 0.5)]
+        teacher_forcing: f64,
+        /// Without the hidden-consistency regulariser.
+        #[arg(long)]
+        no_hcr: bool,
+        /// Without the smoothness term.
+        #[arg(long)]
+        no_smooth: bool,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Device: burn (flex), burn-ndarray, burn-wgpu.
+        #[arg(long, default_value = "burn")]
+        device: String,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Monitor name (default: the folder's name).
+        #[arg(long)]
+        name: Option<String>,
+        /// Feature cache.
+        #[arg(long, default_value = "runs/cache")]
+        cache: PathBuf,
+    },
+    /// Fits kappa_task per task on demonstrations and writes the calibration file.
+    Calibrate {
+        /// Monitor folder.
+        #[arg(long)]
+        monitor: PathBuf,
+        /// LeRobot dataset (repeat the flag).
+        #[arg(long = "dataset", required = true)]
+        datasets: Vec<PathBuf>,
+        /// Only these tasks (repeat); default every task of the datasets.
+        #[arg(long = "task")]
+        tasks: Vec<String>,
+        /// Deployment chunk size (default: that of the monitor's feature model).
+        #[arg(long)]
+        horizon: Option<usize>,
+        /// Feature source (default: the monitor card's): shared or own.
+        #[arg(long)]
+        source: Option<String>,
+        /// Runtime of the encoder.
+        #[arg(long, default_value = "burn")]
+        encoder_runtime: String,
+        /// Output file (default: <monitor>/calibration.json).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Feature cache.
+        #[arg(long, default_value = "runs/cache")]
+        cache: PathBuf,
+    },
+}
+
+#[cfg(feature = "burn")]
+fn parse_source(s: &str) -> anyhow::Result<tempo_backends::FeatureSource> {
+    Ok(match s {
+        "shared" => tempo_backends::FeatureSource::Shared,
+        "own" => tempo_backends::FeatureSource::Own,
+        other => anyhow::bail!("feature source {other:?}: use shared or own"),
+    })
 }
 
 /// What both open-loop diagnostics take.
@@ -372,6 +486,65 @@ fn main() -> anyhow::Result<()> {
             for (task, kept, failed) in &s.per_task {
                 println!("| {task} | {kept} | {failed} |");
             }
+            Ok(())
+        }
+        #[cfg(feature = "burn")]
+        Command::Monitor { what: MonitorWhat::Train {
+            datasets, wam, encoder_runtime, source, horizon, n_p, p_replan, variants, size, core, epochs, lr,
+            batch_size, teacher_forcing, no_hcr, no_smooth, seed, device, out, name, cache,
+        } } => {
+            use tempo_backends::rpm::{Core, TrainOptions};
+            let device = match device.parse()? {
+                tempo_backends::Runtime::Burn(d) => d,
+                other => anyhow::bail!("--device {other}: training runs on burn (burn, burn-ndarray, burn-wgpu)"),
+            };
+            let core = match core.as_str() {
+                "gru" => Core::Gru,
+                "lstm" => Core::Lstm,
+                other => anyhow::bail!("--core {other:?}: use gru or lstm"),
+            };
+            let defaults = TrainOptions::default();
+            let options = TrainOptions {
+                epochs,
+                lr,
+                batch_size,
+                teacher_forcing,
+                smooth: if no_smooth { 0.0 } else { defaults.smooth },
+                hcr: if no_hcr { 0.0 } else { defaults.hcr },
+                seed,
+                device,
+                ..defaults
+            };
+            let name = name.unwrap_or_else(|| out.file_name().map_or("rpm".into(), |n| n.to_string_lossy().into_owned()));
+            let args = tempowam::monitor::TrainArgs {
+                datasets, wam, encoder_runtime, source: parse_source(&source)?, horizon, n_p, p_replan, variants, size,
+                core, options, out, name, cache, progress: tty(),
+            };
+            let s = tempowam::monitor::train::run(&args).context("tempo monitor train failed")?;
+            println!(
+                "tempo monitor train: {} ({} parameters), {} training / {} held-out sequences, {} epochs in {:.1} s\n",
+                s.card.name, s.card.parameters, s.sequences.0, s.sequences.1, s.epochs.len(), s.seconds
+            );
+            println!("| epoch | train loss | held-out loss | held-out corr | s |\n|---:|---:|---:|---:|---:|");
+            for e in &s.epochs {
+                println!("| {} | {:.4} | {:.4} | {:.3} | {:.1} |", e.epoch, e.train_loss, e.heldout_loss, e.heldout_corr, e.seconds);
+            }
+            println!("\nwritten to {}", s.card.dir().display());
+            Ok(())
+        }
+        #[cfg(feature = "burn")]
+        Command::Monitor { what: MonitorWhat::Calibrate { monitor, datasets, tasks, horizon, source, encoder_runtime, out, cache } } => {
+            let args = tempowam::monitor::CalibrateArgs {
+                monitor, datasets, tasks, horizon, source: source.as_deref().map(parse_source).transpose()?,
+                encoder_runtime, out, cache, progress: tty(),
+            };
+            let (cal, path) = tempowam::monitor::calibrate::run(&args).context("tempo monitor calibrate failed")?;
+            println!("tempo monitor calibrate: monitor {}, chunk size {}, n_p {}, {:?} features\n", cal.monitor, cal.horizon, cal.n_p, cal.source);
+            println!("| task | T_bar | demonstrations | kappa_task | kappa_ep range |\n|---|---:|---:|---:|---|");
+            for (task, c) in &cal.tasks {
+                println!("| {task} | {:.1} | {} | {:.3} | {:.3} .. {:.3} |", c.t_bar, c.episodes, c.kappa, c.kappa_ep_range.0, c.kappa_ep_range.1);
+            }
+            println!("\nwritten to {}", path.display());
             Ok(())
         }
         #[cfg(feature = "mujoco")]

@@ -68,7 +68,8 @@ fn bad_eval_configs_say_what_is_wrong() {
     let dir = scratch("bad");
     std::fs::create_dir_all(&dir).unwrap();
     let cases = [
-        ("backbones = [\"fastwam\"]\n", "this build knows mock"),
+        ("backbones = [\"no/such/model\"]\n", "neither `mock`, a key of `models`"),
+        ("backbones = [\"mock\"]\nruntimes = [\"ort\"]\n", "runs on runtime `native` only"),
         ("schemes = [\"fixed:0\"]\n", "tempowam, aac or auto-horizon"),
         ("trails = 3\n", "trails"),
         ("seed = 1000001\n", "overlap"),

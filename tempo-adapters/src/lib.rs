@@ -7,11 +7,13 @@
 //! | `dataset` | (always) | LeRobot datasets: a v3.0 writer and a v3.0 / v2.1 reader |
 //! | `suite` | `mujoco` | TempoBench: the MuJoCo manipulation suite, its settings and scripted experts |
 //! | `suite::camera` | `renderer` | offscreen 64x64 RGB images of TempoBench (headless EGL) |
+//! | `monitor` | (always; runtimes by `tempo-backends` features) | the recurrent progress monitor as a `ProgressMonitor` |
 //! | `zoo` | (always; runtimes by `tempo-backends` features) | the FastWAM-style and Motus-style model adapters |
 //!
 //! The `remote` feature (remote WAMs over the openpi websocket protocol) is reserved.
 
 pub mod dataset;
+pub mod monitor;
 #[cfg(feature = "mujoco")]
 pub mod suite;
 pub mod zoo;

@@ -314,20 +314,14 @@ impl ModelCard {
         let (_, _, files) = self.part(part)?;
         let name = files.for_runtime(runtime);
         let path = self.dir.join(name);
-        let mut file = std::fs::File::open(&path).map_err(|e| {
-            Error::model_file(&path, format!("cannot be opened ({e}); it is listed in {} for the {runtime} runtime: restore it or re-export the model", CARD_FILE))
-        })?;
+        if !path.is_file() {
+            return Err(Error::model_file(
+                &path,
+                format!("is missing; it is listed in {CARD_FILE} for the {runtime} runtime: restore it or re-export the model"),
+            ));
+        }
         if let Some(want) = self.sha256.get(name) {
-            let mut hasher = Sha256::new();
-            let mut buf = vec![0u8; 1 << 16];
-            loop {
-                let n = file.read(&mut buf).map_err(|source| Error::Io { action: "cannot read", path: path.clone(), source })?;
-                if n == 0 {
-                    break;
-                }
-                hasher.update(&buf[..n]);
-            }
-            let got = hex(&hasher.finalize());
+            let got = file_sha256(&path)?;
             if &got != want {
                 return Err(Error::model_file(
                     &path,
@@ -411,4 +405,25 @@ impl ModelCard {
 
 fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// SHA-256 (hex) of `bytes`.
+pub(crate) fn hex_sha256(bytes: &[u8]) -> String {
+    hex(&Sha256::digest(bytes))
+}
+
+/// SHA-256 (hex) of the file at `path`, read in blocks.
+pub(crate) fn file_sha256(path: &Path) -> Result<String> {
+    let mut file = std::fs::File::open(path)
+        .map_err(|source| Error::Io { action: "cannot read", path: path.to_path_buf(), source })?;
+    let mut hasher = Sha256::new();
+    let mut buf = vec![0u8; 1 << 16];
+    loop {
+        let n = file.read(&mut buf).map_err(|source| Error::Io { action: "cannot read", path: path.to_path_buf(), source })?;
+        if n == 0 {
+            break;
+        }
+        hasher.update(&buf[..n]);
+    }
+    Ok(hex(&hasher.finalize()))
 }

@@ -7,6 +7,9 @@
 //! - `burn`: the architecture rebuilt in burn from safetensors weights, on burn's `flex` CPU backend
 //!   by default, `ndarray` selectable, `wgpu` with feature `burn-wgpu` (feature `burn`).
 //!
+//! The recurrent progress monitor ([`rpm`]) is trained and run in burn (its step graph also runs on
+//! tch and ort, exported from the same weights); [`MonitorCard`] describes a trained monitor.
+//!
 //! A runtime that was not compiled in gives [`tempo_core::Error::FeatureDisabled`], which says which
 //! feature to rebuild with. The family conventions (normalisation, noise, chunk sizes) live in
 //! `tempo-adapters`; the tensor contract of each family is in `docs/ZOO.md`.
@@ -19,11 +22,12 @@ pub mod runtime;
 pub mod burn;
 #[cfg(feature = "ort")]
 pub mod ort;
-#[cfg(feature = "burn")]
+pub mod monitor_card;
 pub mod rpm;
 #[cfg(feature = "tch")]
 pub mod tch;
 
 pub use card::{CardFiles, Family, ModelCard, Normalization, Stats};
 pub use graph::{Graph, Part, Tensor, open_graph};
+pub use monitor_card::{FeatureInfo, FeatureSource, MonitorCard, MonitorFiles, open_monitor_step};
 pub use runtime::{BurnDevice, Runtime, RuntimeOptions};

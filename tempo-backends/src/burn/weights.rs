@@ -64,7 +64,7 @@ fn prepare(t: PackTensor) -> std::result::Result<Vec<PackTensor>, String> {
     let values =
         data.as_slice::<f32>().map_err(|e| format!("key `{}` cannot be read as f32 ({e:?})", t.name))?;
     let dims = t.shape.as_slice();
-    if dims.is_empty() || dims[0] % 3 != 0 {
+    if dims.is_empty() || !dims[0].is_multiple_of(3) {
         return Err(format!(
             "key `{}` has shape {dims:?}: a fused GRU tensor has 3 x hidden rows; the file does not match the card's arch",
             t.name

@@ -23,23 +23,40 @@
 //! ```
 
 mod config;
+#[cfg(feature = "burn")]
 mod network;
+#[cfg(feature = "burn")]
 mod step;
+#[cfg(feature = "burn")]
 mod train;
+#[cfg(feature = "burn")]
 mod weights;
 
+#[cfg(feature = "burn")]
 use burn::prelude::Device;
+#[cfg(feature = "burn")]
 use tempo_core::Result;
 
+#[cfg(feature = "burn")]
 use crate::runtime::BurnDevice;
 
 pub use config::{Core, RpmConfig};
-pub use network::{CellState, Mlp, Prev, RnnCell, Rpm, SeqBatch, SeqControl, SeqOutput, StateDict, torch_shapes};
-pub use step::BurnRpmStep;
-pub use train::{
-    Decision, EpisodeSeq, EpochReport, Progress, TrainOptions, TrainedRpm, pearson, predict, predict_batch, train,
+#[cfg(feature = "burn")]
+pub use network::{
+    CellState, Mlp, Prev, RnnCell, Rpm, SeqBatch, SeqControl, SeqOutput, StateDict, torch_shapes,
 };
-pub use weights::{check_state_dict, load_burn, load_safetensors, read_safetensors, save_burn, save_safetensors, write_safetensors};
+#[cfg(feature = "burn")]
+pub use step::BurnRpmStep;
+#[cfg(feature = "burn")]
+pub use train::{
+    Decision, EpisodeSeq, EpochReport, Progress, TrainOptions, TrainedRpm, pearson, predict, predict_batch,
+    train,
+};
+#[cfg(feature = "burn")]
+pub use weights::{
+    check_state_dict, load_burn, load_safetensors, read_safetensors, save_burn, save_safetensors,
+    write_safetensors,
+};
 
 /// The weights in PyTorch names and layout, in a monitor folder.
 pub const SAFETENSORS_FILE: &str = "rpm.safetensors";
@@ -47,6 +64,7 @@ pub const SAFETENSORS_FILE: &str = "rpm.safetensors";
 pub const BURN_FILE: &str = "rpm.bpk";
 
 /// The burn device a [`BurnDevice`] names (no autodiff).
+#[cfg(feature = "burn")]
 #[allow(deprecated)] // `Device::ndarray`: burn-ndarray is deprecated upstream but still selectable
 pub fn burn_device(device: BurnDevice) -> Result<Device> {
     match device {
@@ -55,6 +73,8 @@ pub fn burn_device(device: BurnDevice) -> Result<Device> {
         #[cfg(feature = "burn-wgpu")]
         BurnDevice::Wgpu => Ok(Device::wgpu(burn::prelude::DeviceKind::DefaultDevice)),
         #[cfg(not(feature = "burn-wgpu"))]
-        BurnDevice::Wgpu => Err(tempo_core::Error::FeatureDisabled { backend: "burn-wgpu", feature: "burn-wgpu" }),
+        BurnDevice::Wgpu => {
+            Err(tempo_core::Error::FeatureDisabled { backend: "burn-wgpu", feature: "burn-wgpu" })
+        }
     }
 }

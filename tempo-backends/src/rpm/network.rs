@@ -74,14 +74,20 @@ pub struct CellState {
 impl CellState {
     /// Rows `start..start + len`.
     fn rows(&self, start: usize, len: usize) -> CellState {
-        CellState { h: self.h.clone().narrow(0, start, len), c: self.c.clone().map(|c| c.narrow(0, start, len)) }
+        CellState {
+            h: self.h.clone().narrow(0, start, len),
+            c: self.c.clone().map(|c| c.narrow(0, start, len)),
+        }
     }
 
     /// Rows of several states, stacked.
     fn cat(states: Vec<CellState>) -> CellState {
         let lstm = states[0].c.is_some();
         let (hs, cs): (Vec<_>, Vec<_>) = states.into_iter().map(|s| (s.h, s.c)).unzip();
-        CellState { h: Tensor::cat(hs, 0), c: lstm.then(|| Tensor::cat(cs.into_iter().flatten().collect(), 0)) }
+        CellState {
+            h: Tensor::cat(hs, 0),
+            c: lstm.then(|| Tensor::cat(cs.into_iter().flatten().collect(), 0)),
+        }
     }
 
     /// `[B, S]`: `h` for a GRU, `concat(h, c)` for an LSTM (`docs/MONITOR.md`).
@@ -195,6 +201,7 @@ pub struct Rpm {
 
 /// Where `z_v` comes from in a step.
 #[derive(Debug, Clone)]
+#[allow(clippy::large_enum_variant)] // built once per step and consumed at once
 pub enum Prev {
     /// The first decision of every row: `z_v = e0`.
     First,
@@ -260,17 +267,14 @@ impl Rpm {
         Rpm::from_torch(cfg, &dict, device)
     }
 
-    /// Builds the module from a PyTorch `state_dict` whose keys and shapes are exactly
-    /// [`torch_shapes`] (checked by [`crate::rpm::weights`]; a missing key is an
-    /// [`Error::ModelFile`]-worthy bug upstream and gives [`Error::Shape`] here).
+    /// Builds the module from a PyTorch `state_dict`; fails with [`Error::ModelFile`] (naming
+    /// the key) unless its keys and shapes are exactly [`torch_shapes`].
     pub fn from_torch(cfg: &RpmConfig, dict: &StateDict, device: &Device) -> Result<Rpm> {
+        cfg.validate()?;
+        super::weights::check_state_dict(cfg, dict)
+            .map_err(|reason| Error::model_file("<state dict>", reason))?;
         let get = |key: &str| -> Result<&crate::Tensor> {
-            dict.get(key).ok_or_else(|| Error::Shape {
-                what: format!("tensors of the state dict (key `{key}` missing)"),
-                expected: torch_shapes(cfg).len(),
-                got: dict.len(),
-                hint: "the state dict must hold every key docs/MONITOR.md lists",
-            })
+            dict.get(key).ok_or_else(|| Error::model_file("<state dict>", format!("key `{key}` missing")))
         };
         let param2 = |key: &str, transpose: bool| -> Result<Param<Tensor<2>>> {
             let t = get(key)?;
@@ -284,13 +288,25 @@ impl Rpm {
             Ok(Param::from_data(TensorData::new(t.data.clone(), [t.data.len()]), device))
         };
         let lin = |prefix: &str| -> Result<Linear> {
-            Ok(Linear { weight: param2(&format!("{prefix}.weight"), true)?, bias: Some(param1(&format!("{prefix}.bias"))?) })
+            Ok(Linear {
+                weight: param2(&format!("{prefix}.weight"), true)?,
+                bias: Some(param1(&format!("{prefix}.bias"))?),
+            })
         };
-        let mlp = |prefix: &str| -> Result<Mlp> { Ok(Mlp { fc1: lin(&format!("{prefix}.fc1"))?, fc2: lin(&format!("{prefix}.fc2"))? }) };
+        let mlp = |prefix: &str| -> Result<Mlp> {
+            Ok(Mlp { fc1: lin(&format!("{prefix}.fc1"))?, fc2: lin(&format!("{prefix}.fc2"))? })
+        };
         let emb = |key: &str| -> Result<Embedding> { Ok(Embedding { weight: param2(key, false)? }) };
         let rnn = |prefix: &str, suffix: &str, lstm: bool| -> Result<RnnCell> {
             let part = |name: &str| get(&format!("{prefix}.{name}{suffix}"));
-            Ok(RnnCell::from_torch(part("weight_ih")?, part("weight_hh")?, part("bias_ih")?, part("bias_hh")?, lstm, device))
+            Ok(RnnCell::from_torch(
+                part("weight_ih")?,
+                part("weight_hh")?,
+                part("bias_ih")?,
+                part("bias_hh")?,
+                lstm,
+                device,
+            ))
         };
         Ok(Rpm {
             obs: mlp("obs")?,
@@ -316,8 +332,11 @@ impl Rpm {
         let put2 = |dict: &mut StateDict, key: String, p: &Param<Tensor<2>>, transpose: bool| -> Result<()> {
             let [rows, cols] = p.val().dims();
             let data = host(p.val())?;
-            let (shape, data) =
-                if transpose { (vec![cols, rows], transposed(&data, rows, cols)) } else { (vec![rows, cols], data) };
+            let (shape, data) = if transpose {
+                (vec![cols, rows], transposed(&data, rows, cols))
+            } else {
+                (vec![rows, cols], data)
+            };
             dict.insert(key, crate::Tensor { shape, data });
             Ok(())
         };
@@ -339,7 +358,8 @@ impl Rpm {
             put1(&mut dict, format!("{prefix}.bias_ih{suffix}"), &cell.bias_ih)?;
             put1(&mut dict, format!("{prefix}.bias_hh{suffix}"), &cell.bias_hh)?;
         }
-        for (key, e) in [("len_emb", &self.len_emb), ("pos_emb", &self.pos_emb), ("task_emb", &self.task_emb)] {
+        for (key, e) in [("len_emb", &self.len_emb), ("pos_emb", &self.pos_emb), ("task_emb", &self.task_emb)]
+        {
             put2(&mut dict, format!("{key}.weight"), &e.weight, false)?;
         }
         put1(&mut dict, "e0".into(), &self.e0)?;
@@ -432,14 +452,23 @@ impl Rpm {
     /// Without teacher forcing and masking it computes what the step graph computes decision by
     /// decision, `v_prev` being the previous estimate; with [`SeqControl::teacher`] a decision's
     /// `v_prev` is its previous label instead. The network's own estimate is always detached.
+    ///
+    /// # Panics
+    ///
+    /// When `control.teacher` or `control.keep` does not hold one entry per decision of `batch`.
     pub fn forward_sequence(&self, batch: &SeqBatch, control: &SeqControl) -> SeqOutput {
         let device = self.e0.val().device();
         let n = batch.n;
+        for v in [&control.teacher, &control.keep].into_iter().flatten() {
+            assert_eq!(v.len(), n, "SeqControl needs one entry per decision of the batch");
+        }
         let int = |v: &[i64]| Tensor::<1, Int>::from_data(TensorData::new(v.to_vec(), [v.len()]), &device);
         let rows = Tensor::<1, Int>::from_data(TensorData::new(batch.act_rows.clone(), [n]), &device);
-        let z_a = self.act_packed(batch, &device).select(0, rows) + self.len_emb.weight.val().select(0, int(&batch.len_idx));
+        let z_a = self.act_packed(batch, &device).select(0, rows)
+            + self.len_emb.weight.val().select(0, int(&batch.len_idx));
         let p_t = self.pos_emb.weight.val().select(0, int(&batch.pos));
-        let features = Tensor::<2>::from_data(TensorData::new(batch.features.clone(), [n, batch.feature_dim]), &device);
+        let features =
+            Tensor::<2>::from_data(TensorData::new(batch.features.clone(), [n, batch.feature_dim]), &device);
         let z_o = self.z_o(features);
         let base = z_o.clone() + z_a.clone() + p_t.clone();
         let masked = control.keep.as_ref().map(|keep| {
@@ -476,7 +505,8 @@ impl Rpm {
                 let v_prev = match &control.teacher {
                     None => own_l,
                     Some(teacher) => {
-                        let tf: Vec<f32> = (off..off + k).map(|r| if teacher[r] { 1.0 } else { 0.0 }).collect();
+                        let tf: Vec<f32> =
+                            (off..off + k).map(|r| if teacher[r] { 1.0 } else { 0.0 }).collect();
                         let y: Vec<f32> = (0..k).map(|j| batch.labels[batch.offsets[l - 1] + j]).collect();
                         if tf.iter().all(|&m| m == 0.0) {
                             own_l
@@ -574,7 +604,8 @@ impl SeqBatch {
         let lens: Vec<usize> = order.iter().map(|&i| episodes[i].decisions.len()).collect();
         let max_len = lens[0];
         let ks: Vec<usize> = (0..max_len).map(|l| lens.iter().filter(|&&n| n > l).count()).collect();
-        let offsets: Vec<usize> = ks.iter().scan(0, |acc, &k| Some(std::mem::replace(acc, *acc + k))).collect();
+        let offsets: Vec<usize> =
+            ks.iter().scan(0, |acc, &k| Some(std::mem::replace(acc, *acc + k))).collect();
         let n: usize = lens.iter().sum();
         let (f, a) = (cfg.feature_dim, cfg.action_dim);
         let mut batch = SeqBatch {
@@ -614,7 +645,12 @@ impl SeqBatch {
         for s in 0..longest {
             let k = packed.iter().take_while(|&&r| decisions[r].n_t > s).count();
             batch.act_ks.push(k);
-            batch.act_x.push(packed[..k].iter().flat_map(|&r| decisions[r].slice[s * a..(s + 1) * a].iter().copied()).collect());
+            batch.act_x.push(
+                packed[..k]
+                    .iter()
+                    .flat_map(|&r| decisions[r].slice[s * a..(s + 1) * a].iter().copied())
+                    .collect(),
+            );
         }
         Ok(batch)
     }
@@ -625,6 +661,10 @@ impl SeqBatch {
     }
 
     /// The row of decision `l` of batch episode `i`.
+    ///
+    /// # Panics
+    ///
+    /// When the batch has no episode `i` or it has no decision `l`.
     pub fn row(&self, i: usize, l: usize) -> usize {
         let j = self.order.iter().position(|&o| o == i).expect("episode index within the batch");
         assert!(l < self.lens[j], "decision {l} of an episode with {} decisions", self.lens[j]);
@@ -643,9 +683,19 @@ impl SeqBatch {
 
 /// Fails with [`Error::Shape`] when episode `index` does not fit `cfg`.
 pub(crate) fn check_episode(cfg: &RpmConfig, ep: &EpisodeSeq, index: usize) -> Result<()> {
-    let shape = |what: String, expected: usize, got: usize, hint: &'static str| Error::Shape { what, expected, got, hint };
+    let shape = |what: String, expected: usize, got: usize, hint: &'static str| Error::Shape {
+        what,
+        expected,
+        got,
+        hint,
+    };
     if ep.decisions.is_empty() {
-        return Err(shape(format!("decisions of episode {index}"), 1, 0, "an episode needs at least one decision"));
+        return Err(shape(
+            format!("decisions of episode {index}"),
+            1,
+            0,
+            "an episode needs at least one decision",
+        ));
     }
     if ep.task >= cfg.tasks {
         return Err(shape(
@@ -708,9 +758,12 @@ pub fn torch_shapes(cfg: &RpmConfig) -> Vec<(String, Vec<usize>)> {
     lin(&mut out, "v.fc1", 1, d);
     lin(&mut out, "v.fc2", d, d);
     out.push(("pos_emb.weight".into(), vec![cfg.t_max, d]));
-    for (name, shape) in
-        [("weight_ih", vec![g * d, d]), ("weight_hh", vec![g * d, d]), ("bias_ih", vec![g * d]), ("bias_hh", vec![g * d])]
-    {
+    for (name, shape) in [
+        ("weight_ih", vec![g * d, d]),
+        ("weight_hh", vec![g * d, d]),
+        ("bias_ih", vec![g * d]),
+        ("bias_hh", vec![g * d]),
+    ] {
         out.push((format!("core.{name}"), shape));
     }
     out.push(("task_emb.weight".into(), vec![cfg.tasks, d]));
@@ -850,7 +903,10 @@ pub(crate) mod tests {
         let state = cell.unflat(Tensor::from_data([[-0.4f32, 0.9]], &dev()));
         let next = cell.step(Tensor::from_data([[0.7f32]], &dev()), state).flat();
         let got = host(next);
-        assert!((got[0] as f64 - h2).abs() < 1e-6 && (got[1] as f64 - c2).abs() < 1e-6, "{got:?} vs {h2} {c2}");
+        assert!(
+            (got[0] as f64 - h2).abs() < 1e-6 && (got[1] as f64 - c2).abs() < 1e-6,
+            "{got:?} vs {h2} {c2}"
+        );
     }
 
     #[test]
@@ -858,7 +914,8 @@ pub(crate) mod tests {
         let cfg = RpmConfig::small(3, 2, 2).with_d(4).with_hh(5).with_n_max(3).with_t_max(4);
         let model = Rpm::new(&cfg, 1, &dev()).unwrap();
         let dict = model.to_torch().unwrap();
-        let keys: Vec<_> = torch_shapes(&cfg).into_iter().map(|(k, s)| (k.clone(), dict[&k].shape.clone(), s)).collect();
+        let keys: Vec<_> =
+            torch_shapes(&cfg).into_iter().map(|(k, s)| (k.clone(), dict[&k].shape.clone(), s)).collect();
         assert_eq!(keys.len(), 24);
         for (k, got, want) in &keys {
             assert_eq!(got, want, "{k}");
@@ -870,8 +927,10 @@ pub(crate) mod tests {
         let x = [0.3f32, -1.2, 0.5];
         let (w1, b1) = (&dict["obs.fc1.weight"].data, &dict["obs.fc1.bias"].data);
         let (w2, b2) = (&dict["obs.fc2.weight"].data, &dict["obs.fc2.bias"].data);
-        let hidden: Vec<f32> = (0..4).map(|o| (b1[o] + (0..3).map(|i| w1[o * 3 + i] * x[i]).sum::<f32>()).max(0.0)).collect();
-        let want: Vec<f32> = (0..4).map(|o| b2[o] + (0..4).map(|i| w2[o * 4 + i] * hidden[i]).sum::<f32>()).collect();
+        let hidden: Vec<f32> =
+            (0..4).map(|o| (b1[o] + (0..3).map(|i| w1[o * 3 + i] * x[i]).sum::<f32>()).max(0.0)).collect();
+        let want: Vec<f32> =
+            (0..4).map(|o| b2[o] + (0..4).map(|i| w2[o * 4 + i] * hidden[i]).sum::<f32>()).collect();
         let got = host(model.z_o(Tensor::from_data([x], &dev())));
         for (g, w) in got.iter().zip(&want) {
             assert!((g - w).abs() < 1e-6, "{got:?} vs {want:?}");

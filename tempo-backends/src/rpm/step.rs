@@ -94,7 +94,14 @@ impl BurnRpmStep {
             }
         }
         let [features, slice, first, v_prev, t, task, state] = inputs else { unreachable!("checked above") };
-        for (name, x) in [("features", features), ("slice", slice), ("first", first), ("t", t), ("task", task), ("state", state)] {
+        for (name, x) in [
+            ("features", features),
+            ("slice", slice),
+            ("first", first),
+            ("t", t),
+            ("task", task),
+            ("state", state),
+        ] {
             check_finite(&format!("step-graph input `{name}`"), &x.data)?;
         }
         let mut pos = Vec::with_capacity(b);
@@ -108,7 +115,9 @@ impl BurnRpmStep {
             pos.push(x as i64);
         }
         let dev = &self.device;
-        let tensor2 = |x: &HostTensor| Tensor::<2>::from_data(TensorData::new(x.data.clone(), [x.shape[0], x.shape[1]]), dev);
+        let tensor2 = |x: &HostTensor| {
+            Tensor::<2>::from_data(TensorData::new(x.data.clone(), [x.shape[0], x.shape[1]]), dev)
+        };
         let prev = if first.data.iter().all(|&f| f == 1.0) {
             Prev::First
         } else if first.data.iter().all(|&f| f == 0.0) {
@@ -116,13 +125,19 @@ impl BurnRpmStep {
             Prev::Value(tensor2(v_prev))
         } else {
             // v_prev is ignored where first = 1: zero it there so a NaN cannot leak through 0 * NaN.
-            let vp: Vec<f32> = first.data.iter().zip(&v_prev.data).map(|(&f, &v)| if f == 1.0 { 0.0 } else { v }).collect();
+            let vp: Vec<f32> =
+                first.data.iter().zip(&v_prev.data).map(|(&f, &v)| if f == 1.0 { 0.0 } else { v }).collect();
             check_finite("step-graph input `v_prev`", &vp)?;
-            Prev::Mixed { first: tensor2(first), v_prev: tensor2(&HostTensor { shape: vec![b, 1], data: vp }) }
+            Prev::Mixed {
+                first: tensor2(first),
+                v_prev: tensor2(&HostTensor { shape: vec![b, 1], data: vp }),
+            }
         };
-        let slice = Tensor::<3>::from_data(TensorData::new(slice.data.clone(), [b, n_t, cfg.action_dim]), dev);
+        let slice =
+            Tensor::<3>::from_data(TensorData::new(slice.data.clone(), [b, n_t, cfg.action_dim]), dev);
         let t = Tensor::<1, Int>::from_data(TensorData::new(pos, [b]), dev);
-        let (v, next) = self.model.forward_step(tensor2(features), slice, prev, t, tensor2(task), tensor2(state));
+        let (v, next) =
+            self.model.forward_step(tensor2(features), slice, prev, t, tensor2(task), tensor2(state));
         Ok(vec![host(v)?, host(next)?])
     }
 }
@@ -262,6 +277,13 @@ mod tests {
     }
 
     #[test]
+    fn step_graphs_and_models_are_send() {
+        fn send<T: Send>() {}
+        send::<BurnRpmStep>();
+        send::<TrainedRpm>();
+    }
+
+    #[test]
     fn bad_inputs_are_errors_not_panics() {
         let cfg = RpmConfig::small(4, 2, 3).with_n_max(5);
         let model = TrainedRpm::init(&cfg, 5, BurnDevice::Flex).unwrap();
@@ -294,7 +316,10 @@ mod tests {
         assert_eq!(step.run(&first).unwrap()[0].data[0], v);
         if !cfg!(feature = "burn-wgpu") {
             let e = model.step(BurnDevice::Wgpu).unwrap_err();
-            assert!(matches!(e, Error::FeatureDisabled { backend: "burn-wgpu", feature: "burn-wgpu" }), "{e}");
+            assert!(
+                matches!(e, Error::FeatureDisabled { backend: "burn-wgpu", feature: "burn-wgpu" }),
+                "{e}"
+            );
         }
     }
 }

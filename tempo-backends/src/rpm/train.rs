@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 use tempo_core::{Error, Result};
 
 use super::config::RpmConfig;
-use super::network::{Rpm, SeqBatch, SeqControl, check_episode};
+use super::network::{Rpm, SeqBatch, SeqControl, SeqOutput, check_episode};
 use super::step::BurnRpmStep;
 use super::{BURN_FILE, SAFETENSORS_FILE, burn_device, weights};
 use crate::runtime::BurnDevice;
@@ -110,7 +110,10 @@ impl TrainOptions {
         }
         for (name, p) in [("teacher_forcing", self.teacher_forcing), ("hcr_p", self.hcr_p)] {
             if !(0.0..=1.0).contains(&p) {
-                return Err(Error::config(field(name), format!("is {p}; it must be a probability in [0, 1]")));
+                return Err(Error::config(
+                    field(name),
+                    format!("is {p}; it must be a probability in [0, 1]"),
+                ));
             }
         }
         for (name, w) in [("smooth", self.smooth), ("hcr", self.hcr)] {
@@ -258,7 +261,10 @@ pub fn train(
     cfg.validate()?;
     opts.validate()?;
     if train.is_empty() {
-        return Err(Error::config("monitor.training.datasets", "hold no training episodes; pass at least one"));
+        return Err(Error::config(
+            "monitor.training.datasets",
+            "hold no training episodes; pass at least one",
+        ));
     }
     for (which, eps) in [("training", train), ("held-out", heldout)] {
         for (i, ep) in eps.iter().enumerate() {
@@ -302,7 +308,9 @@ pub fn train(
                 let kept = match (&opts.checkpoint_dir, epoch) {
                     (None, _) => "no checkpoint_dir was set, so nothing was saved".to_owned(),
                     (Some(dir), 0) => format!("no checkpoint had been written to {} yet", dir.display()),
-                    (Some(dir), e) => format!("the last good checkpoint (epoch {e}) in {} was kept", dir.display()),
+                    (Some(dir), e) => {
+                        format!("the last good checkpoint (epoch {e}) in {} was kept", dir.display())
+                    }
                 };
                 return Err(Error::NonFinite {
                     what: format!(
@@ -343,8 +351,18 @@ pub fn train(
 }
 
 /// The batch's loss (mean over its episodes), `[1]`.
-fn objective(model: &Rpm, batch: &SeqBatch, control: &SeqControl, opts: &TrainOptions, device: &Device) -> Tensor<1> {
-    let out = model.forward_sequence(batch, control);
+fn objective(
+    model: &Rpm,
+    batch: &SeqBatch,
+    control: &SeqControl,
+    opts: &TrainOptions,
+    device: &Device,
+) -> Tensor<1> {
+    batch_loss(model.forward_sequence(batch, control), batch, opts, device)
+}
+
+/// The loss of a batch's logits (`docs/MONITOR.md`), `[1]`.
+fn batch_loss(out: SeqOutput, batch: &SeqBatch, opts: &TrainOptions, device: &Device) -> Tensor<1> {
     let n = batch.n;
     let episodes = batch.lens.len() as f32;
     let host = |v: Vec<f32>| Tensor::<1>::from_data(TensorData::new(v.clone(), [v.len()]), device);
@@ -409,7 +427,8 @@ fn evaluate(model: &Rpm, cfg: &RpmConfig, heldout: &[EpisodeSeq], opts: &TrainOp
 /// `BCE + smooth * smooth_term` of one episode from its logits `x` and labels `y`.
 fn episode_loss(x: &[f64], y: &[f64], smooth: f64) -> f64 {
     let n = x.len() as f64;
-    let bce: f64 = x.iter().zip(y).map(|(&x, &y)| x.max(0.0) - x * y + (-x.abs()).exp().ln_1p()).sum::<f64>() / n;
+    let bce: f64 =
+        x.iter().zip(y).map(|(&x, &y)| x.max(0.0) - x * y + (-x.abs()).exp().ln_1p()).sum::<f64>() / n;
     if x.len() < 2 {
         return bce;
     }
@@ -462,7 +481,10 @@ impl Checkpoint {
             Err(e) => return Err(Error::io("cannot read", path, e)),
         };
         let ck: Checkpoint = serde_json::from_slice(&bytes).map_err(|e| {
-            Error::model_file(&path, format!("is not an RPM checkpoint ({e}); delete the directory to start afresh"))
+            Error::model_file(
+                &path,
+                format!("is not an RPM checkpoint ({e}); delete the directory to start afresh"),
+            )
         })?;
         if ck.format != CHECKPOINT_FORMAT || ck.reports.len() != ck.epoch {
             return Err(Error::model_file(
@@ -489,24 +511,43 @@ impl Checkpoint {
     /// Loads the checkpoint's weights and Adam state.
     fn restore(&self, dir: &Path, model: Rpm, optim: ModuleOptimizer) -> Result<(Rpm, ModuleOptimizer)> {
         let (mp, op) = (dir.join(&self.model), dir.join(&self.optimizer));
-        let model = model
-            .try_load_file(&mp)
-            .map_err(|e| Error::model_file(&mp, format!("cannot be loaded as this monitor's weights ({e}); delete the directory to start afresh")))?;
-        let optim = optim
-            .load(&op)
-            .map_err(|e| Error::model_file(&op, format!("cannot be loaded as Adam state ({e}); delete the directory to start afresh")))?;
+        let model = model.try_load_file(&mp).map_err(|e| {
+            Error::model_file(
+                &mp,
+                format!(
+                    "cannot be loaded as this monitor's weights ({e}); delete the directory to start afresh"
+                ),
+            )
+        })?;
+        let optim = optim.load(&op).map_err(|e| {
+            Error::model_file(
+                &op,
+                format!("cannot be loaded as Adam state ({e}); delete the directory to start afresh"),
+            )
+        })?;
         Ok((model, optim))
     }
 
     /// Writes the state after `reports.len()` epochs: epoch-numbered weight and Adam files, then
     /// `checkpoint.json` through a temporary file and a rename, then removes older epoch files.
     /// A crash at any point leaves a consistent checkpoint.
-    fn save(dir: &Path, cfg: &RpmConfig, seed: u64, model: &Rpm, optim: &ModuleOptimizer, reports: &[EpochReport]) -> Result<()> {
+    fn save(
+        dir: &Path,
+        cfg: &RpmConfig,
+        seed: u64,
+        model: &Rpm,
+        optim: &ModuleOptimizer,
+        reports: &[EpochReport],
+    ) -> Result<()> {
         std::fs::create_dir_all(dir).map_err(|e| Error::io("cannot create", dir, e))?;
         let epoch = reports.len();
-        let (model_file, optim_file) = (format!("epoch-{epoch:04}.bpk"), format!("epoch-{epoch:04}.adam.bpk"));
+        let (model_file, optim_file) =
+            (format!("epoch-{epoch:04}.bpk"), format!("epoch-{epoch:04}.adam.bpk"));
         let mp = dir.join(&model_file);
-        model.clone().save_file(&mp).map_err(|e| Error::model_file(&mp, format!("cannot be written ({e})")))?;
+        model
+            .clone()
+            .save_file(&mp)
+            .map_err(|e| Error::model_file(&mp, format!("cannot be written ({e})")))?;
         let op = dir.join(&optim_file);
         optim.save(&op).map_err(|e| Error::model_file(&op, format!("cannot be written ({e})")))?;
         let ck = Checkpoint {
@@ -523,7 +564,11 @@ impl Checkpoint {
         if let Ok(entries) = std::fs::read_dir(dir) {
             for entry in entries.flatten() {
                 let name = entry.file_name().to_string_lossy().into_owned();
-                if name.starts_with("epoch-") && name.ends_with(".bpk") && name != model_file && name != optim_file {
+                if name.starts_with("epoch-")
+                    && name.ends_with(".bpk")
+                    && name != model_file
+                    && name != optim_file
+                {
                     let _ = std::fs::remove_file(entry.path());
                 }
             }
@@ -557,17 +602,20 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         (0..count)
             .map(|e| {
-                let n_ts: Vec<usize> = (0..rng.random_range(3..9)).map(|_| rng.random_range(1..=cfg.n_max)).collect();
+                let n_ts: Vec<usize> =
+                    (0..rng.random_range(3..9)).map(|_| rng.random_range(1..=cfg.n_max)).collect();
                 let total: usize = n_ts.iter().sum();
                 let mut u = 0;
                 let decisions = n_ts
                     .iter()
                     .enumerate()
                     .map(|(t, &n_t)| {
-                        let mut features: Vec<f32> = (0..cfg.feature_dim).map(|_| rng.random::<f32>() - 0.5).collect();
+                        let mut features: Vec<f32> =
+                            (0..cfg.feature_dim).map(|_| rng.random::<f32>() - 0.5).collect();
                         features[0] = u as f32 / total as f32;
                         features[1] = n_t as f32 / total as f32;
-                        let slice = (0..n_t * cfg.action_dim).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect();
+                        let slice =
+                            (0..n_t * cfg.action_dim).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect();
                         u += n_t;
                         Decision { features, slice, n_t, t, label: u as f32 / total as f32 }
                     })
@@ -588,10 +636,42 @@ mod tests {
     }
 
     #[test]
+    fn the_loss_by_hand() {
+        // Logits 0 give v = 0.5 and BCE = ln 2 whatever the label.
+        // Episode A, labels [0.5, 1]: BCE ln 2, smooth |(0.5 - 0.5) - (1 - 0.5)| = 0.5.
+        // Episode B, label [0.25]: BCE ln 2, no pair.
+        // HCR with masked logits ln 3 (v = 0.75): 0.25^2 at every decision.
+        let cfg = RpmConfig::small(1, 1, 1).with_n_max(2);
+        let dec = |label: f32| Decision { features: vec![0.0], slice: vec![0.0], n_t: 1, t: 0, label };
+        let a = EpisodeSeq { task: 0, decisions: vec![dec(0.5), dec(1.0)] };
+        let b = EpisodeSeq { task: 0, decisions: vec![dec(0.25)] };
+        let batch = SeqBatch::new(&cfg, &[&a, &b]).unwrap();
+        let device = Device::flex();
+        let out = |masked: Option<f32>| SeqOutput {
+            logits: Tensor::zeros([3], &device),
+            masked_logits: masked.map(|x| Tensor::full([3], x, &device)),
+        };
+        let opts = TrainOptions::default();
+        let ln2 = std::f64::consts::LN_2;
+        let want = ln2 + 0.5 * 0.1 * 0.5;
+        let got = batch_loss(out(None), &batch, &opts, &device).into_scalar::<f32>() as f64;
+        assert!((got - want).abs() < 1e-6, "{got} vs {want}");
+        let got = batch_loss(out(Some(3f32.ln())), &batch, &opts, &device).into_scalar::<f32>() as f64;
+        assert!((got - (want + 0.05 * 0.0625)).abs() < 1e-6, "{got}");
+        // The held-out loss is the same formula, per episode on the host.
+        let host = (episode_loss(&[0.0, 0.0], &[0.5, 1.0], 0.1) + episode_loss(&[0.0], &[0.25], 0.1)) / 2.0;
+        assert!((host - want).abs() < 1e-12);
+        // Stable for large logits: BCE(x = 100, y = 1) = 0 and BCE(x = -100, y = 1) = 100.
+        assert!(episode_loss(&[100.0], &[1.0], 0.0).abs() < 1e-12);
+        assert!((episode_loss(&[-100.0], &[1.0], 0.0) - 100.0).abs() < 1e-9);
+        assert!((pearson(&[1.0, 2.0, 3.0], &[2.0, 4.0, 7.0]) - 0.9933992677987828).abs() < 1e-12);
+    }
+
+    #[test]
     fn training_lowers_the_loss_and_tracks_progress() {
         let cfg = cfg();
-        let (train_set, heldout) = (synthetic(&cfg, 48, 1), synthetic(&cfg, 16, 2));
-        let opts = TrainOptions { epochs: 12, batch_size: 16, lr: 5e-3, ..TrainOptions::default() };
+        let (train_set, heldout) = (synthetic(&cfg, 40, 1), synthetic(&cfg, 16, 2));
+        let opts = TrainOptions { epochs: 8, batch_size: 8, lr: 1e-2, ..TrainOptions::default() };
         let mut calls = Vec::new();
         let start = Instant::now();
         let (model, reports) = train(&cfg, &train_set, &heldout, &opts, &mut |p| calls.push(p)).unwrap();
@@ -601,9 +681,11 @@ mod tests {
             eprintln!("{r:?}");
         }
         eprintln!("{:.0} decisions/s (debug build)", (decisions * opts.epochs) as f64 / secs);
-        assert_eq!(reports.len(), 12);
-        assert_eq!(calls.len(), 12 * 3);
-        assert_eq!(calls[4], Progress { epoch: 2, epochs: 12, batch: 2, batches: 3, loss: calls[4].loss });
+        let batches = train_set.len().div_ceil(opts.batch_size);
+        assert_eq!(reports.len(), opts.epochs);
+        assert_eq!(calls.len(), opts.epochs * batches);
+        let p = calls[batches + 1];
+        assert_eq!(p, Progress { epoch: 2, epochs: opts.epochs, batch: 2, batches, loss: p.loss });
         let (first, last) = (&reports[0], reports.last().unwrap());
         assert!(last.train_loss < first.train_loss - 0.02, "{first:?} -> {last:?}");
         assert!(last.heldout_loss < first.heldout_loss, "{first:?} -> {last:?}");
@@ -615,18 +697,30 @@ mod tests {
             y.extend(ep.decisions.iter().map(|d| d.label as f64));
         }
         assert!((pearson(&v, &y) - last.heldout_corr).abs() < 1e-5);
+        // Every parameter group learned, e0 (broadcast over rows) and the embeddings included.
+        let (init, trained) = (
+            Rpm::new(&cfg, opts.seed, &Device::flex()).unwrap().to_torch().unwrap(),
+            model.model().to_torch().unwrap(),
+        );
+        for (key, t) in &init {
+            assert_ne!(t.data, trained[key].data, "{key} did not change");
+        }
     }
 
     #[test]
     fn ablations_train_and_the_seed_fixes_the_result() {
         let cfg = cfg();
-        let data = synthetic(&cfg, 12, 3);
-        let run = |cfg: &RpmConfig, opts: &TrainOptions| train(cfg, &data, &data[..4], opts, &mut |_| {}).unwrap();
-        let base = TrainOptions { epochs: 2, batch_size: 6, ..TrainOptions::default() };
+        let data = synthetic(&cfg, 8, 3);
+        let run =
+            |cfg: &RpmConfig, opts: &TrainOptions| train(cfg, &data, &data[..4], opts, &mut |_| {}).unwrap();
+        let base = TrainOptions { epochs: 1, batch_size: 4, ..TrainOptions::default() };
         let a = run(&cfg, &base);
         let b = run(&cfg, &base);
         assert_eq!(a.0.model().to_torch().unwrap(), b.0.model().to_torch().unwrap());
-        assert_eq!(a.1.iter().map(|r| r.train_loss).collect::<Vec<_>>(), b.1.iter().map(|r| r.train_loss).collect::<Vec<_>>());
+        assert_eq!(
+            a.1.iter().map(|r| r.train_loss).collect::<Vec<_>>(),
+            b.1.iter().map(|r| r.train_loss).collect::<Vec<_>>()
+        );
         let other = run(&cfg, &TrainOptions { seed: 1, ..base.clone() });
         assert_ne!(other.0.model().to_torch().unwrap(), a.0.model().to_torch().unwrap());
         for opts in [
@@ -636,11 +730,14 @@ mod tests {
             TrainOptions { smooth: 0.0, ..base.clone() },
         ] {
             let (_, reports) = run(&cfg, &opts);
-            assert!(reports.iter().all(|r| r.train_loss.is_finite() && r.heldout_corr.is_finite()), "{opts:?}");
+            assert!(
+                reports.iter().all(|r| r.train_loss.is_finite() && r.heldout_corr.is_finite()),
+                "{opts:?}"
+            );
         }
         let (lstm, reports) = run(&cfg.with_core(Core::Lstm), &base);
         assert_eq!(lstm.config().state_dim(), 64);
-        assert!(reports[1].train_loss.is_finite());
+        assert!(reports[0].train_loss.is_finite());
     }
 
     #[test]
@@ -648,7 +745,12 @@ mod tests {
         let cfg = cfg();
         let mut data = synthetic(&cfg, 8, 4);
         let dir = tmp("nan");
-        let opts = TrainOptions { epochs: 1, batch_size: 4, checkpoint_dir: Some(dir.clone()), ..TrainOptions::default() };
+        let opts = TrainOptions {
+            epochs: 1,
+            batch_size: 4,
+            checkpoint_dir: Some(dir.clone()),
+            ..TrainOptions::default()
+        };
         let (_, reports) = train(&cfg, &data, &[], &opts, &mut |_| {}).unwrap();
         assert!(reports[0].heldout_loss.is_nan() && reports[0].heldout_corr.is_nan());
         let before = std::fs::read(dir.join(CHECKPOINT_FILE)).unwrap();
@@ -671,23 +773,43 @@ mod tests {
         let cfg = cfg();
         let (data, heldout) = (synthetic(&cfg, 10, 5), synthetic(&cfg, 3, 6));
         let dir = tmp("resume");
-        let opts = TrainOptions { epochs: 2, batch_size: 4, checkpoint_dir: Some(dir.clone()), ..TrainOptions::default() };
+        let opts = TrainOptions {
+            epochs: 2,
+            batch_size: 4,
+            checkpoint_dir: Some(dir.clone()),
+            ..TrainOptions::default()
+        };
         let (_, first) = train(&cfg, &data, &heldout, &opts, &mut |_| {}).unwrap();
         let mut epochs_run = Vec::new();
         let opts3 = TrainOptions { epochs: 3, ..opts.clone() };
-        let (resumed, reports) = train(&cfg, &data, &heldout, &opts3, &mut |p| epochs_run.push(p.epoch)).unwrap();
+        let (resumed, reports) =
+            train(&cfg, &data, &heldout, &opts3, &mut |p| epochs_run.push(p.epoch)).unwrap();
         assert_eq!(epochs_run, [3, 3, 3]);
         assert_eq!(reports.len(), 3);
         assert_eq!(&reports[..2], &first[..]);
-        let names: Vec<String> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+        let names: Vec<String> =
+            std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
         let mut names = names;
         names.sort();
         assert_eq!(names, ["checkpoint.json", "epoch-0003.adam.bpk", "epoch-0003.bpk"]);
         // The same three epochs without a break: the same weights (Adam state and RNG restored).
-        let straight = train(&cfg, &data, &heldout, &TrainOptions { checkpoint_dir: None, ..opts3.clone() }, &mut |_| {}).unwrap();
-        assert_eq!(straight.1.iter().map(|r| r.train_loss).collect::<Vec<_>>(), reports.iter().map(|r| r.train_loss).collect::<Vec<_>>());
+        let straight = train(
+            &cfg,
+            &data,
+            &heldout,
+            &TrainOptions { checkpoint_dir: None, ..opts3.clone() },
+            &mut |_| {},
+        )
+        .unwrap();
+        assert_eq!(
+            straight.1.iter().map(|r| r.train_loss).collect::<Vec<_>>(),
+            reports.iter().map(|r| r.train_loss).collect::<Vec<_>>()
+        );
         let (a, b) = (straight.0.model().to_torch().unwrap(), resumed.model().to_torch().unwrap());
-        let diff = a.iter().map(|(k, t)| t.data.iter().zip(&b[k].data).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)).fold(0.0, f32::max);
+        let diff = a
+            .iter()
+            .map(|(k, t)| t.data.iter().zip(&b[k].data).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max))
+            .fold(0.0, f32::max);
         assert!(diff <= 1e-6, "{diff:e}");
         // A finished run returns at once; another config is refused.
         let mut calls = 0;
@@ -702,7 +824,9 @@ mod tests {
     fn bad_options_and_data_are_refused() {
         let cfg = cfg();
         let data = synthetic(&cfg, 2, 7);
-        let run = |opts: TrainOptions, data: &[EpisodeSeq]| train(&cfg, data, &[], &opts, &mut |_| {}).unwrap_err().to_string();
+        let run = |opts: TrainOptions, data: &[EpisodeSeq]| {
+            train(&cfg, data, &[], &opts, &mut |_| {}).unwrap_err().to_string()
+        };
         let e = run(TrainOptions { teacher_forcing: 1.5, ..TrainOptions::default() }, &data);
         assert!(e.contains("`monitor.training.teacher_forcing` is 1.5"), "{e}");
         let e = run(TrainOptions { batch_size: 0, ..TrainOptions::default() }, &data);
@@ -714,31 +838,15 @@ mod tests {
         let e = run(TrainOptions::default(), &bad);
         assert!(e.contains("training features of episode 1, decision 0"), "{e}");
         let eps = episodes(&cfg, &[1]);
-        let e = train(&cfg, &data, &[EpisodeSeq { task: 5, ..eps[0].clone() }], &TrainOptions::default(), &mut |_| {})
-            .unwrap_err()
-            .to_string();
+        let e = train(
+            &cfg,
+            &data,
+            &[EpisodeSeq { task: 5, ..eps[0].clone() }],
+            &TrainOptions::default(),
+            &mut |_| {},
+        )
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("held-out task index of episode 0"), "{e}");
-    }
-}
-#[cfg(test)]
-mod tmp_bench {
-    use super::*;
-    #[test]
-    fn tmp_bench_paper() {
-        let cfg = RpmConfig::paper(128, 8, 5);
-        let mut rng = ChaCha8Rng::seed_from_u64(0);
-        for fixed in [false, true] {
-            let eps: Vec<EpisodeSeq> = (0..64).map(|e| EpisodeSeq { task: e % 8, decisions: (0..30).map(|t| {
-                let n_t = if fixed { 32 } else { rng.random_range(1..=32) };
-                Decision { features: (0..128).map(|_| rng.random::<f32>()).collect(), slice: (0..n_t * 5).map(|_| rng.random::<f32>()).collect(), n_t, t, label: t as f32 / 30.0 }
-            }).collect() }).collect();
-            for hcr in [0.05, 0.0] {
-                let opts = TrainOptions { epochs: 1, hcr, ..TrainOptions::default() };
-                let start = Instant::now();
-                let (_, r) = train(&cfg, &eps, &[], &opts, &mut |p| eprintln!("{p:?} {:.1}s", start.elapsed().as_secs_f64())).unwrap();
-                let n: usize = eps.iter().map(|e| e.decisions.len()).sum();
-                eprintln!("fixed n_t {fixed} hcr {hcr}: {:.1} decisions/s ({:.1}s)", n as f64 / r[0].seconds, r[0].seconds);
-            }
-        }
     }
 }

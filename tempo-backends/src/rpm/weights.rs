@@ -88,15 +88,25 @@ pub fn check_state_dict(cfg: &RpmConfig, dict: &StateDict) -> std::result::Resul
 }
 
 /// Writes `tensors` as an `F32` safetensors file with `metadata`, atomically (temp file + rename).
-pub fn write_safetensors(path: &Path, tensors: &StateDict, metadata: &BTreeMap<String, String>) -> Result<()> {
+pub fn write_safetensors(
+    path: &Path,
+    tensors: &StateDict,
+    metadata: &BTreeMap<String, String>,
+) -> Result<()> {
     let mut header = serde_json::Map::new();
     if !metadata.is_empty() {
-        header.insert("__metadata__".into(), serde_json::to_value(metadata).map_err(|e| Error::backend("burn", e))?);
+        header.insert(
+            "__metadata__".into(),
+            serde_json::to_value(metadata).map_err(|e| Error::backend("burn", e))?,
+        );
     }
     let mut offset = 0;
     for (name, t) in tensors {
         let end = offset + 4 * t.data.len();
-        header.insert(name.clone(), serde_json::json!({"dtype": "F32", "shape": t.shape, "data_offsets": [offset, end]}));
+        header.insert(
+            name.clone(),
+            serde_json::json!({"dtype": "F32", "shape": t.shape, "data_offsets": [offset, end]}),
+        );
         offset = end;
     }
     let mut head = serde_json::to_vec(&header).map_err(|e| Error::backend("burn", e))?;
@@ -113,7 +123,9 @@ pub fn write_safetensors(path: &Path, tensors: &StateDict, metadata: &BTreeMap<S
 /// Reads an `F32` safetensors file: its tensors and its `__metadata__`.
 pub fn read_safetensors(path: &Path) -> Result<(StateDict, BTreeMap<String, String>)> {
     let bytes = std::fs::read(path).map_err(|e| Error::io("cannot read", path, e))?;
-    let bad = |reason: String| Error::model_file(path, format!("is not a valid safetensors file ({reason}); re-export the monitor"));
+    let bad = |reason: String| {
+        Error::model_file(path, format!("is not a valid safetensors file ({reason}); re-export the monitor"))
+    };
     if bytes.len() < 8 {
         return Err(bad(format!("{} bytes, shorter than the 8-byte header length", bytes.len())));
     }
@@ -140,7 +152,10 @@ pub fn read_safetensors(path: &Path) -> Result<(StateDict, BTreeMap<String, Stri
         if e.dtype != "F32" {
             return Err(Error::model_file(
                 path,
-                format!("key `{name}` is {}; every tensor must be F32 (save the state dict with .float())", e.dtype),
+                format!(
+                    "key `{name}` is {}; every tensor must be F32 (save the state dict with .float())",
+                    e.dtype
+                ),
             ));
         }
         let [start, end] = e.data_offsets;
@@ -152,7 +167,10 @@ pub fn read_safetensors(path: &Path) -> Result<(StateDict, BTreeMap<String, Stri
                 data.len()
             )));
         }
-        let values = data[start..end].chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))).collect();
+        let values = data[start..end]
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
+            .collect();
         dict.insert(name, crate::Tensor { shape: e.shape, data: values });
     }
     Ok((dict, meta))
@@ -230,7 +248,8 @@ mod tests {
         assert_eq!(header["head.fc2.weight"]["shape"], serde_json::json!([1, 32]));
         assert_eq!(header["e0"]["shape"], serde_json::json!([32]));
         assert_eq!(header["__metadata__"]["format"], "pt");
-        let cfg_back: RpmConfig = serde_json::from_str(header["__metadata__"]["config"].as_str().unwrap()).unwrap();
+        let cfg_back: RpmConfig =
+            serde_json::from_str(header["__metadata__"]["config"].as_str().unwrap()).unwrap();
         assert_eq!(cfg_back, cfg);
         // Data is contiguous, in key order, and covers the buffer.
         let mut spans: Vec<(u64, u64)> = header
@@ -273,12 +292,17 @@ mod tests {
         for name in ["rpm", "rpm-lstm"] {
             let dir = root.join(name);
             if !dir.join("io.json").is_file() {
-                eprintln!("skipping: no fixture {} (python/make_monitor_fixtures.py writes it)", dir.display());
+                eprintln!(
+                    "skipping: no fixture {} (python/make_monitor_fixtures.py writes it)",
+                    dir.display()
+                );
                 continue;
             }
-            let card: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("monitor.json")).unwrap()).unwrap();
+            let card: serde_json::Value =
+                serde_json::from_slice(&std::fs::read(dir.join("monitor.json")).unwrap()).unwrap();
             let cfg: RpmConfig = serde_json::from_value(card["config"].clone()).unwrap();
-            let io: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("io.json")).unwrap()).unwrap();
+            let io: serde_json::Value =
+                serde_json::from_slice(&std::fs::read(dir.join("io.json")).unwrap()).unwrap();
             let eps: Vec<Ep> = serde_json::from_value(io["episodes"].clone()).unwrap();
             let model = TrainedRpm::load(&cfg, &dir, BurnDevice::Flex).unwrap();
             assert_eq!(card["parameters"].as_u64().unwrap() as usize, model.num_params());
@@ -345,15 +369,22 @@ mod tests {
         missing.remove("e0");
         let e = write_and_load(&missing);
         assert!(matches!(e, Error::ModelFile { .. }));
-        assert!(e.to_string().contains("key `core.bias_hh` missing (and 1 more); the file does not match"), "{e}");
+        assert!(
+            e.to_string().contains("key `core.bias_hh` missing (and 1 more); the file does not match"),
+            "{e}"
+        );
         let mut extra = dict.clone();
         extra.insert("core.weight_ih_l0".into(), crate::Tensor { shape: vec![1], data: vec![0.0] });
         let e = write_and_load(&extra).to_string();
         assert!(e.contains("key `core.weight_ih_l0` unexpected"), "{e}");
-        let e = load_safetensors(&cfg.with_core(Core::Lstm), &{
-            write_safetensors(&path, &dict, &BTreeMap::new()).unwrap();
-            path.clone()
-        }, &dev)
+        let e = load_safetensors(
+            &cfg.with_core(Core::Lstm),
+            &{
+                write_safetensors(&path, &dict, &BTreeMap::new()).unwrap();
+                path.clone()
+            },
+            &dev,
+        )
         .map(|_| ())
         .unwrap_err()
         .to_string();

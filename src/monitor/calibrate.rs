@@ -1,0 +1,202 @@
+//! `tempo monitor calibrate`: the offline `kappa_task` of every task (DESIGN.md section 3, step 7),
+//! and the calibration file the TempoWAM scheme loads.
+//!
+//! The monitor runs autoregressively over each demonstration at the decision points a deployment
+//! visits with every slice accepted; each episode gives `kappa_ep` (least squares of the estimates
+//! on `x_u = u / T_bar`), and the task's factor is their median. The file names the monitor it
+//! belongs to by its card's hash, so a calibration is never applied to another monitor.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail, ensure};
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use tempo_adapters::dataset;
+use tempo_adapters::zoo::FeatureEncoder;
+use tempo_backends::rpm::{TrainedRpm, predict};
+use tempo_backends::{BurnDevice, FeatureSource, ModelCard, MonitorCard, Runtime, RuntimeOptions};
+use tempo_core::{Error, KappaTable, fit_kappa_episode, kappa_task, write_atomic};
+
+use super::features::load_or_compute;
+use super::sequences::{Spacing, episode_sequence};
+
+/// The calibration file's `format`.
+pub const CALIBRATION_FORMAT: &str = "tempowam-calibration/1";
+
+/// One task's calibration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TaskCalibration {
+    /// Instruction.
+    pub instruction: String,
+    /// `T_bar` the fit used.
+    pub t_bar: f32,
+    /// Demonstrations fitted.
+    pub episodes: usize,
+    /// `kappa_task = median(kappa_ep)`.
+    pub kappa: f32,
+    /// Smallest and largest `kappa_ep`.
+    pub kappa_ep_range: (f32, f32),
+}
+
+/// A calibration file (`calibration.json` by default, in the monitor's folder).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Calibration {
+    /// Always [`CALIBRATION_FORMAT`].
+    pub format: String,
+    /// The monitor's name.
+    pub monitor: String,
+    /// SHA-256 of the monitor's card.
+    pub monitor_card_sha256: String,
+    /// Chunk size of the deployment the decision points follow.
+    pub horizon: usize,
+    /// Unconditional prefix.
+    pub n_p: usize,
+    /// Feature source.
+    pub source: FeatureSource,
+    /// Datasets.
+    pub datasets: Vec<PathBuf>,
+    /// Per task id.
+    pub tasks: BTreeMap<String, TaskCalibration>,
+}
+
+impl Calibration {
+    /// Reads `path` and checks that it belongs to `card`.
+    pub fn load(path: &Path, card: &MonitorCard) -> tempo_core::Result<Self> {
+        let bad = |reason: String| Error::CalibrationFile { path: path.to_path_buf(), source: reason.into() };
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| Error::Io { action: "cannot read calibration file", path: path.to_path_buf(), source })?;
+        let c: Calibration = serde_json::from_str(&text).map_err(|e| bad(format!("not a calibration file ({e})")))?;
+        if c.format != CALIBRATION_FORMAT {
+            return Err(bad(format!("format {:?}, expected {CALIBRATION_FORMAT:?}", c.format)));
+        }
+        if c.monitor_card_sha256 != card.hash() {
+            return Err(bad(format!(
+                "it calibrates monitor `{}` (card sha256 {}), not `{}` ({}): run `tempo monitor calibrate --monitor {}`",
+                c.monitor,
+                c.monitor_card_sha256,
+                card.name,
+                card.hash(),
+                card.dir().display()
+            )));
+        }
+        Ok(c)
+    }
+
+    /// The per-task factors, as the TempoWAM scheme takes them.
+    pub fn kappa_table(&self) -> tempo_core::Result<KappaTable> {
+        let mut t = KappaTable::default();
+        for (task, c) in &self.tasks {
+            t.insert(task.clone(), c.kappa)?;
+        }
+        Ok(t)
+    }
+}
+
+/// What `tempo monitor calibrate` runs.
+#[derive(Debug, Clone)]
+pub struct CalibrateArgs {
+    /// Monitor folder.
+    pub monitor: PathBuf,
+    /// Demonstration datasets.
+    pub datasets: Vec<PathBuf>,
+    /// Only these task ids (empty: every task of the datasets).
+    pub tasks: Vec<String>,
+    /// Deployment chunk size (default: that of the monitor's feature model).
+    pub horizon: Option<usize>,
+    /// Feature source (default: the card's).
+    pub source: Option<FeatureSource>,
+    /// Runtime of the encoder.
+    pub encoder_runtime: String,
+    /// Output file (default `<monitor>/calibration.json`).
+    pub out: Option<PathBuf>,
+    /// Feature cache.
+    pub cache: PathBuf,
+    /// Progress bar.
+    pub progress: bool,
+}
+
+/// The task id of an instruction: the TempoBench task's id where it is one, else the instruction.
+fn task_id(instruction: &str) -> (String, Option<f32>) {
+    #[cfg(feature = "mujoco")]
+    if let Some(def) = tempo_adapters::suite::all().iter().find(|d| d.instruction == instruction) {
+        return (def.id.to_string(), Some(def.t_bar));
+    }
+    (instruction.to_string(), None)
+}
+
+/// Fits every task and writes the calibration file; returns it and its path.
+pub fn run(a: &CalibrateArgs) -> anyhow::Result<(Calibration, PathBuf)> {
+    ensure!(!a.datasets.is_empty(), "give at least one --dataset");
+    let card = MonitorCard::load(&a.monitor)?;
+    let wam = ModelCard::load(&card.features.encoder)
+        .with_context(|| format!("the monitor's feature model {}", card.features.encoder.display()))?;
+    let horizon = a.horizon.unwrap_or(wam.horizon);
+    ensure!(card.n_p < horizon, "n_p {} must be below the chunk size {horizon}", card.n_p);
+    let source = a.source.unwrap_or(card.features.source);
+    let weights = card.weights(Runtime::Burn(BurnDevice::Flex))?;
+    let model = TrainedRpm::load(&card.config, &weights, BurnDevice::Flex)?;
+    let runtime: Runtime = a.encoder_runtime.parse()?;
+    let mut encoder = FeatureEncoder::open(&card.features.encoder, runtime, RuntimeOptions::default())?;
+    let spacing = Spacing { horizon, n_p: card.n_p, p_replan: 0.0, source };
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+
+    // task id -> (instruction, T_bar from the benchmark if known, per-episode (points, len))
+    type Fits = Vec<(Vec<(usize, f32)>, usize)>;
+    let mut per_task: BTreeMap<String, (String, Option<f32>, Fits)> = BTreeMap::new();
+    for dir in &a.datasets {
+        let data = dataset::read(dir).with_context(|| format!("cannot read dataset {}", dir.display()))?;
+        let features = load_or_compute(&data, dir, &mut encoder, &a.cache, a.progress)?;
+        let bar = if a.progress { ProgressBar::new(data.episodes.len() as u64) } else { ProgressBar::hidden() };
+        bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} demonstrations  eta {eta}").expect("valid"));
+        for (e, ep) in data.episodes.iter().enumerate() {
+            bar.inc(1);
+            let instruction = &data.meta.tasks[ep.task_index];
+            let (id, t_bar) = task_id(instruction);
+            if !a.tasks.is_empty() && !a.tasks.contains(&id) {
+                continue;
+            }
+            let task = card.task_index(instruction)?;
+            let (seq, after) = episode_sequence(&data, &features, e, task, &spacing, &mut rng);
+            if seq.decisions.is_empty() {
+                continue;
+            }
+            let v = predict(&model, &seq)?;
+            let len = ep.actions.len() / data.meta.action_dim();
+            let entry = per_task.entry(id).or_insert_with(|| (instruction.clone(), t_bar, Vec::new()));
+            entry.2.push((after.into_iter().zip(v).collect(), len));
+        }
+        bar.finish_and_clear();
+    }
+    for t in &a.tasks {
+        if !per_task.contains_key(t) {
+            bail!("no dataset has demonstrations of task `{t}`: record them with `tempo demos --task {t}` or drop --task {t}");
+        }
+    }
+    ensure!(!per_task.is_empty(), "the datasets give no decision points to calibrate on");
+    let mut tasks = BTreeMap::new();
+    for (id, (instruction, t_bar, fits)) in per_task {
+        // T_bar: the benchmark's (what deployment uses), else the demonstrations' mean length.
+        let t_bar = t_bar.unwrap_or_else(|| fits.iter().map(|f| f.1 as f32).sum::<f32>() / fits.len() as f32);
+        let kappas = fits.iter().map(|(points, _)| fit_kappa_episode(points, t_bar)).collect::<Result<Vec<_>, _>>()?;
+        let kappa = kappa_task(&kappas)?;
+        let lo = kappas.iter().copied().fold(f32::INFINITY, f32::min);
+        let hi = kappas.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        tasks.insert(id, TaskCalibration { instruction, t_bar, episodes: kappas.len(), kappa, kappa_ep_range: (lo, hi) });
+    }
+    let cal = Calibration {
+        format: CALIBRATION_FORMAT.into(),
+        monitor: card.name.clone(),
+        monitor_card_sha256: card.hash().to_string(),
+        horizon,
+        n_p: card.n_p,
+        source,
+        datasets: a.datasets.clone(),
+        tasks,
+    };
+    let path = a.out.clone().unwrap_or_else(|| a.monitor.join("calibration.json"));
+    write_atomic(&path, serde_json::to_string_pretty(&cal)?.as_bytes())?;
+    Ok((cal, path))
+}

@@ -1,0 +1,241 @@
+//! The monitor card: the JSON file beside a trained progress monitor (`docs/MONITOR.md`, "Files").
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use tempo_core::{Error, Result, write_atomic};
+
+use crate::card::{file_sha256, hex_sha256};
+use crate::graph::Graph;
+use crate::rpm::RpmConfig;
+use crate::runtime::{Runtime, RuntimeOptions};
+
+/// The `format` every monitor card carries.
+pub const MONITOR_FORMAT: &str = "tempowam-monitor-card/1";
+/// The card's file name inside a monitor folder.
+pub const MONITOR_FILE: &str = "monitor.json";
+/// Input names of the one-decision step graph, in order.
+pub const STEP_INPUTS: [&str; 7] = ["features", "slice", "first", "v_prev", "t", "task", "state"];
+/// Output names of the step graph, in order.
+pub const STEP_OUTPUTS: [&str; 2] = ["v", "state_next"];
+
+/// Where the monitor's observation features come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FeatureSource {
+    /// The backbone's own features, returned with every chunk (no extra encoding).
+    Shared,
+    /// The monitor runs the encoder of the model it was trained with on each observation.
+    Own,
+}
+
+/// The features a monitor was trained on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FeatureInfo {
+    /// The default source.
+    pub source: FeatureSource,
+    /// Name of the model whose encoder gave the training features.
+    pub model: String,
+    /// SHA-256 of that model's card (what `own` encoding checks the encoder against).
+    pub model_card_sha256: String,
+    /// That model's folder, for own encoding.
+    pub encoder: PathBuf,
+}
+
+/// A monitor's weight files, relative to the card.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MonitorFiles {
+    /// Weights in PyTorch names and layout (burn loads them; the export script reads them).
+    pub safetensors: String,
+    /// The burn record.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub burn: Option<String>,
+    /// The TorchScript step graph (tch), once exported.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub torchscript: Option<String>,
+    /// The ONNX step graph (ort), once exported.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub onnx: Option<String>,
+}
+
+/// A monitor card.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MonitorCard {
+    /// Always [`MONITOR_FORMAT`].
+    pub format: String,
+    /// Name used in reports.
+    pub name: String,
+    /// Network sizes.
+    pub config: RpmConfig,
+    /// Number of parameters.
+    pub parameters: usize,
+    /// Instructions of the one-hot task input, in order.
+    pub instructions: Vec<String>,
+    /// The training features.
+    pub features: FeatureInfo,
+    /// The unconditional prefix the training decision sequences used.
+    pub n_p: usize,
+    /// Weight files.
+    pub files: MonitorFiles,
+    /// SHA-256 (hex) of every weight file, by file name.
+    #[serde(default)]
+    pub sha256: BTreeMap<String, String>,
+    /// How the monitor was trained.
+    #[serde(default)]
+    pub training: serde_json::Value,
+    #[serde(skip)]
+    dir: PathBuf,
+    #[serde(skip)]
+    hash: String,
+}
+
+impl MonitorCard {
+    /// A new card for a monitor folder `dir` (written by [`MonitorCard::save`]).
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        name: impl Into<String>,
+        config: RpmConfig,
+        parameters: usize,
+        instructions: Vec<String>,
+        features: FeatureInfo,
+        n_p: usize,
+        files: MonitorFiles,
+        training: serde_json::Value,
+        dir: impl Into<PathBuf>,
+    ) -> Self {
+        MonitorCard {
+            format: MONITOR_FORMAT.into(),
+            name: name.into(),
+            config,
+            parameters,
+            instructions,
+            features,
+            n_p,
+            files,
+            sha256: BTreeMap::new(),
+            training,
+            dir: dir.into(),
+            hash: String::new(),
+        }
+    }
+
+    /// Reads and validates the card at `path` (the `monitor.json` itself or its folder).
+    pub fn load(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let file = if path.is_dir() { path.join(MONITOR_FILE) } else { path.to_path_buf() };
+        let bytes = std::fs::read(&file)
+            .map_err(|source| Error::Io { action: "cannot read monitor card", path: file.clone(), source })?;
+        let mut card: MonitorCard = serde_json::from_slice(&bytes).map_err(|e| {
+            Error::model_file(&file, format!("is not a valid monitor card ({e}); see docs/MONITOR.md for the format"))
+        })?;
+        card.dir = file.parent().map(Path::to_path_buf).unwrap_or_default();
+        card.hash = hex_sha256(&bytes);
+        card.validate().map_err(|reason| Error::model_file(&file, reason))?;
+        Ok(card)
+    }
+
+    /// Hashes every weight file present, then writes the card atomically into its folder.
+    pub fn save(&mut self) -> Result<PathBuf> {
+        let names = [Some(&self.files.safetensors), self.files.burn.as_ref(), self.files.torchscript.as_ref(), self.files.onnx.as_ref()];
+        for name in names.into_iter().flatten() {
+            let path = self.dir.join(name);
+            if path.exists() {
+                self.sha256.insert(name.clone(), file_sha256(&path)?);
+            }
+        }
+        let path = self.dir.join(MONITOR_FILE);
+        let text = serde_json::to_string_pretty(self).expect("a monitor card serialises");
+        write_atomic(&path, text.as_bytes())?;
+        self.hash = hex_sha256(text.as_bytes());
+        Ok(path)
+    }
+
+    /// The folder the card lives in.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// SHA-256 of the card file (calibration files name the monitor they belong to by it).
+    pub fn hash(&self) -> &str {
+        &self.hash
+    }
+
+    /// Size of the step graph's `state` input: `d` for a GRU core, `2d` for an LSTM core.
+    pub fn state_dim(&self) -> usize {
+        self.config.state_dim()
+    }
+
+    /// Index of `instruction` in the one-hot task input.
+    pub fn task_index(&self, instruction: &str) -> Result<usize> {
+        self.instructions.iter().position(|i| i == instruction).ok_or_else(|| {
+            Error::config(
+                "task",
+                format!(
+                    "instruction {instruction:?} is not one monitor `{}` was trained on ({:?}); retrain it with demonstrations of that task",
+                    self.name, self.instructions
+                ),
+            )
+        })
+    }
+
+    /// The file `runtime` loads, checked against its recorded hash.
+    pub fn weights(&self, runtime: Runtime) -> Result<PathBuf> {
+        let (name, how) = match runtime {
+            Runtime::Burn(_) => (Some(&self.files.safetensors), "train it with `tempo monitor train`"),
+            Runtime::Tch => (self.files.torchscript.as_ref(), "export it with `python/export_monitor.py --monitor DIR`"),
+            Runtime::Ort => (self.files.onnx.as_ref(), "export it with `python/export_monitor.py --monitor DIR`"),
+        };
+        let card = self.dir.join(MONITOR_FILE);
+        let name = name.ok_or_else(|| {
+            Error::model_file(&card, format!("lists no weight file for the {runtime} runtime: {how}"))
+        })?;
+        let path = self.dir.join(name);
+        if !path.exists() {
+            return Err(Error::model_file(&path, format!("is missing (listed in {MONITOR_FILE} for {runtime}): {how}")));
+        }
+        if let Some(want) = self.sha256.get(name) {
+            let got = file_sha256(&path)?;
+            if &got != want {
+                return Err(Error::model_file(
+                    &path,
+                    format!("is truncated or was changed since it was written (sha256 {got}, the card says {want}): {how}"),
+                ));
+            }
+        }
+        Ok(path)
+    }
+
+    fn validate(&self) -> std::result::Result<(), String> {
+        if self.format != MONITOR_FORMAT {
+            return Err(format!("has format {:?}; this version reads {MONITOR_FORMAT:?}", self.format));
+        }
+        self.config.validate().map_err(|e| e.to_string())?;
+        if self.instructions.len() != self.config.tasks {
+            return Err(format!("lists {} instructions but config.tasks is {}", self.instructions.len(), self.config.tasks));
+        }
+        if self.n_p == 0 || self.n_p > self.config.n_max {
+            return Err(format!("n_p {} must be in 1..={}", self.n_p, self.config.n_max));
+        }
+        Ok(())
+    }
+}
+
+/// Loads the one-decision step graph of `card` on `runtime`.
+pub fn open_monitor_step(card: &MonitorCard, runtime: Runtime, opts: RuntimeOptions) -> Result<Box<dyn Graph>> {
+    runtime.ensure_compiled_in()?;
+    let path = card.weights(runtime)?;
+    let _ = (&path, opts);
+    let (inputs, outputs) = (STEP_INPUTS.map(String::from), STEP_OUTPUTS.map(String::from));
+    let _ = (&inputs, &outputs);
+    match runtime {
+        #[cfg(feature = "tch")]
+        Runtime::Tch => Ok(Box::new(crate::tch::TchGraph::open_file(&path, &outputs, opts)?)),
+        #[cfg(feature = "ort")]
+        Runtime::Ort => Ok(Box::new(crate::ort::OrtGraph::open_file(&path, &inputs, &outputs, opts)?)),
+        #[cfg(feature = "burn")]
+        Runtime::Burn(device) => Ok(Box::new(crate::rpm::BurnRpmStep::open(&card.config, &path, device)?)),
+        #[allow(unreachable_patterns)]
+        other => Err(Error::FeatureDisabled { backend: other.name(), feature: other.feature() }),
+    }
+}
