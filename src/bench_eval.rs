@@ -7,8 +7,8 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 use tempo_core::{EnvSpec, Environment, Executor, Observation, Result, StepOutcome, write_atomic};
 
-use anyhow::Context;
 use crate::eval::{EvalConfig, SchemeSpec, instance};
+use anyhow::Context;
 
 /// Times the environment it wraps.
 struct TimedEnv {

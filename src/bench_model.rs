@@ -80,9 +80,17 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
 }
 
 /// Measures `calls` calls per cell (after 10 warm-up calls), in 10 interleaved rounds.
-pub fn run(models: &[PathBuf], runtimes: &[Runtime], calls: usize, json: Option<&Path>) -> anyhow::Result<ModelBench> {
+pub fn run(
+    models: &[PathBuf],
+    runtimes: &[Runtime],
+    calls: usize,
+    json: Option<&Path>,
+) -> anyhow::Result<ModelBench> {
     anyhow::ensure!(calls >= 10, "--calls must be at least 10");
-    anyhow::ensure!(!runtimes.is_empty(), "no runtime is compiled in: rebuild with `--features ort,tch,burn`");
+    anyhow::ensure!(
+        !runtimes.is_empty(),
+        "no runtime is compiled in: rebuild with `--features ort,tch,burn`"
+    );
     let opts = RuntimeOptions { threads: 1 };
     let mut cells = Vec::new();
     for dir in models {
@@ -99,7 +107,15 @@ pub fn run(models: &[PathBuf], runtimes: &[Runtime], calls: usize, json: Option<
                     continue;
                 }
                 let (obs, task) = (obs.clone(), task.clone());
-                cells.push(Cell { model, card: card.clone(), runtime, batch, obs, task, times: Vec::with_capacity(calls) });
+                cells.push(Cell {
+                    model,
+                    card: card.clone(),
+                    runtime,
+                    batch,
+                    obs,
+                    task,
+                    times: Vec::with_capacity(calls),
+                });
             }
         }
     }

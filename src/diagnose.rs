@@ -151,7 +151,12 @@ struct Trial {
 }
 
 /// The open-loop plan of `k` actions from the environment's current state.
-fn plan(env: &mut BenchEnv, model: Option<&mut BoxModel>, seed: u64, k: usize) -> anyhow::Result<Vec<[f32; 5]>> {
+fn plan(
+    env: &mut BenchEnv,
+    model: Option<&mut BoxModel>,
+    seed: u64,
+    k: usize,
+) -> anyhow::Result<Vec<[f32; 5]>> {
     let mut plan = Vec::with_capacity(k);
     match model {
         None => {
@@ -273,7 +278,9 @@ pub fn run(o: &OpenLoopOptions) -> anyhow::Result<OpenLoopReport> {
     let tasks = o.tasks.iter().map(|t| SuiteTask::load(t)).collect::<Result<Vec<_>, _>>()?;
     let settings = [Setting::clean(), Setting::randomized()];
     let jobs: Vec<(usize, usize, u64)> = (0..tasks.len())
-        .flat_map(|t| (0..settings.len()).flat_map(move |s| (0..o.episodes).map(move |e| (t, s, o.seed + e as u64))))
+        .flat_map(|t| {
+            (0..settings.len()).flat_map(move |s| (0..o.episodes).map(move |e| (t, s, o.seed + e as u64)))
+        })
         .collect();
     let bar = if o.progress { ProgressBar::new(jobs.len() as u64) } else { ProgressBar::hidden() };
     bar.set_style(

@@ -24,9 +24,8 @@ pub mod demos;
 #[cfg(feature = "mujoco")]
 pub mod diagnose;
 pub mod eval;
-#[cfg(feature = "burn")]
-pub mod monitor;
 #[cfg(feature = "mujoco")]
 pub mod experts;
+pub mod monitor;
 pub mod plot;
 mod pool;

@@ -390,7 +390,18 @@ fn main() -> anyhow::Result<()> {
             }
             Ok(())
         }
-        Command::Eval { config, out, trials, seed, backbones, runtimes, schemes, tasks, settings, threads } => {
+        Command::Eval {
+            config,
+            out,
+            trials,
+            seed,
+            backbones,
+            runtimes,
+            schemes,
+            tasks,
+            settings,
+            threads,
+        } => {
             let mut cfg = match &config {
                 Some(p) => tempowam::eval::EvalConfig::load(p)?,
                 None => tempowam::eval::EvalConfig::default(),
@@ -489,14 +500,38 @@ fn main() -> anyhow::Result<()> {
             Ok(())
         }
         #[cfg(feature = "burn")]
-        Command::Monitor { what: MonitorWhat::Train {
-            datasets, wam, encoder_runtime, source, horizon, n_p, p_replan, variants, size, core, epochs, lr,
-            batch_size, teacher_forcing, no_hcr, no_smooth, seed, device, out, name, cache,
-        } } => {
+        Command::Monitor {
+            what:
+                MonitorWhat::Train {
+                    datasets,
+                    wam,
+                    encoder_runtime,
+                    source,
+                    horizon,
+                    n_p,
+                    p_replan,
+                    variants,
+                    size,
+                    core,
+                    epochs,
+                    lr,
+                    batch_size,
+                    teacher_forcing,
+                    no_hcr,
+                    no_smooth,
+                    seed,
+                    device,
+                    out,
+                    name,
+                    cache,
+                },
+        } => {
             use tempo_backends::rpm::{Core, TrainOptions};
             let device = match device.parse()? {
                 tempo_backends::Runtime::Burn(d) => d,
-                other => anyhow::bail!("--device {other}: training runs on burn (burn, burn-ndarray, burn-wgpu)"),
+                other => {
+                    anyhow::bail!("--device {other}: training runs on burn (burn, burn-ndarray, burn-wgpu)")
+                }
             };
             let core = match core.as_str() {
                 "gru" => Core::Gru,
@@ -515,34 +550,78 @@ fn main() -> anyhow::Result<()> {
                 device,
                 ..defaults
             };
-            let name = name.unwrap_or_else(|| out.file_name().map_or("rpm".into(), |n| n.to_string_lossy().into_owned()));
+            let name = name.unwrap_or_else(|| {
+                out.file_name().map_or("rpm".into(), |n| n.to_string_lossy().into_owned())
+            });
             let args = tempowam::monitor::TrainArgs {
-                datasets, wam, encoder_runtime, source: parse_source(&source)?, horizon, n_p, p_replan, variants, size,
-                core, options, out, name, cache, progress: tty(),
+                datasets,
+                wam,
+                encoder_runtime,
+                source: parse_source(&source)?,
+                horizon,
+                n_p,
+                p_replan,
+                variants,
+                size,
+                core,
+                options,
+                out,
+                name,
+                cache,
+                progress: tty(),
             };
             let s = tempowam::monitor::train::run(&args).context("tempo monitor train failed")?;
             println!(
                 "tempo monitor train: {} ({} parameters), {} training / {} held-out sequences, {} epochs in {:.1} s\n",
-                s.card.name, s.card.parameters, s.sequences.0, s.sequences.1, s.epochs.len(), s.seconds
+                s.card.name,
+                s.card.parameters,
+                s.sequences.0,
+                s.sequences.1,
+                s.epochs.len(),
+                s.seconds
             );
-            println!("| epoch | train loss | held-out loss | held-out corr | s |\n|---:|---:|---:|---:|---:|");
+            println!(
+                "| epoch | train loss | held-out loss | held-out corr | s |\n|---:|---:|---:|---:|---:|"
+            );
             for e in &s.epochs {
-                println!("| {} | {:.4} | {:.4} | {:.3} | {:.1} |", e.epoch, e.train_loss, e.heldout_loss, e.heldout_corr, e.seconds);
+                println!(
+                    "| {} | {:.4} | {:.4} | {:.3} | {:.1} |",
+                    e.epoch, e.train_loss, e.heldout_loss, e.heldout_corr, e.seconds
+                );
             }
             println!("\nwritten to {}", s.card.dir().display());
             Ok(())
         }
         #[cfg(feature = "burn")]
-        Command::Monitor { what: MonitorWhat::Calibrate { monitor, datasets, tasks, horizon, source, encoder_runtime, out, cache } } => {
+        Command::Monitor {
+            what:
+                MonitorWhat::Calibrate { monitor, datasets, tasks, horizon, source, encoder_runtime, out, cache },
+        } => {
             let args = tempowam::monitor::CalibrateArgs {
-                monitor, datasets, tasks, horizon, source: source.as_deref().map(parse_source).transpose()?,
-                encoder_runtime, out, cache, progress: tty(),
+                monitor,
+                datasets,
+                tasks,
+                horizon,
+                source: source.as_deref().map(parse_source).transpose()?,
+                encoder_runtime,
+                out,
+                cache,
+                progress: tty(),
             };
-            let (cal, path) = tempowam::monitor::calibrate::run(&args).context("tempo monitor calibrate failed")?;
-            println!("tempo monitor calibrate: monitor {}, chunk size {}, n_p {}, {:?} features\n", cal.monitor, cal.horizon, cal.n_p, cal.source);
-            println!("| task | T_bar | demonstrations | kappa_task | kappa_ep range |\n|---|---:|---:|---:|---|");
+            let (cal, path) =
+                tempowam::monitor::calibrate::run(&args).context("tempo monitor calibrate failed")?;
+            println!(
+                "tempo monitor calibrate: monitor {}, chunk size {}, n_p {}, {:?} features\n",
+                cal.monitor, cal.horizon, cal.n_p, cal.source
+            );
+            println!(
+                "| task | T_bar | demonstrations | kappa_task | kappa_ep range |\n|---|---:|---:|---:|---|"
+            );
             for (task, c) in &cal.tasks {
-                println!("| {task} | {:.1} | {} | {:.3} | {:.3} .. {:.3} |", c.t_bar, c.episodes, c.kappa, c.kappa_ep_range.0, c.kappa_ep_range.1);
+                println!(
+                    "| {task} | {:.1} | {} | {:.3} | {:.3} .. {:.3} |",
+                    c.t_bar, c.episodes, c.kappa, c.kappa_ep_range.0, c.kappa_ep_range.1
+                );
             }
             println!("\nwritten to {}", path.display());
             Ok(())
@@ -554,7 +633,9 @@ fn main() -> anyhow::Result<()> {
                 DiagnoseWhat::OpenLoop { task, common } => ("open-loop", vec![task], Planner::Expert, common),
                 DiagnoseWhat::ChunkReliability { backbone, runtime, tasks, common } => {
                     let dir = tempowam::eval::model_dir(&tempowam::eval::EvalConfig::default(), &backbone)
-                        .context("the mock has no TempoBench chunks: pick fastwam, motus or a model folder")?;
+                        .context(
+                            "the mock has no TempoBench chunks: pick fastwam, motus or a model folder",
+                        )?;
                     let tasks = if tasks.is_empty() {
                         tempo_adapters::suite::all().iter().map(|t| t.id.to_string()).collect()
                     } else {
@@ -590,7 +671,11 @@ fn main() -> anyhow::Result<()> {
             Ok(())
         }
         Command::Bench { what: BenchWhat::Model { models, runtimes, calls, json } } => {
-            let models = if models.is_empty() { tempowam::eval::EvalConfig::default().models.into_values().collect() } else { models };
+            let models = if models.is_empty() {
+                tempowam::eval::EvalConfig::default().models.into_values().collect()
+            } else {
+                models
+            };
             let runtimes = if runtimes.is_empty() {
                 tempowam::bench_model::compiled_runtimes()
             } else {
@@ -598,7 +683,10 @@ fn main() -> anyhow::Result<()> {
             };
             let b = tempowam::bench_model::run(&models, &runtimes, calls, json.as_deref())
                 .context("tempo bench model failed")?;
-            println!("tempo bench model: {calls} calls per cell, {} intra-op thread, interleaved in 10 rounds\n", b.threads);
+            println!(
+                "tempo bench model: {calls} calls per cell, {} intra-op thread, interleaved in 10 rounds\n",
+                b.threads
+            );
             println!("{}", b.to_markdown());
             Ok(())
         }

@@ -8,9 +8,9 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use tempo_core::testing::{MockWam, ToyEnv, ToyTask};
-use tempo_core::{BoxModel, Environment, ProgressMonitor};
+use tempo_core::{BoxModel, Environment, KappaTable, ProgressMonitor};
 
-use super::config::EvalConfig;
+use super::config::{EvalConfig, MonitorSpec};
 
 /// One worker's environment, model and (where one exists) monitor.
 pub struct Instance {
@@ -20,6 +20,8 @@ pub struct Instance {
     pub model: BoxModel,
     /// The progress monitor TempoWAM uses, if this backbone has one.
     pub monitor: Option<Box<dyn ProgressMonitor>>,
+    /// Its offline calibration (`kappa_task` per task).
+    pub kappa: KappaTable,
 }
 
 /// The backbone names every build knows besides the config's `models`.
@@ -72,12 +74,25 @@ fn suite_check(cfg: &EvalConfig, backbone: &str, dir: &std::path::Path, runtime:
 }
 
 #[cfg(not(feature = "mujoco"))]
-fn suite_check(_cfg: &EvalConfig, backbone: &str, _dir: &std::path::Path, _runtime: &str) -> anyhow::Result<()> {
-    bail!("backbone `{backbone}` runs on TempoBench, which needs the `mujoco` feature: rebuild with `--features mujoco`")
+fn suite_check(
+    _cfg: &EvalConfig,
+    backbone: &str,
+    _dir: &std::path::Path,
+    _runtime: &str,
+) -> anyhow::Result<()> {
+    bail!(
+        "backbone `{backbone}` runs on TempoBench, which needs the `mujoco` feature: rebuild with `--features mujoco`"
+    )
 }
 
 /// Builds `backbone` on `runtime` for `task` in `setting`.
-pub fn instance(cfg: &EvalConfig, backbone: &str, runtime: &str, task: &str, setting: &str) -> anyhow::Result<Instance> {
+pub fn instance(
+    cfg: &EvalConfig,
+    backbone: &str,
+    runtime: &str,
+    task: &str,
+    setting: &str,
+) -> anyhow::Result<Instance> {
     match model_dir(cfg, backbone) {
         None => {
             let task = match task {
@@ -88,15 +103,16 @@ pub fn instance(cfg: &EvalConfig, backbone: &str, runtime: &str, task: &str, set
             let env = ToyEnv::new(task, setting);
             let model: BoxModel = Box::new(MockWam::for_env(&env));
             let monitor: Box<dyn ProgressMonitor> = Box::new(env.oracle());
-            Ok(Instance { env: Box::new(env), model, monitor: Some(monitor) })
+            Ok(Instance { env: Box::new(env), model, monitor: Some(monitor), kappa: KappaTable::default() })
         }
-        Some(dir) => suite_instance(cfg, &dir, runtime, task, setting),
+        Some(dir) => suite_instance(cfg, backbone, &dir, runtime, task, setting),
     }
 }
 
 #[cfg(feature = "mujoco")]
 fn suite_instance(
     cfg: &EvalConfig,
+    backbone: &str,
     dir: &std::path::Path,
     runtime: &str,
     task: &str,
@@ -107,16 +123,51 @@ fn suite_instance(
     let opts = tempo_backends::RuntimeOptions { threads: cfg.intra_threads };
     let model = tempo_adapters::zoo::load(dir, runtime.parse()?, opts)
         .with_context(|| format!("cannot load the model in {}", dir.display()))?;
-    Ok(Instance { env: Box::new(env), model, monitor: None })
+    let (monitor, kappa) = match cfg.monitors.get(backbone) {
+        Some(m) => {
+            let (monitor, kappa) = open_monitor(m, runtime, opts).with_context(|| {
+                format!("cannot load the monitor of backbone `{backbone}` ({})", m.dir.display())
+            })?;
+            (Some(monitor), kappa)
+        }
+        None => (None, KappaTable::default()),
+    };
+    Ok(Instance { env: Box::new(env), model, monitor, kappa })
+}
+
+/// The monitor a spec names, with its calibration.
+pub fn open_monitor(
+    m: &MonitorSpec,
+    runtime: &str,
+    opts: tempo_backends::RuntimeOptions,
+) -> anyhow::Result<(Box<dyn ProgressMonitor>, KappaTable)> {
+    use tempo_backends::FeatureSource;
+    let source = match m.source.as_deref() {
+        None => None,
+        Some("shared") => Some(FeatureSource::Shared),
+        Some("own") => Some(FeatureSource::Own),
+        Some(other) => bail!("monitor source {other:?}: use shared or own"),
+    };
+    let runtime = m.runtime.as_deref().unwrap_or(runtime).parse()?;
+    let monitor = tempo_adapters::monitor::RpmMonitor::open(&m.dir, runtime, opts, source)?;
+    let kappa = match &m.calibration {
+        Some(path) => crate::monitor::Calibration::load(path, monitor.card())?.kappa_table()?,
+        None => KappaTable::default(),
+    };
+    Ok((Box::new(monitor), kappa))
 }
 
 #[cfg(not(feature = "mujoco"))]
 fn suite_instance(
     _cfg: &EvalConfig,
+    _backbone: &str,
     dir: &std::path::Path,
     _runtime: &str,
     _task: &str,
     _setting: &str,
 ) -> anyhow::Result<Instance> {
-    bail!("model {} runs on TempoBench, which needs the `mujoco` feature: rebuild with `--features mujoco`", dir.display())
+    bail!(
+        "model {} runs on TempoBench, which needs the `mujoco` feature: rebuild with `--features mujoco`",
+        dir.display()
+    )
 }

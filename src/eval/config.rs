@@ -38,6 +38,23 @@ impl SchemeSpec {
     }
 }
 
+/// The progress monitor TempoWAM uses beside a backbone.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MonitorSpec {
+    /// The monitor folder (`monitor.json`).
+    pub dir: PathBuf,
+    /// Its calibration file (`kappa_task` per task); without one every task uses kappa = 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub calibration: Option<PathBuf>,
+    /// Feature source, `shared` or `own` (default: the monitor card's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source: Option<String>,
+    /// Runtime of the monitor (default: the backbone's runtime).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub runtime: Option<String>,
+}
+
 /// What `tempo eval` runs. Unknown keys are errors.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -52,6 +69,8 @@ pub struct EvalConfig {
     pub runtimes: Vec<String>,
     /// Model folders by backbone name.
     pub models: BTreeMap<String, PathBuf>,
+    /// Progress monitors by backbone name (for the `tempowam` scheme).
+    pub monitors: BTreeMap<String, MonitorSpec>,
     /// Intra-op threads of each model instance (one instance per worker).
     pub intra_threads: usize,
     /// Schemes; the first is the baseline the tables compare against.
@@ -74,6 +93,26 @@ impl Default for EvalConfig {
             models: BTreeMap::from([
                 ("fastwam".to_string(), PathBuf::from("zoo/fastwam-s")),
                 ("motus".to_string(), PathBuf::from("zoo/motus-s")),
+            ]),
+            monitors: BTreeMap::from([
+                (
+                    "fastwam".to_string(),
+                    MonitorSpec {
+                        dir: PathBuf::from("monitors/rpm-fastwam-s"),
+                        calibration: Some(PathBuf::from("monitors/rpm-fastwam-s/calibration.json")),
+                        source: None,
+                        runtime: None,
+                    },
+                ),
+                (
+                    "motus".to_string(),
+                    MonitorSpec {
+                        dir: PathBuf::from("monitors/rpm-fastwam-s"),
+                        calibration: Some(PathBuf::from("monitors/rpm-fastwam-s/calibration-motus.json")),
+                        source: Some("own".into()),
+                        runtime: None,
+                    },
+                ),
             ]),
             intra_threads: 1,
             schemes: vec!["fixed:24".into(), "fixed:12".into(), "tempowam".into()],

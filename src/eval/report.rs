@@ -139,7 +139,8 @@ fn groups_markdown(rows: &[GroupRow]) -> String {
 pub fn write_report(dir: &Path) -> anyhow::Result<String> {
     let lines = read_results(dir)?;
     anyhow::ensure!(!lines.is_empty(), "{} has no episodes: run `tempo eval` first", dir.display());
-    let (lo, hi) = lines.iter().fold((u64::MAX, 0), |(lo, hi), l| (lo.min(l.report.seed), hi.max(l.report.seed)));
+    let (lo, hi) =
+        lines.iter().fold((u64::MAX, 0), |(lo, hi), l| (lo.min(l.report.seed), hi.max(l.report.seed)));
     let mut by: BTreeMap<(String, String), Vec<EpisodeReport>> = BTreeMap::new();
     for l in lines {
         by.entry((l.backbone, l.runtime)).or_default().push(l.report);

@@ -95,11 +95,13 @@ struct Job {
     setting: String,
 }
 
+#[allow(clippy::too_many_arguments)]
 fn build_scheme(
     spec: &SchemeSpec,
     name: &str,
     cfg: &EvalConfig,
     monitor: Option<Box<dyn tempo_core::ProgressMonitor>>,
+    kappa: KappaTable,
     backbone: &str,
     default_k: usize,
     book: Option<SharedDeltaBook>,
@@ -109,9 +111,11 @@ fn build_scheme(
         SchemeSpec::Tempo => {
             let book = book.expect("tempowam jobs get a delta' book");
             let Some(monitor) = monitor else {
-                bail!("scheme `{name}` needs a progress monitor, and this build has none for backbone `{backbone}`")
+                bail!(
+                    "scheme `{name}` needs a progress monitor, and this build has none for backbone `{backbone}`"
+                )
             };
-            Box::new(cfg.core.tempo.build(monitor, KappaTable::default(), book)?.with_name(name))
+            Box::new(cfg.core.tempo.build(monitor, kappa, book)?.with_name(name))
         }
         SchemeSpec::Aac => Box::new(AacScheme::new(cfg.core.aac.clone())),
         SchemeSpec::AutoHorizon => Box::new(AutoHorizonScheme::new(cfg.core.auto_horizon)),
@@ -199,7 +203,8 @@ pub fn run(cfg: &EvalConfig, out: &Path, threads: usize, progress: bool) -> anyh
         let spec = SchemeSpec::parse(&j.scheme)?;
         let default_k = inst.model.spec().default_execution;
         let book = books.get(&format!("{}-{}-{}-{}", j.backbone, j.runtime, j.scheme, j.setting)).cloned();
-        let scheme = build_scheme(&spec, &j.scheme, cfg, inst.monitor, &j.backbone, default_k, book)?;
+        let scheme =
+            build_scheme(&spec, &j.scheme, cfg, inst.monitor, inst.kappa, &j.backbone, default_k, book)?;
         let mut builder = Executor::builder(inst.model).scheme(scheme);
         if let Some(m) = cfg.core.executor.max_steps {
             builder = builder.max_steps(m);

@@ -9,19 +9,23 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, bail, ensure};
-use indicatif::{ProgressBar, ProgressStyle};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use tempo_adapters::dataset;
-use tempo_adapters::zoo::FeatureEncoder;
-use tempo_backends::rpm::{TrainedRpm, predict};
-use tempo_backends::{BurnDevice, FeatureSource, ModelCard, MonitorCard, Runtime, RuntimeOptions};
-use tempo_core::{Error, KappaTable, fit_kappa_episode, kappa_task, write_atomic};
-
-use super::features::load_or_compute;
-use super::sequences::{Spacing, episode_sequence};
+use tempo_backends::{FeatureSource, MonitorCard};
+use tempo_core::{Error, KappaTable};
+#[cfg(feature = "burn")]
+use {
+    super::features::load_or_compute,
+    super::sequences::{Spacing, episode_sequence},
+    anyhow::{Context, bail, ensure},
+    indicatif::{ProgressBar, ProgressStyle},
+    rand::SeedableRng,
+    rand_chacha::ChaCha8Rng,
+    tempo_adapters::dataset,
+    tempo_adapters::zoo::FeatureEncoder,
+    tempo_backends::rpm::{TrainedRpm, predict},
+    tempo_backends::{BurnDevice, ModelCard, Runtime, RuntimeOptions},
+    tempo_core::{fit_kappa_episode, kappa_task, write_atomic},
+};
 
 /// The calibration file's `format`.
 pub const CALIBRATION_FORMAT: &str = "tempowam-calibration/1";
@@ -48,8 +52,8 @@ pub struct Calibration {
     pub format: String,
     /// The monitor's name.
     pub monitor: String,
-    /// SHA-256 of the monitor's card.
-    pub monitor_card_sha256: String,
+    /// The monitor's weights identity ([`MonitorCard::hash`]: SHA-256 of its `rpm.safetensors`).
+    pub monitor_sha256: String,
     /// Chunk size of the deployment the decision points follow.
     pub horizon: usize,
     /// Unconditional prefix.
@@ -66,17 +70,21 @@ impl Calibration {
     /// Reads `path` and checks that it belongs to `card`.
     pub fn load(path: &Path, card: &MonitorCard) -> tempo_core::Result<Self> {
         let bad = |reason: String| Error::CalibrationFile { path: path.to_path_buf(), source: reason.into() };
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| Error::Io { action: "cannot read calibration file", path: path.to_path_buf(), source })?;
-        let c: Calibration = serde_json::from_str(&text).map_err(|e| bad(format!("not a calibration file ({e})")))?;
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+            action: "cannot read calibration file",
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let c: Calibration =
+            serde_json::from_str(&text).map_err(|e| bad(format!("not a calibration file ({e})")))?;
         if c.format != CALIBRATION_FORMAT {
             return Err(bad(format!("format {:?}, expected {CALIBRATION_FORMAT:?}", c.format)));
         }
-        if c.monitor_card_sha256 != card.hash() {
+        if c.monitor_sha256 != card.hash() {
             return Err(bad(format!(
-                "it calibrates monitor `{}` (card sha256 {}), not `{}` ({}): run `tempo monitor calibrate --monitor {}`",
+                "it calibrates monitor `{}` (weights sha256 {}), not `{}` ({}): run `tempo monitor calibrate --monitor {}`",
                 c.monitor,
-                c.monitor_card_sha256,
+                c.monitor_sha256,
                 card.name,
                 card.hash(),
                 card.dir().display()
@@ -96,6 +104,7 @@ impl Calibration {
 }
 
 /// What `tempo monitor calibrate` runs.
+#[cfg(feature = "burn")]
 #[derive(Debug, Clone)]
 pub struct CalibrateArgs {
     /// Monitor folder.
@@ -118,6 +127,7 @@ pub struct CalibrateArgs {
     pub progress: bool,
 }
 
+#[cfg(feature = "burn")]
 /// The task id of an instruction: the TempoBench task's id where it is one, else the instruction.
 fn task_id(instruction: &str) -> (String, Option<f32>) {
     #[cfg(feature = "mujoco")]
@@ -128,6 +138,7 @@ fn task_id(instruction: &str) -> (String, Option<f32>) {
 }
 
 /// Fits every task and writes the calibration file; returns it and its path.
+#[cfg(feature = "burn")]
 pub fn run(a: &CalibrateArgs) -> anyhow::Result<(Calibration, PathBuf)> {
     ensure!(!a.datasets.is_empty(), "give at least one --dataset");
     let card = MonitorCard::load(&a.monitor)?;
@@ -149,8 +160,11 @@ pub fn run(a: &CalibrateArgs) -> anyhow::Result<(Calibration, PathBuf)> {
     for dir in &a.datasets {
         let data = dataset::read(dir).with_context(|| format!("cannot read dataset {}", dir.display()))?;
         let features = load_or_compute(&data, dir, &mut encoder, &a.cache, a.progress)?;
-        let bar = if a.progress { ProgressBar::new(data.episodes.len() as u64) } else { ProgressBar::hidden() };
-        bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} demonstrations  eta {eta}").expect("valid"));
+        let bar =
+            if a.progress { ProgressBar::new(data.episodes.len() as u64) } else { ProgressBar::hidden() };
+        bar.set_style(
+            ProgressStyle::with_template("{bar:40} {pos}/{len} demonstrations  eta {eta}").expect("valid"),
+        );
         for (e, ep) in data.episodes.iter().enumerate() {
             bar.inc(1);
             let instruction = &data.meta.tasks[ep.task_index];
@@ -172,7 +186,9 @@ pub fn run(a: &CalibrateArgs) -> anyhow::Result<(Calibration, PathBuf)> {
     }
     for t in &a.tasks {
         if !per_task.contains_key(t) {
-            bail!("no dataset has demonstrations of task `{t}`: record them with `tempo demos --task {t}` or drop --task {t}");
+            bail!(
+                "no dataset has demonstrations of task `{t}`: record them with `tempo demos --task {t}` or drop --task {t}"
+            );
         }
     }
     ensure!(!per_task.is_empty(), "the datasets give no decision points to calibrate on");
@@ -180,16 +196,20 @@ pub fn run(a: &CalibrateArgs) -> anyhow::Result<(Calibration, PathBuf)> {
     for (id, (instruction, t_bar, fits)) in per_task {
         // T_bar: the benchmark's (what deployment uses), else the demonstrations' mean length.
         let t_bar = t_bar.unwrap_or_else(|| fits.iter().map(|f| f.1 as f32).sum::<f32>() / fits.len() as f32);
-        let kappas = fits.iter().map(|(points, _)| fit_kappa_episode(points, t_bar)).collect::<Result<Vec<_>, _>>()?;
+        let kappas =
+            fits.iter().map(|(points, _)| fit_kappa_episode(points, t_bar)).collect::<Result<Vec<_>, _>>()?;
         let kappa = kappa_task(&kappas)?;
         let lo = kappas.iter().copied().fold(f32::INFINITY, f32::min);
         let hi = kappas.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-        tasks.insert(id, TaskCalibration { instruction, t_bar, episodes: kappas.len(), kappa, kappa_ep_range: (lo, hi) });
+        tasks.insert(
+            id,
+            TaskCalibration { instruction, t_bar, episodes: kappas.len(), kappa, kappa_ep_range: (lo, hi) },
+        );
     }
     let cal = Calibration {
         format: CALIBRATION_FORMAT.into(),
         monitor: card.name.clone(),
-        monitor_card_sha256: card.hash().to_string(),
+        monitor_sha256: card.hash().to_string(),
         horizon,
         n_p: card.n_p,
         source,

@@ -47,11 +47,14 @@ pub fn load_or_compute(
                 frames * dim * 4
             );
         }
-        let all: Vec<f32> = bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+        let all: Vec<f32> =
+            bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
         return Ok(split(dataset, state_dim, dim, &all));
     }
     let bar = if progress { ProgressBar::new(frames as u64) } else { ProgressBar::hidden() };
-    bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} frames encoded  eta {eta}").expect("valid"));
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} frames encoded  eta {eta}").expect("valid"),
+    );
     let mut all = Vec::with_capacity(frames * dim);
     for ep in &dataset.episodes {
         let instruction = &dataset.meta.tasks[ep.task_index];

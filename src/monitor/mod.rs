@@ -4,9 +4,14 @@
 pub mod calibrate;
 pub mod features;
 pub mod schedule;
+#[cfg(feature = "burn")]
 pub mod sequences;
+#[cfg(feature = "burn")]
 pub mod train;
 
-pub use calibrate::{CALIBRATION_FORMAT, CalibrateArgs, Calibration, TaskCalibration};
+#[cfg(feature = "burn")]
+pub use calibrate::CalibrateArgs;
+pub use calibrate::{CALIBRATION_FORMAT, Calibration, TaskCalibration};
 pub use schedule::{DecisionPoint, schedule};
+#[cfg(feature = "burn")]
 pub use train::{TrainArgs, TrainSummary};

@@ -30,7 +30,13 @@ impl DecisionPoint {
 /// probability `p_replan` (its slice does not run, a new chunk starts at the same step), so the
 /// spacings cover what a deployment produces: slices of `n_p`, shorter tails, and the extra `n_p`
 /// after a replan. `p_replan = 0` is the every-slice-accepted schedule of offline calibration.
-pub fn schedule(len: usize, horizon: usize, n_p: usize, p_replan: f64, rng: &mut impl Rng) -> Vec<DecisionPoint> {
+pub fn schedule(
+    len: usize,
+    horizon: usize,
+    n_p: usize,
+    p_replan: f64,
+    rng: &mut impl Rng,
+) -> Vec<DecisionPoint> {
     assert!(n_p >= 1 && n_p < horizon, "need 1 <= n_p < horizon");
     let mut points = Vec::new();
     let mut u = 0;

@@ -12,7 +12,9 @@ use serde_json::json;
 use tempo_adapters::dataset;
 use tempo_adapters::zoo::FeatureEncoder;
 use tempo_backends::rpm::{self, Core, EpisodeSeq, EpochReport, RpmConfig, TrainOptions};
-use tempo_backends::{FeatureInfo, FeatureSource, ModelCard, MonitorCard, MonitorFiles, Runtime, RuntimeOptions};
+use tempo_backends::{
+    FeatureInfo, FeatureSource, ModelCard, MonitorCard, MonitorFiles, Runtime, RuntimeOptions,
+};
 
 use super::features::load_or_compute;
 use super::sequences::{Spacing, episode_sequence};
@@ -114,7 +116,11 @@ pub fn run(a: &TrainArgs) -> anyhow::Result<TrainSummary> {
             }
         }
     }
-    ensure!(!train_set.is_empty() && !heldout.is_empty(), "the datasets give no decisions: are the demonstrations longer than n_p = {}?", a.n_p);
+    ensure!(
+        !train_set.is_empty() && !heldout.is_empty(),
+        "the datasets give no decisions: are the demonstrations longer than n_p = {}?",
+        a.n_p
+    );
 
     let (f, t, act) = (wam.feature_dim, instructions.len(), encoder.card().action_dim);
     let config = match a.size.as_str() {
@@ -128,14 +134,20 @@ pub fn run(a: &TrainArgs) -> anyhow::Result<TrainSummary> {
     options.checkpoint_dir.get_or_insert_with(|| a.out.join("checkpoints"));
 
     let batches = train_set.len().div_ceil(options.batch_size);
-    let bar = if a.progress { ProgressBar::new((options.epochs * batches) as u64) } else { ProgressBar::hidden() };
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} epoch {msg}  eta {eta}").expect("valid"),
-    );
+    let bar =
+        if a.progress { ProgressBar::new((options.epochs * batches) as u64) } else { ProgressBar::hidden() };
+    bar.set_style(ProgressStyle::with_template("{bar:40} epoch {msg}  eta {eta}").expect("valid"));
     let start = Instant::now();
     let (model, epochs) = rpm::train(&config, &train_set, &heldout, &options, &mut |p| {
         bar.set_position((p.epoch * p.batches + p.batch) as u64);
-        bar.set_message(format!("{}/{}  batch {}/{}  loss {:.4}", p.epoch + 1, p.epochs, p.batch + 1, p.batches, p.loss));
+        bar.set_message(format!(
+            "{}/{}  batch {}/{}  loss {:.4}",
+            p.epoch + 1,
+            p.epochs,
+            p.batch + 1,
+            p.batches,
+            p.loss
+        ));
     })?;
     bar.finish_and_clear();
     let seconds = start.elapsed().as_secs_f64();
@@ -173,8 +185,17 @@ pub fn run(a: &TrainArgs) -> anyhow::Result<TrainSummary> {
         "heldout_corr": last.heldout_corr,
         "history": epochs,
     });
-    let mut card =
-        MonitorCard::new(a.name.clone(), config, model.num_params(), instructions, features, a.n_p, files, training, &a.out);
+    let mut card = MonitorCard::new(
+        a.name.clone(),
+        config,
+        model.num_params(),
+        instructions,
+        features,
+        a.n_p,
+        files,
+        training,
+        &a.out,
+    );
     card.save()?;
     Ok(TrainSummary { card, epochs, sequences: (train_set.len(), heldout.len()), seconds })
 }

@@ -28,7 +28,12 @@ impl RpmMonitor {
     /// Loads the monitor at `dir` on `runtime`, with the feature source its card names; `source`
     /// overrides it (`Own` needs the card's `features.encoder` folder, relative to the working
     /// directory or absolute).
-    pub fn open(dir: impl AsRef<Path>, runtime: Runtime, opts: RuntimeOptions, source: Option<FeatureSource>) -> Result<Self> {
+    pub fn open(
+        dir: impl AsRef<Path>,
+        runtime: Runtime,
+        opts: RuntimeOptions,
+        source: Option<FeatureSource>,
+    ) -> Result<Self> {
         let card = MonitorCard::load(dir)?;
         let step = open_monitor_step(&card, runtime, opts)?;
         let encoder = match source.unwrap_or(card.features.source) {
@@ -51,7 +56,11 @@ impl RpmMonitor {
     }
 
     /// Wraps an already loaded step graph (and optional encoder) of `card`.
-    pub fn with_step(card: MonitorCard, step: Box<dyn Graph>, encoder: Option<FeatureEncoder>) -> Result<Self> {
+    pub fn with_step(
+        card: MonitorCard,
+        step: Box<dyn Graph>,
+        encoder: Option<FeatureEncoder>,
+    ) -> Result<Self> {
         if let Some(e) = &encoder
             && e.dim() != card.config.feature_dim
         {
@@ -108,7 +117,10 @@ impl ProgressMonitor for RpmMonitor {
         }
         if q.action_dim != cfg.action_dim || q.n_t == 0 || q.n_t > cfg.n_max {
             return Err(Error::Shape {
-                what: format!("candidate slice for monitor `{}` (n_t = {}, action_dim {})", self.card.name, q.n_t, q.action_dim),
+                what: format!(
+                    "candidate slice for monitor `{}` (n_t = {}, action_dim {})",
+                    self.card.name, q.n_t, q.action_dim
+                ),
                 expected: cfg.action_dim,
                 got: q.action_dim,
                 hint: "the monitor takes slices of 1..=n_max actions of the action_dim it was trained on",

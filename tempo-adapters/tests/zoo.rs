@@ -55,7 +55,11 @@ fn card(family: &str) -> ModelCard {
             r#"{"d": 4, "heads": 2, "layers": 1, "ctx": 2, "enc_hidden": 4, "mlp_hidden": 4, "flow_steps": 2, "attention_step": 1, "future": 1}"#,
         )
     } else {
-        (r#"["state", "task"]"#, r#"["actions", "features", "latent"]"#, r#"{"enc_hidden": 4, "feature": 4, "latent": 2, "gru_hidden": 4}"#)
+        (
+            r#"["state", "task"]"#,
+            r#"["actions", "features", "latent"]"#,
+            r#"{"enc_hidden": 4, "feature": 4, "latent": 2, "gru_hidden": 4}"#,
+        )
     };
     let json = format!(
         r#"{{"format": "tempowam-model-card/1", "name": "test-{family}", "family": "{family}",
@@ -68,14 +72,18 @@ fn card(family: &str) -> ModelCard {
     );
     static NEXT: AtomicUsize = AtomicUsize::new(0);
     let n = NEXT.fetch_add(1, Ordering::Relaxed);
-    let dir: PathBuf = std::env::temp_dir().join(format!("tempo-zoo-test-{family}-{}-{n}", std::process::id()));
+    let dir: PathBuf =
+        std::env::temp_dir().join(format!("tempo-zoo-test-{family}-{}-{n}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     std::fs::write(dir.join("card.json"), json).unwrap();
     ModelCard::load(&dir).unwrap()
 }
 
 fn obs() -> (Observation, TaskInfo) {
-    (Observation::new(vec![3.0, 2.0, 3.0], "right", "go right"), TaskInfo::new("right", "go right", "clean", 20.0))
+    (
+        Observation::new(vec![3.0, 2.0, 3.0], "right", "go right"),
+        TaskInfo::new("right", "go right", "clean", 20.0),
+    )
 }
 
 #[test]
@@ -86,8 +94,11 @@ fn actions_are_the_seeded_noise_denormalised_and_features_the_normalised_state()
     let mut noise = vec![0.0; 8];
     standard_normal(42, &mut noise);
     // action = a_n * max(std, 0.01) + mean, with std [2, 0.001] -> [2, 0.01], mean [0.5, -0.5]
-    let want: Vec<f32> =
-        noise.iter().enumerate().map(|(i, &z)| if i % 2 == 0 { z * 2.0 + 0.5 } else { z * 0.01 - 0.5 }).collect();
+    let want: Vec<f32> = noise
+        .iter()
+        .enumerate()
+        .map(|(i, &z)| if i % 2 == 0 { z * 2.0 + 0.5 } else { z * 0.01 - 0.5 })
+        .collect();
     for (g, w) in out.actions.as_slice().iter().zip(&want) {
         assert!((g - w).abs() < 1e-6, "{g} vs {w}");
     }

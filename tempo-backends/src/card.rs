@@ -220,9 +220,16 @@ impl ModelCard {
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
         let file = if path.is_dir() { path.join(CARD_FILE) } else { path.to_path_buf() };
-        let bytes = std::fs::read(&file).map_err(|source| Error::Io { action: "cannot read model card", path: file.clone(), source })?;
+        let bytes = std::fs::read(&file).map_err(|source| Error::Io {
+            action: "cannot read model card",
+            path: file.clone(),
+            source,
+        })?;
         let mut card: ModelCard = serde_json::from_slice(&bytes).map_err(|e| {
-            Error::model_file(&file, format!("is not a valid model card ({e}); see docs/ZOO.md for the format"))
+            Error::model_file(
+                &file,
+                format!("is not a valid model card ({e}); see docs/ZOO.md for the format"),
+            )
         })?;
         card.dir = file.parent().map(Path::to_path_buf).unwrap_or_default();
         card.hash = hex(&Sha256::digest(&bytes));
@@ -258,7 +265,10 @@ impl ModelCard {
             ));
         }
         serde_json::from_value(self.arch.clone()).map_err(|e| {
-            Error::model_file(self.dir.join(CARD_FILE), format!("`arch` does not describe a {family} model: {e}"))
+            Error::model_file(
+                self.dir.join(CARD_FILE),
+                format!("`arch` does not describe a {family} model: {e}"),
+            )
         })
     }
 
@@ -317,7 +327,9 @@ impl ModelCard {
         if !path.is_file() {
             return Err(Error::model_file(
                 &path,
-                format!("is missing; it is listed in {CARD_FILE} for the {runtime} runtime: restore it or re-export the model"),
+                format!(
+                    "is missing; it is listed in {CARD_FILE} for the {runtime} runtime: restore it or re-export the model"
+                ),
             ));
         }
         if let Some(want) = self.sha256.get(name) {
@@ -325,7 +337,9 @@ impl ModelCard {
             if &got != want {
                 return Err(Error::model_file(
                     &path,
-                    format!("is truncated or was changed since export (sha256 {got}, the card says {want}): re-export the model"),
+                    format!(
+                        "is truncated or was changed since export (sha256 {got}, the card says {want}): re-export the model"
+                    ),
                 ));
             }
         }
@@ -337,7 +351,10 @@ impl ModelCard {
             return Err(format!("has format {:?}; this version reads {CARD_FORMAT:?}", self.format));
         }
         if self.horizon == 0 || self.default_execution == 0 || self.default_execution > self.horizon {
-            return Err(format!("horizon {} / default_execution {}: need 1 <= default_execution <= horizon", self.horizon, self.default_execution));
+            return Err(format!(
+                "horizon {} / default_execution {}: need 1 <= default_execution <= horizon",
+                self.horizon, self.default_execution
+            ));
         }
         if self.state_dim == 0 || self.action_dim == 0 || self.feature_dim == 0 {
             return Err("state_dim, action_dim and feature_dim must be >= 1".into());
@@ -346,7 +363,9 @@ impl ModelCard {
             return Err("lists no instructions: a model needs at least one task".into());
         }
         let n = &self.normalization;
-        for (what, stats, dim) in [("state", &n.state, self.state_dim), ("action", &n.action, self.action_dim)] {
+        for (what, stats, dim) in
+            [("state", &n.state, self.state_dim), ("action", &n.action, self.action_dim)]
+        {
             if stats.mean.len() != dim || stats.std.len() != dim {
                 return Err(format!(
                     "normalization.{what} has {} means and {} stds, but {what}_dim is {dim}",
@@ -386,16 +405,24 @@ impl ModelCard {
             Family::Fastwam => {
                 let a = self.fastwam_arch().map_err(|e| e.to_string())?;
                 if a.d != self.feature_dim || a.heads == 0 || a.d % a.heads != 0 || a.ctx < 2 {
-                    return Err(format!("arch {a:?} is inconsistent: need d = feature_dim, d divisible by heads, ctx >= 2"));
+                    return Err(format!(
+                        "arch {a:?} is inconsistent: need d = feature_dim, d divisible by heads, ctx >= 2"
+                    ));
                 }
                 if a.attention_step == 0 || a.attention_step > a.flow_steps {
-                    return Err(format!("arch.attention_step {} must be in 1..={}", a.attention_step, a.flow_steps));
+                    return Err(format!(
+                        "arch.attention_step {} must be in 1..={}",
+                        a.attention_step, a.flow_steps
+                    ));
                 }
             }
             Family::Motus => {
                 let a = self.motus_arch().map_err(|e| e.to_string())?;
                 if a.feature != self.feature_dim {
-                    return Err(format!("arch.feature {} differs from feature_dim {}", a.feature, self.feature_dim));
+                    return Err(format!(
+                        "arch.feature {} differs from feature_dim {}",
+                        a.feature, self.feature_dim
+                    ));
                 }
             }
         }
@@ -414,12 +441,19 @@ pub(crate) fn hex_sha256(bytes: &[u8]) -> String {
 
 /// SHA-256 (hex) of the file at `path`, read in blocks.
 pub(crate) fn file_sha256(path: &Path) -> Result<String> {
-    let mut file = std::fs::File::open(path)
-        .map_err(|source| Error::Io { action: "cannot read", path: path.to_path_buf(), source })?;
+    let mut file = std::fs::File::open(path).map_err(|source| Error::Io {
+        action: "cannot read",
+        path: path.to_path_buf(),
+        source,
+    })?;
     let mut hasher = Sha256::new();
     let mut buf = vec![0u8; 1 << 16];
     loop {
-        let n = file.read(&mut buf).map_err(|source| Error::Io { action: "cannot read", path: path.to_path_buf(), source })?;
+        let n = file.read(&mut buf).map_err(|source| Error::Io {
+            action: "cannot read",
+            path: path.to_path_buf(),
+            source,
+        })?;
         if n == 0 {
             break;
         }

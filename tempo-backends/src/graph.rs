@@ -64,7 +64,12 @@ pub trait Graph: Send {
 ///
 /// Fails with [`Error::FeatureDisabled`] when the runtime is not compiled in, and with
 /// [`Error::ModelFile`] when the weight file is missing, truncated or does not fit the card.
-pub fn open_graph(card: &ModelCard, part: Part, runtime: Runtime, opts: RuntimeOptions) -> Result<Box<dyn Graph>> {
+pub fn open_graph(
+    card: &ModelCard,
+    part: Part,
+    runtime: Runtime,
+    opts: RuntimeOptions,
+) -> Result<Box<dyn Graph>> {
     runtime.ensure_compiled_in()?;
     let path = card.weights(part, runtime)?;
     let _ = (&path, opts);

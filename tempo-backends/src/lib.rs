@@ -20,9 +20,9 @@ pub mod runtime;
 
 #[cfg(feature = "burn")]
 pub mod burn;
+pub mod monitor_card;
 #[cfg(feature = "ort")]
 pub mod ort;
-pub mod monitor_card;
 pub mod rpm;
 #[cfg(feature = "tch")]
 pub mod tch;

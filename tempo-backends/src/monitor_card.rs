@@ -124,20 +124,31 @@ impl MonitorCard {
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
         let file = if path.is_dir() { path.join(MONITOR_FILE) } else { path.to_path_buf() };
-        let bytes = std::fs::read(&file)
-            .map_err(|source| Error::Io { action: "cannot read monitor card", path: file.clone(), source })?;
+        let bytes = std::fs::read(&file).map_err(|source| Error::Io {
+            action: "cannot read monitor card",
+            path: file.clone(),
+            source,
+        })?;
         let mut card: MonitorCard = serde_json::from_slice(&bytes).map_err(|e| {
-            Error::model_file(&file, format!("is not a valid monitor card ({e}); see docs/MONITOR.md for the format"))
+            Error::model_file(
+                &file,
+                format!("is not a valid monitor card ({e}); see docs/MONITOR.md for the format"),
+            )
         })?;
         card.dir = file.parent().map(Path::to_path_buf).unwrap_or_default();
-        card.hash = hex_sha256(&bytes);
+        card.hash = card.sha256.get(&card.files.safetensors).cloned().unwrap_or_else(|| hex_sha256(&bytes));
         card.validate().map_err(|reason| Error::model_file(&file, reason))?;
         Ok(card)
     }
 
     /// Hashes every weight file present, then writes the card atomically into its folder.
     pub fn save(&mut self) -> Result<PathBuf> {
-        let names = [Some(&self.files.safetensors), self.files.burn.as_ref(), self.files.torchscript.as_ref(), self.files.onnx.as_ref()];
+        let names = [
+            Some(&self.files.safetensors),
+            self.files.burn.as_ref(),
+            self.files.torchscript.as_ref(),
+            self.files.onnx.as_ref(),
+        ];
         for name in names.into_iter().flatten() {
             let path = self.dir.join(name);
             if path.exists() {
@@ -147,7 +158,8 @@ impl MonitorCard {
         let path = self.dir.join(MONITOR_FILE);
         let text = serde_json::to_string_pretty(self).expect("a monitor card serialises");
         write_atomic(&path, text.as_bytes())?;
-        self.hash = hex_sha256(text.as_bytes());
+        self.hash =
+            self.sha256.get(&self.files.safetensors).cloned().unwrap_or_else(|| hex_sha256(text.as_bytes()));
         Ok(path)
     }
 
@@ -156,7 +168,9 @@ impl MonitorCard {
         &self.dir
     }
 
-    /// SHA-256 of the card file (calibration files name the monitor they belong to by it).
+    /// The identity of the trained weights: SHA-256 of `rpm.safetensors` as the card records it (of
+    /// the card file when it records none). Calibration files name their monitor by it, so exporting
+    /// the step graph for other runtimes, which rewrites the card, keeps calibrations valid.
     pub fn hash(&self) -> &str {
         &self.hash
     }
@@ -183,8 +197,12 @@ impl MonitorCard {
     pub fn weights(&self, runtime: Runtime) -> Result<PathBuf> {
         let (name, how) = match runtime {
             Runtime::Burn(_) => (Some(&self.files.safetensors), "train it with `tempo monitor train`"),
-            Runtime::Tch => (self.files.torchscript.as_ref(), "export it with `python/export_monitor.py --monitor DIR`"),
-            Runtime::Ort => (self.files.onnx.as_ref(), "export it with `python/export_monitor.py --monitor DIR`"),
+            Runtime::Tch => {
+                (self.files.torchscript.as_ref(), "export it with `python/export_monitor.py --monitor DIR`")
+            }
+            Runtime::Ort => {
+                (self.files.onnx.as_ref(), "export it with `python/export_monitor.py --monitor DIR`")
+            }
         };
         let card = self.dir.join(MONITOR_FILE);
         let name = name.ok_or_else(|| {
@@ -192,14 +210,19 @@ impl MonitorCard {
         })?;
         let path = self.dir.join(name);
         if !path.exists() {
-            return Err(Error::model_file(&path, format!("is missing (listed in {MONITOR_FILE} for {runtime}): {how}")));
+            return Err(Error::model_file(
+                &path,
+                format!("is missing (listed in {MONITOR_FILE} for {runtime}): {how}"),
+            ));
         }
         if let Some(want) = self.sha256.get(name) {
             let got = file_sha256(&path)?;
             if &got != want {
                 return Err(Error::model_file(
                     &path,
-                    format!("is truncated or was changed since it was written (sha256 {got}, the card says {want}): {how}"),
+                    format!(
+                        "is truncated or was changed since it was written (sha256 {got}, the card says {want}): {how}"
+                    ),
                 ));
             }
         }
@@ -212,7 +235,11 @@ impl MonitorCard {
         }
         self.config.validate().map_err(|e| e.to_string())?;
         if self.instructions.len() != self.config.tasks {
-            return Err(format!("lists {} instructions but config.tasks is {}", self.instructions.len(), self.config.tasks));
+            return Err(format!(
+                "lists {} instructions but config.tasks is {}",
+                self.instructions.len(),
+                self.config.tasks
+            ));
         }
         if self.n_p == 0 || self.n_p > self.config.n_max {
             return Err(format!("n_p {} must be in 1..={}", self.n_p, self.config.n_max));
@@ -222,7 +249,11 @@ impl MonitorCard {
 }
 
 /// Loads the one-decision step graph of `card` on `runtime`.
-pub fn open_monitor_step(card: &MonitorCard, runtime: Runtime, opts: RuntimeOptions) -> Result<Box<dyn Graph>> {
+pub fn open_monitor_step(
+    card: &MonitorCard,
+    runtime: Runtime,
+    opts: RuntimeOptions,
+) -> Result<Box<dyn Graph>> {
     runtime.ensure_compiled_in()?;
     let path = card.weights(runtime)?;
     let _ = (&path, opts);

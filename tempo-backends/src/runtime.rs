@@ -91,7 +91,10 @@ impl FromStr for Runtime {
             "burn-ndarray" => Runtime::Burn(BurnDevice::Ndarray),
             "burn-wgpu" => Runtime::Burn(BurnDevice::Wgpu),
             other => {
-                return Err(Error::config("runtime", format!("is {other:?}: pick one of {:?}", Runtime::NAMES)));
+                return Err(Error::config(
+                    "runtime",
+                    format!("is {other:?}: pick one of {:?}", Runtime::NAMES),
+                ));
             }
         })
     }

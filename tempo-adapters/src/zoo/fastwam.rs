@@ -56,7 +56,10 @@ impl WorldActionModel for FastWam {
     fn infer(&mut self, req: &InferRequest<'_>) -> Result<ChunkOutput> {
         let n = req.num_samples.max(1);
         if n > MAX_SAMPLES {
-            return Err(Error::config("samples", format!("is {n}: model `{}` draws at most {MAX_SAMPLES} per call", self.card.name)));
+            return Err(Error::config(
+                "samples",
+                format!("is {n}: model `{}` draws at most {MAX_SAMPLES} per call", self.card.name),
+            ));
         }
         let (h, a) = (self.card.horizon, self.card.action_dim);
         let task = self.card.task_index(&req.obs.instruction)?;

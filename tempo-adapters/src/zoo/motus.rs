@@ -26,11 +26,8 @@ impl Motus {
         let arch = card.motus_arch()?;
         let spec = ModelSpec::new(card.name.clone(), card.action_dim, card.horizon, card.default_execution)
             .with_feature_dim(card.feature_dim);
-        let shapes = vec![
-            vec![1, card.horizon, card.action_dim],
-            vec![1, card.feature_dim],
-            vec![1, arch.latent],
-        ];
+        let shapes =
+            vec![vec![1, card.horizon, card.action_dim], vec![1, card.feature_dim], vec![1, arch.latent]];
         Ok(Motus { card, graph, spec, shapes })
     }
 
@@ -50,7 +47,9 @@ impl WorldActionModel for Motus {
             return Err(Error::Capability {
                 scheme: "(request)".into(),
                 model: self.card.name.clone(),
-                need: "extra samples or an attention map (a Motus-style model is deterministic and has neither)".into(),
+                need:
+                    "extra samples or an attention map (a Motus-style model is deterministic and has neither)"
+                        .into(),
             });
         }
         let task = self.card.task_index(&req.obs.instruction)?;
