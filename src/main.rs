@@ -75,6 +75,10 @@ enum Command {
     Report {
         /// Run folder written by `tempo eval`.
         dir: PathBuf,
+        /// Also write this markdown file (e.g. docs/RESULTS.md) with the run's commands, wall time
+        /// and figures (copied beside it into results/).
+        #[arg(long)]
+        publish: Option<PathBuf>,
     },
     /// Runs every task's scripted expert and reports its success rate and episode length.
     #[cfg(feature = "mujoco")]
@@ -443,8 +447,11 @@ fn main() -> anyhow::Result<()> {
             println!("written to {}", out.display());
             Ok(())
         }
-        Command::Report { dir } => {
-            let md = tempowam::eval::write_report(&dir).context("tempo report failed")?;
+        Command::Report { dir, publish } => {
+            let md = match &publish {
+                Some(target) => tempowam::eval::publish(&dir, target).context("tempo report failed")?,
+                None => tempowam::eval::write_report(&dir).context("tempo report failed")?,
+            };
             println!("{}", md.split_once("```\n\n").map_or(md.as_str(), |(_, rest)| rest));
             Ok(())
         }

@@ -127,4 +127,11 @@ fn the_documented_example_config_is_valid() {
     assert!(cfg.core.aac.gripper.is_empty());
     let defaults = tempowam::eval::EvalConfig::default();
     assert_eq!(cfg.core.tempo, defaults.core.tempo, "the file documents the defaults");
+    assert_eq!(cfg.models, defaults.models);
+    assert_eq!(cfg.monitors, defaults.monitors);
+    assert_eq!(cfg.intra_threads, defaults.intra_threads);
+    for name in ["eval-quick.toml", "eval-full.toml", "eval-ablation.toml"] {
+        let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("configs").join(name);
+        tempowam::eval::EvalConfig::load(&path).unwrap_or_else(|e| panic!("configs/{name}: {e:#}"));
+    }
 }

@@ -85,13 +85,14 @@ fn suite_check(
     )
 }
 
-/// Builds `backbone` on `runtime` for `task` in `setting`.
+/// Builds `backbone` on `runtime` for `task` in `setting`, with its monitor when `with_monitor`.
 pub fn instance(
     cfg: &EvalConfig,
     backbone: &str,
     runtime: &str,
     task: &str,
     setting: &str,
+    with_monitor: bool,
 ) -> anyhow::Result<Instance> {
     match model_dir(cfg, backbone) {
         None => {
@@ -105,7 +106,7 @@ pub fn instance(
             let monitor: Box<dyn ProgressMonitor> = Box::new(env.oracle());
             Ok(Instance { env: Box::new(env), model, monitor: Some(monitor), kappa: KappaTable::default() })
         }
-        Some(dir) => suite_instance(cfg, backbone, &dir, runtime, task, setting),
+        Some(dir) => suite_instance(cfg, backbone, &dir, runtime, task, setting, with_monitor),
     }
 }
 
@@ -117,13 +118,14 @@ fn suite_instance(
     runtime: &str,
     task: &str,
     setting: &str,
+    with_monitor: bool,
 ) -> anyhow::Result<Instance> {
     use tempo_adapters::suite::{BenchEnv, Setting};
     let env = BenchEnv::new(task, Setting::named(setting)?)?;
     let opts = tempo_backends::RuntimeOptions { threads: cfg.intra_threads };
     let model = tempo_adapters::zoo::load(dir, runtime.parse()?, opts)
         .with_context(|| format!("cannot load the model in {}", dir.display()))?;
-    let (monitor, kappa) = match cfg.monitors.get(backbone) {
+    let (monitor, kappa) = match cfg.monitors.get(backbone).filter(|_| with_monitor) {
         Some(m) => {
             let (monitor, kappa) = open_monitor(m, runtime, opts).with_context(|| {
                 format!("cannot load the monitor of backbone `{backbone}` ({})", m.dir.display())
@@ -165,6 +167,7 @@ fn suite_instance(
     _runtime: &str,
     _task: &str,
     _setting: &str,
+    _with_monitor: bool,
 ) -> anyhow::Result<Instance> {
     bail!(
         "model {} runs on TempoBench, which needs the `mujoco` feature: rebuild with `--features mujoco`",

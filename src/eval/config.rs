@@ -75,6 +75,9 @@ pub struct EvalConfig {
     pub intra_threads: usize,
     /// Schemes; the first is the baseline the tables compare against.
     pub schemes: Vec<String>,
+    /// Per-backbone scheme lists that replace `schemes` for that backbone (a Motus-style model has
+    /// no samples or attention, so AAC and Auto-Horizon do not apply to it).
+    pub backbone_schemes: BTreeMap<String, Vec<String>>,
     /// Tasks of the backbone's environment.
     pub tasks: Vec<String>,
     /// Settings.
@@ -116,6 +119,7 @@ impl Default for EvalConfig {
             ]),
             intra_threads: 1,
             schemes: vec!["fixed:24".into(), "fixed:12".into(), "tempowam".into()],
+            backbone_schemes: BTreeMap::new(),
             tasks: vec!["traverse".into(), "thread".into()],
             settings: vec!["clean".into(), "randomized".into()],
             core: Config::default(),
@@ -150,8 +154,11 @@ impl EvalConfig {
                 bail!("invalid config: `{field}` is empty: list at least one");
             }
         }
-        for s in &self.schemes {
+        for s in self.schemes.iter().chain(self.backbone_schemes.values().flatten()) {
             SchemeSpec::parse(s)?;
+        }
+        if let Some((b, _)) = self.backbone_schemes.iter().find(|(_, l)| l.is_empty()) {
+            bail!("invalid config: `backbone_schemes.{b}` is empty: list at least one scheme");
         }
         if self.intra_threads == 0 {
             bail!("invalid config: `intra_threads` = 0: must be >= 1");
@@ -163,6 +170,13 @@ impl EvalConfig {
     /// The resolved config as TOML.
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("the eval config serialises")
+    }
+}
+
+impl EvalConfig {
+    /// The schemes `backbone` runs.
+    pub fn schemes_of(&self, backbone: &str) -> &[String] {
+        self.backbone_schemes.get(backbone).unwrap_or(&self.schemes)
     }
 }
 

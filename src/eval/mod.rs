@@ -14,5 +14,5 @@ mod run;
 
 pub use backbone::{BACKBONES, Instance, check, instance, model_dir, open_monitor};
 pub use config::{EvalConfig, MonitorSpec, SchemeSpec, default_model_lists};
-pub use report::{BackboneResults, GroupRow, write_report};
+pub use report::{BackboneResults, GroupRow, publish, write_report};
 pub use run::{EpisodeLine, RunStats, check_seeds, read_results, results_path, run};

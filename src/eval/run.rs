@@ -160,7 +160,7 @@ pub fn run(cfg: &EvalConfig, out: &Path, threads: usize, progress: bool) -> anyh
     let mut jobs = Vec::new();
     for backbone in &cfg.backbones {
         for runtime in &cfg.runtimes {
-            for scheme in &cfg.schemes {
+            for scheme in cfg.schemes_of(backbone) {
                 for setting in &cfg.settings {
                     for task in &cfg.tasks {
                         jobs.push(Job {
@@ -199,8 +199,8 @@ pub fn run(cfg: &EvalConfig, out: &Path, threads: usize, progress: bool) -> anyh
     let sink = Mutex::new((file, 0usize, 0usize));
     let start = Instant::now();
     let ran = run_jobs(&jobs, threads, |_, j| -> anyhow::Result<usize> {
-        let inst = instance(cfg, &j.backbone, &j.runtime, &j.task, &j.setting)?;
         let spec = SchemeSpec::parse(&j.scheme)?;
+        let inst = instance(cfg, &j.backbone, &j.runtime, &j.task, &j.setting, spec == SchemeSpec::Tempo)?;
         let default_k = inst.model.spec().default_execution;
         let book = books.get(&format!("{}-{}-{}-{}", j.backbone, j.runtime, j.scheme, j.setting)).cloned();
         let scheme =
@@ -246,5 +246,20 @@ pub fn run(cfg: &EvalConfig, out: &Path, threads: usize, progress: bool) -> anyh
         Ok(ran)
     })?;
     bar.finish_and_clear();
-    Ok(RunStats { ran: ran.iter().sum(), resumed, wall_seconds: start.elapsed().as_secs_f64() })
+    let stats = RunStats { ran: ran.iter().sum(), resumed, wall_seconds: start.elapsed().as_secs_f64() };
+    // One line per invocation: what ran, how, and how long (the report's wall time and command).
+    let line = serde_json::json!({
+        "command": std::env::args().collect::<Vec<_>>().join(" "),
+        "threads": threads,
+        "episodes_run": stats.ran,
+        "episodes_resumed": stats.resumed,
+        "wall_seconds": stats.wall_seconds,
+    });
+    let mut runs = OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(out.join("runs.jsonl"))
+        .with_context(|| format!("cannot open {}", out.join("runs.jsonl").display()))?;
+    writeln!(runs, "{line}").context("cannot append to runs.jsonl")?;
+    Ok(stats)
 }

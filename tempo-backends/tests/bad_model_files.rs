@@ -105,7 +105,7 @@ fn a_missing_weight_file_is_named() {
             let card = dir.card();
             let name = card.part(part).unwrap().2.for_runtime(runtime).to_owned();
             fs::remove_file(dir.path(&name)).unwrap();
-            let needles = ["cannot be opened", "restore it or re-export the model"];
+            let needles = ["is missing", "restore it or re-export the model"];
             assert_model_file(card.weights(part, runtime), &dir.path(&name), &needles);
             if runtime.compiled_in() {
                 assert_model_file(
