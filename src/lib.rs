@@ -18,6 +18,7 @@ pub use tempo_core;
 pub mod bench_env;
 pub mod bench_eval;
 pub mod bench_model;
+pub mod bench_monitor;
 pub mod demo;
 #[cfg(feature = "mujoco")]
 pub mod demos;

@@ -340,6 +340,22 @@ enum BenchWhat {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// Per-decision latency of the trained monitor on every runtime, shared features and own
+    /// encoding, against one WAM call and the weight-streaming floor of this machine.
+    Monitor {
+        /// Monitor folder.
+        #[arg(long, default_value = "monitors/rpm-fastwam-s")]
+        monitor: PathBuf,
+        /// The FastWAM-style model it is compared with.
+        #[arg(long, default_value = "zoo/fastwam-s")]
+        wam: PathBuf,
+        /// Decisions timed per cell.
+        #[arg(long, default_value_t = 500)]
+        decisions: usize,
+        /// Write the results as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
     /// TempoBench environment steps per second, per task, on 1 and 2 threads.
     #[cfg(feature = "mujoco")]
     Env {
@@ -695,6 +711,12 @@ fn main() -> anyhow::Result<()> {
                 b.threads
             );
             println!("{}", b.to_markdown());
+            Ok(())
+        }
+        Command::Bench { what: BenchWhat::Monitor { monitor, wam, decisions, json } } => {
+            let b = tempowam::bench_monitor::run(&monitor, &wam, decisions, json.as_deref())
+                .context("tempo bench monitor failed")?;
+            println!("tempo bench monitor: one intra-op thread, batch 1\n\n{}", b.to_markdown());
             Ok(())
         }
         Command::Bench { what: BenchWhat::Eval { episodes, json } } => {

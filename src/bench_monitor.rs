@@ -1,0 +1,192 @@
+//! `tempo bench monitor`: per-decision latency (p50 / p99, batch 1, one thread) of the trained RPM on
+//! every runtime compiled in, with shared features and with own encoding, as a share of one
+//! FastWAM-style call on the same runtime, and against the machine's physical floor: the time one
+//! core takes to read the monitor's weight bytes once (a batch-1 decision streams every weight).
+
+use std::path::Path;
+use std::time::Instant;
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use tempo_adapters::monitor::RpmMonitor;
+use tempo_backends::{FeatureSource, MonitorCard, Runtime, RuntimeOptions};
+use tempo_core::{InferRequest, MonitorQuery, Observation, ProgressMonitor, TaskInfo, write_atomic};
+
+use crate::bench_model::compiled_runtimes;
+
+/// One (runtime, feature source) cell.
+#[derive(Debug, Clone, Serialize)]
+pub struct MonitorRow {
+    /// Runtime.
+    pub runtime: String,
+    /// `shared` or `own`.
+    pub source: String,
+    /// Median per-decision latency (ms).
+    pub p50_ms: f64,
+    /// 99th percentile (ms).
+    pub p99_ms: f64,
+    /// p50 over one FastWAM-style call's p50 on the same runtime (%).
+    pub pct_of_wam_call: f64,
+    /// p50 over the weight-streaming floor.
+    pub p50_over_floor: f64,
+    /// p99 over the floor.
+    pub p99_over_floor: f64,
+}
+
+/// The benchmark.
+#[derive(Debug, Clone, Serialize)]
+pub struct MonitorBench {
+    /// Monitor name.
+    pub monitor: String,
+    /// Its parameters.
+    pub parameters: usize,
+    /// Decisions timed per cell.
+    pub decisions: usize,
+    /// Median time to read the fp32 weights once from memory (ms), and the bandwidth it implies.
+    pub floor_ms: f64,
+    /// GB/s of that read.
+    pub floor_gb_per_s: f64,
+    /// FastWAM-style call p50 per runtime (ms).
+    pub wam_call_ms: Vec<(String, f64)>,
+    /// Rows.
+    pub rows: Vec<MonitorRow>,
+}
+
+fn quantiles(mut t: Vec<f64>) -> (f64, f64) {
+    t.sort_by(f64::total_cmp);
+    let q = |q: f64| t[((t.len() - 1) as f64 * q).round() as usize];
+    (q(0.5), q(0.99))
+}
+
+/// Median over 200 passes of reading `params` f32 values once; the buffer is 4x the weights and
+/// each pass reads the next quarter, so the values come from memory, not from the cache.
+fn weight_floor(params: usize) -> f64 {
+    let buf: Vec<f32> = (0..params * 4).map(|i| i as f32).collect();
+    let mut times = Vec::with_capacity(200);
+    let mut sink = 0.0f32;
+    for pass in 0..200 {
+        let part = &buf[(pass % 4) * params..(pass % 4 + 1) * params];
+        let t = Instant::now();
+        // 16 independent lanes, so the read is bandwidth-bound, not bound by one add chain.
+        let mut lanes = [0.0f32; 16];
+        for c in part.chunks_exact(16) {
+            for (l, v) in lanes.iter_mut().zip(c) {
+                *l += v;
+            }
+        }
+        sink += lanes.iter().sum::<f32>();
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    std::hint::black_box(sink);
+    quantiles(times).0
+}
+
+/// Runs the benchmark for the monitor at `dir` beside the model at `wam`.
+pub fn run(dir: &Path, wam: &Path, decisions: usize, json: Option<&Path>) -> anyhow::Result<MonitorBench> {
+    anyhow::ensure!(decisions >= 10, "--decisions must be at least 10");
+    let card = MonitorCard::load(dir)?;
+    let cfg = card.config;
+    let opts = RuntimeOptions { threads: 1 };
+    let floor_ms = weight_floor(card.parameters);
+    let instruction = card.instructions[0].clone();
+    let task = TaskInfo::new("bench", instruction.clone(), "clean", 100.0);
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let (mut rows, mut wam_calls) = (Vec::new(), Vec::new());
+    for runtime in
+        compiled_runtimes().into_iter().filter(|r| *r != Runtime::Burn(tempo_backends::BurnDevice::Wgpu))
+    {
+        if card.weights(runtime).is_err() {
+            continue; // no exported step graph for this runtime
+        }
+        let mut model = tempo_adapters::zoo::load(wam, runtime, opts)?;
+        let mean = tempo_backends::ModelCard::load(wam)?.normalization.state.mean;
+        let obs = Observation::new(mean, "bench", instruction.clone());
+        let mut t = Vec::new();
+        for seed in 0..60 {
+            let s = Instant::now();
+            model.infer(&InferRequest::new(&obs, &task, seed))?;
+            if seed >= 10 {
+                t.push(s.elapsed().as_secs_f64() * 1e3);
+            }
+        }
+        let wam_ms = quantiles(t).0;
+        wam_calls.push((runtime.to_string(), wam_ms));
+        for source in [FeatureSource::Shared, FeatureSource::Own] {
+            let mut m = RpmMonitor::open(dir, runtime, opts, Some(source))?;
+            let features: Vec<f32> = (0..cfg.feature_dim).map(|_| rng.random::<f32>()).collect();
+            let slice: Vec<f32> =
+                (0..card.n_p * cfg.action_dim).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect();
+            let mut times = Vec::with_capacity(decisions);
+            let mut v_prev = None;
+            for i in 0..decisions + 10 {
+                if i % 10 == 0 {
+                    m.reset();
+                    v_prev = None;
+                }
+                let q = MonitorQuery::new(
+                    &obs,
+                    &task,
+                    &slice,
+                    cfg.action_dim,
+                    card.n_p,
+                    v_prev,
+                    i % 10,
+                    10 * (i % 10),
+                )
+                .with_features(Some(&features));
+                let s = Instant::now();
+                v_prev = Some(m.estimate(&q)?);
+                if i >= 10 {
+                    times.push(s.elapsed().as_secs_f64() * 1e3);
+                }
+            }
+            let (p50, p99) = quantiles(times);
+            rows.push(MonitorRow {
+                runtime: runtime.to_string(),
+                source: format!("{source:?}").to_lowercase(),
+                p50_ms: p50,
+                p99_ms: p99,
+                pct_of_wam_call: 100.0 * p50 / wam_ms,
+                p50_over_floor: p50 / floor_ms,
+                p99_over_floor: p99 / floor_ms,
+            });
+        }
+    }
+    let bench = MonitorBench {
+        monitor: card.name.clone(),
+        parameters: card.parameters,
+        decisions,
+        floor_ms,
+        floor_gb_per_s: card.parameters as f64 * 4.0 / (floor_ms * 1e-3) / 1e9,
+        wam_call_ms: wam_calls,
+        rows,
+    };
+    if let Some(path) = json {
+        write_atomic(path, serde_json::to_string_pretty(&bench)?.as_bytes())?;
+    }
+    Ok(bench)
+}
+
+impl MonitorBench {
+    /// A markdown table.
+    pub fn to_markdown(&self) -> String {
+        let mut s = format!(
+            "monitor {} ({} parameters), {} decisions per cell, n_t = n_p; weight-streaming floor {:.3} ms ({:.1} GB/s)\n\n| runtime | features | p50 (ms) | p99 (ms) | % of a WAM call | p50 / floor | p99 / floor |\n|---|---|---:|---:|---:|---:|---:|\n",
+            self.monitor, self.parameters, self.decisions, self.floor_ms, self.floor_gb_per_s
+        );
+        for r in &self.rows {
+            s.push_str(&format!(
+                "| {} | {} | {:.3} | {:.3} | {:.2} | {:.2} | {:.2} |\n",
+                r.runtime,
+                r.source,
+                r.p50_ms,
+                r.p99_ms,
+                r.pct_of_wam_call,
+                r.p50_over_floor,
+                r.p99_over_floor
+            ));
+        }
+        s
+    }
+}
