@@ -21,16 +21,9 @@ fn main() -> anyhow::Result<()> {
     let episodes: usize = args.next().map(|a| a.parse()).transpose()?.unwrap_or(3);
     let card = MonitorCard::load(&dir)?;
     let cfg = card.config;
-    let runtimes: Vec<Runtime> = [
-        Runtime::Burn(BurnDevice::Flex),
-        Runtime::Burn(BurnDevice::Ndarray),
-        Runtime::Burn(BurnDevice::Wgpu),
-        Runtime::Tch,
-        Runtime::Ort,
-    ]
-    .into_iter()
-    .filter(|r| r.compiled_in())
-    .collect();
+    // burn-flex first: the reference the others are compared with.
+    let mut runtimes = Runtime::compiled();
+    runtimes.sort_by_key(|r| *r != Runtime::Burn(BurnDevice::Flex));
     let mut monitors = Vec::new();
     for &r in &runtimes {
         let source = Some(tempo_backends::FeatureSource::Shared);

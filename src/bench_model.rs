@@ -10,7 +10,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use serde::Serialize;
-use tempo_backends::{BurnDevice, ModelCard, Runtime, RuntimeOptions};
+use tempo_backends::{ModelCard, Runtime, RuntimeOptions};
 use tempo_core::{BoxModel, InferRequest, Observation, TaskInfo, write_atomic};
 
 /// The batch sizes measured: one chunk, and AAC's five samples in one batched forward.
@@ -18,16 +18,7 @@ pub const BATCHES: [usize; 2] = [1, 5];
 
 /// Every runtime of this build.
 pub fn compiled_runtimes() -> Vec<Runtime> {
-    [
-        Runtime::Ort,
-        Runtime::Tch,
-        Runtime::Burn(BurnDevice::Flex),
-        Runtime::Burn(BurnDevice::Ndarray),
-        Runtime::Burn(BurnDevice::Wgpu),
-    ]
-    .into_iter()
-    .filter(|r| r.compiled_in())
-    .collect()
+    Runtime::compiled()
 }
 
 /// One (model, runtime, batch) cell.

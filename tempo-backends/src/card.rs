@@ -324,26 +324,14 @@ impl ModelCard {
         let (_, _, files) = self.part(part)?;
         let name = files.for_runtime(runtime);
         let path = self.dir.join(name);
-        if !path.is_file() {
-            return Err(Error::model_file(
-                &path,
-                format!(
-                    "is missing; it is listed in {CARD_FILE} for the {runtime} runtime: restore it or re-export the model"
-                ),
-            ));
-        }
-        if let Some(want) = self.sha256.get(name) {
-            let got = file_sha256(&path)?;
-            if &got != want {
-                return Err(Error::model_file(
-                    &path,
-                    format!(
-                        "is truncated or was changed since export (sha256 {got}, the card says {want}): re-export the model"
-                    ),
-                ));
-            }
-        }
-        Ok(path)
+        verified_file(
+            path,
+            self.sha256.get(name),
+            &format!(
+                "is missing; it is listed in {CARD_FILE} for the {runtime} runtime: restore it or re-export the model"
+            ),
+            "re-export the model",
+        )
     }
 
     fn validate(&self) -> std::result::Result<(), String> {
@@ -432,6 +420,31 @@ impl ModelCard {
 
 fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// `path` if the file exists and, when `want` is given, has that SHA-256; else a
+/// [`Error::ModelFile`] with `missing` or a truncation message ending in `fix`.
+pub(crate) fn verified_file(
+    path: PathBuf,
+    want: Option<&String>,
+    missing: &str,
+    fix: &str,
+) -> Result<PathBuf> {
+    if !path.is_file() {
+        return Err(Error::model_file(&path, missing));
+    }
+    if let Some(want) = want {
+        let got = file_sha256(&path)?;
+        if &got != want {
+            return Err(Error::model_file(
+                &path,
+                format!(
+                    "is truncated or was changed since it was written (sha256 {got}, the card says {want}): {fix}"
+                ),
+            ));
+        }
+    }
+    Ok(path)
 }
 
 /// SHA-256 (hex) of `bytes`.

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use tempo_core::{Error, Result, write_atomic};
 
-use crate::card::{file_sha256, hex_sha256};
+use crate::card::{file_sha256, hex_sha256, verified_file};
 use crate::graph::Graph;
 use crate::rpm::RpmConfig;
 use crate::runtime::{Runtime, RuntimeOptions};
@@ -208,25 +208,8 @@ impl MonitorCard {
         let name = name.ok_or_else(|| {
             Error::model_file(&card, format!("lists no weight file for the {runtime} runtime: {how}"))
         })?;
-        let path = self.dir.join(name);
-        if !path.exists() {
-            return Err(Error::model_file(
-                &path,
-                format!("is missing (listed in {MONITOR_FILE} for {runtime}): {how}"),
-            ));
-        }
-        if let Some(want) = self.sha256.get(name) {
-            let got = file_sha256(&path)?;
-            if &got != want {
-                return Err(Error::model_file(
-                    &path,
-                    format!(
-                        "is truncated or was changed since it was written (sha256 {got}, the card says {want}): {how}"
-                    ),
-                ));
-            }
-        }
-        Ok(path)
+        let missing = format!("is missing (listed in {MONITOR_FILE} for {runtime}): {how}");
+        verified_file(self.dir.join(name), self.sha256.get(name), &missing, how)
     }
 
     fn validate(&self) -> std::result::Result<(), String> {

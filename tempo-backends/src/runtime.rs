@@ -33,6 +33,20 @@ impl Runtime {
     /// Every runtime name [`Runtime::from_str`] accepts.
     pub const NAMES: [&'static str; 6] = ["tch", "ort", "burn", "burn-flex", "burn-ndarray", "burn-wgpu"];
 
+    /// Every runtime, compiled in or not.
+    pub const ALL: [Runtime; 5] = [
+        Runtime::Ort,
+        Runtime::Tch,
+        Runtime::Burn(BurnDevice::Flex),
+        Runtime::Burn(BurnDevice::Ndarray),
+        Runtime::Burn(BurnDevice::Wgpu),
+    ];
+
+    /// The runtimes this build contains.
+    pub fn compiled() -> Vec<Runtime> {
+        Runtime::ALL.into_iter().filter(|r| r.compiled_in()).collect()
+    }
+
     /// The cargo feature this runtime needs.
     pub fn feature(self) -> &'static str {
         match self {

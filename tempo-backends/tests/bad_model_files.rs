@@ -126,7 +126,8 @@ fn a_truncated_weight_file_fails_its_sha256_check() {
             let card = dir.card();
             let name = card.part(part).unwrap().2.for_runtime(runtime).to_owned();
             dir.truncate(&name);
-            let needles = ["is truncated or was changed since export", "sha256", "re-export the model"];
+            let needles =
+                ["is truncated or was changed since it was written", "sha256", "re-export the model"];
             assert_model_file(card.weights(part, runtime), &dir.path(&name), &needles);
             if runtime.compiled_in() {
                 assert_model_file(

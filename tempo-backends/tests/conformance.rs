@@ -15,7 +15,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
-use tempo_backends::{BurnDevice, ModelCard, Part, Runtime, RuntimeOptions, Tensor, open_graph};
+use tempo_backends::{ModelCard, Part, Runtime, RuntimeOptions, Tensor, open_graph};
 
 /// Largest absolute difference allowed between two runtimes' values.
 const TOL: f32 = 1e-4;
@@ -26,16 +26,7 @@ const MAX_REPORTED: usize = 8;
 
 /// Every runtime this build contains.
 fn runtimes_compiled_in() -> Vec<Runtime> {
-    [
-        Runtime::Tch,
-        Runtime::Ort,
-        Runtime::Burn(BurnDevice::Flex),
-        Runtime::Burn(BurnDevice::Ndarray),
-        Runtime::Burn(BurnDevice::Wgpu),
-    ]
-    .into_iter()
-    .filter(|r| r.compiled_in())
-    .collect()
+    Runtime::compiled()
 }
 
 fn fixture_dir(family: &str) -> PathBuf {
