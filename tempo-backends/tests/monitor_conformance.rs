@@ -1,0 +1,95 @@
+//! The monitor's step graph on every runtime compiled in against PyTorch: the committed fixtures
+//! (`tests/fixtures/rpm`, GRU core, and `tests/fixtures/rpm-lstm`, made by
+//! `python/make_monitor_fixtures.py`) hold decision sequences and the `v_t` PyTorch computed for
+//! them autoregressively. Each runtime runs them one decision per call, carrying only the state
+//! the graph returns, and must match within 1e-4.
+
+use std::path::PathBuf;
+
+use serde::Deserialize;
+use tempo_backends::{BurnDevice, MonitorCard, Runtime, RuntimeOptions, Tensor, open_monitor_step};
+
+const TOLERANCE: f32 = 1e-4;
+
+#[derive(Deserialize)]
+struct Decision {
+    features: Vec<f32>,
+    slice: Vec<f32>,
+    n_t: usize,
+    t: usize,
+}
+
+#[derive(Deserialize)]
+struct Episode {
+    task: usize,
+    decisions: Vec<Decision>,
+    v: Vec<f32>,
+}
+
+#[derive(Deserialize)]
+struct Io {
+    episodes: Vec<Episode>,
+}
+
+fn fixture(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)
+}
+
+#[test]
+fn every_runtime_reproduces_pytorch_decision_by_decision() {
+    let runtimes: Vec<Runtime> =
+        Runtime::compiled().into_iter().filter(|r| *r != Runtime::Burn(BurnDevice::Wgpu)).collect();
+    for name in ["rpm", "rpm-lstm"] {
+        let card = MonitorCard::load(fixture(name)).unwrap();
+        let io: Io =
+            serde_json::from_str(&std::fs::read_to_string(fixture(name).join("io.json")).unwrap()).unwrap();
+        let cfg = card.config;
+        for &runtime in &runtimes {
+            let mut step = open_monitor_step(&card, runtime, RuntimeOptions::default())
+                .unwrap_or_else(|e| panic!("{name} on {runtime}: {e}"));
+            let mut worst = 0.0f32;
+            for (e, ep) in io.episodes.iter().enumerate() {
+                let mut state = vec![0.0; card.state_dim()];
+                let mut v_prev = 0.0;
+                for (i, d) in ep.decisions.iter().enumerate() {
+                    let mut task = vec![0.0; cfg.tasks];
+                    task[ep.task] = 1.0;
+                    let inputs = [
+                        Tensor::new(vec![1, cfg.feature_dim], d.features.clone()).unwrap(),
+                        Tensor::new(vec![1, d.n_t, cfg.action_dim], d.slice.clone()).unwrap(),
+                        Tensor::new(vec![1, 1], vec![if i == 0 { 1.0 } else { 0.0 }]).unwrap(),
+                        Tensor::new(vec![1, 1], vec![v_prev]).unwrap(),
+                        Tensor::new(vec![1], vec![d.t as f32]).unwrap(),
+                        Tensor::new(vec![1, cfg.tasks], task).unwrap(),
+                        Tensor::new(vec![1, state.len()], state.clone()).unwrap(),
+                    ];
+                    let out = step.run(&inputs).unwrap_or_else(|e| panic!("{name} on {runtime}: {e}"));
+                    let v = out[0].data[0];
+                    let diff = (v - ep.v[i]).abs();
+                    assert!(
+                        diff <= TOLERANCE,
+                        "{name} on {runtime}: episode {e} decision {i}: v = {v}, PyTorch {} (diff {diff})",
+                        ep.v[i]
+                    );
+                    worst = worst.max(diff);
+                    state.clone_from(&out[1].data);
+                    v_prev = v;
+                }
+            }
+            eprintln!("{name} on {runtime}: max |v - v_torch| = {worst:.2e}");
+        }
+    }
+}
+
+#[test]
+fn a_runtime_without_an_exported_graph_says_how_to_export_it() {
+    let dir = std::env::temp_dir().join(format!("tempo-monitor-noexport-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for f in ["monitor.json", "rpm.safetensors"] {
+        std::fs::copy(fixture("rpm").join(f), dir.join(f)).unwrap();
+    }
+    let card = MonitorCard::load(&dir).unwrap();
+    let err = card.weights(Runtime::Ort).unwrap_err().to_string();
+    assert!(err.contains("is missing") && err.contains("python/export_monitor.py"), "{err}");
+    std::fs::remove_dir_all(dir).unwrap();
+}
