@@ -248,6 +248,11 @@ enum MonitorWhat {
         #[arg(long, default_value = "runs/cache")]
         cache: PathBuf,
     },
+    /// Diagnostics of the monitor.
+    Diagnose {
+        #[command(subcommand)]
+        what: MonitorDiagnose,
+    },
     /// Fits kappa_task per task on demonstrations and writes the calibration file.
     Calibrate {
         /// Monitor folder.
@@ -271,6 +276,36 @@ enum MonitorWhat {
         /// Output file (default: <monitor>/calibration.json).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Feature cache.
+        #[arg(long, default_value = "runs/cache")]
+        cache: PathBuf,
+    },
+}
+
+#[cfg(feature = "burn")]
+#[derive(Subcommand)]
+enum MonitorDiagnose {
+    /// Trains on each demonstration followed by its time-reversed copy (standard labels) and on the
+    /// plain demonstrations, and reports both held-out correlations (JSON + PNG).
+    Palindrome {
+        /// LeRobot dataset (repeat the flag).
+        #[arg(long = "dataset", required = true)]
+        datasets: Vec<PathBuf>,
+        /// The model whose encoder gives the features.
+        #[arg(long, default_value = "zoo/fastwam-s")]
+        wam: PathBuf,
+        /// Network size: small or paper.
+        #[arg(long, default_value = "small")]
+        size: String,
+        /// Epochs of each run.
+        #[arg(long, default_value_t = 10)]
+        epochs: usize,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output folder.
+        #[arg(long, default_value = "runs/palindrome")]
+        out: PathBuf,
         /// Feature cache.
         #[arg(long, default_value = "runs/cache")]
         cache: PathBuf,
@@ -591,6 +626,7 @@ fn main() -> anyhow::Result<()> {
                 out,
                 name,
                 cache,
+                palindrome: false,
                 progress: tty(),
             };
             let s = tempowam::monitor::train::run(&args).context("tempo monitor train failed")?;
@@ -613,6 +649,46 @@ fn main() -> anyhow::Result<()> {
                 );
             }
             println!("\nwritten to {}", s.card.dir().display());
+            Ok(())
+        }
+        #[cfg(feature = "burn")]
+        Command::Monitor {
+            what:
+                MonitorWhat::Diagnose {
+                    what: MonitorDiagnose::Palindrome { datasets, wam, size, epochs, seed, out, cache },
+                },
+        } => {
+            let options = tempo_backends::rpm::TrainOptions { epochs, seed, ..Default::default() };
+            let args = tempowam::monitor::TrainArgs {
+                datasets,
+                wam,
+                encoder_runtime: "burn".into(),
+                source: tempo_backends::FeatureSource::Own,
+                horizon: None,
+                n_p: 10,
+                p_replan: 0.2,
+                variants: 1,
+                size,
+                core: tempo_backends::rpm::Core::Gru,
+                options,
+                out: out.clone(),
+                name: "palindrome".into(),
+                cache,
+                palindrome: false,
+                progress: tty(),
+            };
+            let r = tempowam::monitor::palindrome::run(&args)
+                .context("tempo monitor diagnose palindrome failed")?;
+            println!(
+                "tempo monitor diagnose palindrome: {epochs} epochs each, seed {seed}, own-encoding features\n"
+            );
+            println!(
+                "| epoch | held-out corr (demonstrations) | held-out corr (palindromes) |\n|---:|---:|---:|"
+            );
+            for (a, b) in r.normal.iter().zip(&r.palindrome) {
+                println!("| {} | {:.3} | {:.3} |", a.epoch, a.heldout_corr, b.heldout_corr);
+            }
+            println!("\nwritten to {}", out.display());
             Ok(())
         }
         #[cfg(feature = "burn")]

@@ -3,6 +3,8 @@
 
 pub mod calibrate;
 pub mod features;
+#[cfg(feature = "burn")]
+pub mod palindrome;
 pub mod schedule;
 #[cfg(feature = "burn")]
 pub mod sequences;

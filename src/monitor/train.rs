@@ -16,7 +16,7 @@ use tempo_backends::{
     FeatureInfo, FeatureSource, ModelCard, MonitorCard, MonitorFiles, Runtime, RuntimeOptions,
 };
 
-use super::features::load_or_compute;
+use super::features::{FrameFeatures, load_or_compute};
 use super::sequences::{Spacing, episode_sequence};
 
 /// What `tempo monitor train` runs.
@@ -51,9 +51,31 @@ pub struct TrainArgs {
     pub name: String,
     /// Feature cache folder.
     pub cache: PathBuf,
+    /// Train on palindromes: each demonstration followed by its time-reversed copy, with the
+    /// standard labels over the doubled length (the paper's appendix diagnostic).
+    pub palindrome: bool,
     /// Progress bars.
     #[serde(skip)]
     pub progress: bool,
+}
+
+/// Each episode followed by its time-reversed copy: states and features reversed, actions reversed
+/// with the motion values negated (the last value, the gripper, kept).
+fn palindrome(data: &mut dataset::Dataset, features: &mut FrameFeatures) {
+    let (s_dim, a_dim, f_dim) = (data.meta.state_dim(), data.meta.action_dim(), features.dim);
+    for (ep, feats) in data.episodes.iter_mut().zip(&mut features.episodes) {
+        let rev = |v: &[f32], d: usize| v.chunks_exact(d).rev().flatten().copied().collect::<Vec<f32>>();
+        let (s, f) = (rev(&ep.states, s_dim), rev(feats, f_dim));
+        let mut a = rev(&ep.actions, a_dim);
+        for row in a.chunks_exact_mut(a_dim) {
+            row[..a_dim - 1].iter_mut().for_each(|x| *x = -*x);
+        }
+        ep.states.extend(s);
+        ep.actions.extend(a);
+        feats.extend(f);
+        ep.images = None;
+        ep.timestamps = None;
+    }
 }
 
 /// What training produced.
@@ -89,11 +111,15 @@ pub fn run(a: &TrainArgs) -> anyhow::Result<TrainSummary> {
     let mut rng = ChaCha8Rng::seed_from_u64(a.options.seed);
     let mut counter = 0;
     for dir in &a.datasets {
-        let data = dataset::read(dir).with_context(|| format!("cannot read dataset {}", dir.display()))?;
+        let mut data =
+            dataset::read(dir).with_context(|| format!("cannot read dataset {}", dir.display()))?;
         if instructions.is_empty() {
             instructions = data.meta.tasks.clone();
         }
-        let features = load_or_compute(&data, dir, &mut encoder, &a.cache, a.progress)?;
+        let mut features = load_or_compute(&data, dir, &mut encoder, &a.cache, a.progress)?;
+        if a.palindrome {
+            palindrome(&mut data, &mut features);
+        }
         for (e, ep) in data.episodes.iter().enumerate() {
             let instruction = &data.meta.tasks[ep.task_index];
             let Some(task) = instructions.iter().position(|i| i == instruction) else {
