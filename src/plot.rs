@@ -141,3 +141,55 @@ pub fn trace_chart(
     std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
 }
+
+/// A bar per label (for example `kappa_task` per task), with a dashed reference line at `reference`.
+pub fn bar_chart(
+    path: &Path,
+    title: &str,
+    y_label: &str,
+    bars: &[(String, f64)],
+    reference: f64,
+) -> anyhow::Result<()> {
+    register_font();
+    anyhow::ensure!(!bars.is_empty(), "nothing to plot for {title}");
+    let top = bars.iter().map(|b| b.1).fold(reference, f64::max) * 1.15;
+    let n = bars.len();
+    let tmp = path.with_extension("png.tmp.png");
+    {
+        let root = BitMapBackend::new(&tmp, (900, 480)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 22))
+            .margin(16)
+            .x_label_area_size(60)
+            .y_label_area_size(56)
+            .build_cartesian_2d((0..n - 1).into_segmented(), 0.0..top)?;
+        let names: Vec<String> = bars.iter().map(|b| b.0.clone()).collect();
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .y_desc(y_label)
+            .x_label_formatter(&|v| match v {
+                SegmentValue::CenterOf(i) => names.get(*i).cloned().unwrap_or_default(),
+                _ => String::new(),
+            })
+            .label_style(("sans-serif", 14))
+            .draw()?;
+        let color = Palette99::pick(0).to_rgba();
+        chart.draw_series(bars.iter().enumerate().map(|(i, b)| {
+            let mut bar = Rectangle::new(
+                [(SegmentValue::Exact(i), 0.0), (SegmentValue::Exact(i + 1), b.1)],
+                color.filled(),
+            );
+            bar.set_margin(0, 0, 12, 12);
+            bar
+        }))?;
+        chart.draw_series(LineSeries::new(
+            [(SegmentValue::Exact(0), reference), (SegmentValue::Last, reference)],
+            ShapeStyle { color: BLACK.to_rgba(), filled: false, stroke_width: 1 },
+        ))?;
+        root.present().context("cannot render the chart")?;
+    }
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}

@@ -137,7 +137,8 @@ fn task_id(instruction: &str) -> (String, Option<f32>) {
     (instruction.to_string(), None)
 }
 
-/// Fits every task and writes the calibration file; returns it and its path.
+/// Fits every task and writes the calibration file and its plot (`<file>.png`, kappa per task);
+/// returns the calibration and the file's path.
 #[cfg(feature = "burn")]
 pub fn run(a: &CalibrateArgs) -> anyhow::Result<(Calibration, PathBuf)> {
     ensure!(!a.datasets.is_empty(), "give at least one --dataset");
@@ -218,5 +219,13 @@ pub fn run(a: &CalibrateArgs) -> anyhow::Result<(Calibration, PathBuf)> {
     };
     let path = a.out.clone().unwrap_or_else(|| a.monitor.join("calibration.json"));
     write_atomic(&path, serde_json::to_string_pretty(&cal)?.as_bytes())?;
+    let bars: Vec<(String, f64)> = cal.tasks.iter().map(|(t, c)| (t.clone(), c.kappa as f64)).collect();
+    crate::plot::bar_chart(
+        &path.with_extension("png"),
+        &format!("kappa_task per task: {} (chunks of {}, {:?} features)", cal.monitor, horizon, source),
+        "kappa_task (median of kappa_ep)",
+        &bars,
+        1.0,
+    )?;
     Ok((cal, path))
 }
