@@ -11,7 +11,9 @@
 
 use std::path::Path;
 
-use tempo_backends::{FeatureSource, Graph, MonitorCard, Runtime, RuntimeOptions, Tensor, open_monitor_step};
+use tempo_backends::{
+    FeatureSource, Graph, MonitorCard, Runtime, RuntimeOptions, open_monitor_step, step_inputs,
+};
 use tempo_core::{Error, MonitorQuery, ProgressMonitor, Result, check_finite};
 
 use crate::zoo::FeatureEncoder;
@@ -126,18 +128,18 @@ impl ProgressMonitor for RpmMonitor {
                 hint: "the monitor takes slices of 1..=n_max actions of the action_dim it was trained on",
             });
         }
-        let mut task = vec![0.0; cfg.tasks];
-        task[self.card.task_index(&q.task.instruction)?] = 1.0;
-        let first = q.v_prev.is_none();
-        let inputs = [
-            Tensor { shape: vec![1, cfg.feature_dim], data: features },
-            Tensor { shape: vec![1, q.n_t, cfg.action_dim], data: q.slice().to_vec() },
-            Tensor { shape: vec![1, 1], data: vec![if first { 1.0 } else { 0.0 }] },
-            Tensor { shape: vec![1, 1], data: vec![q.v_prev.unwrap_or(0.0)] },
-            Tensor { shape: vec![1], data: vec![q.t as f32] },
-            Tensor { shape: vec![1, cfg.tasks], data: task },
-            Tensor { shape: vec![1, self.state.len()], data: self.state.clone() },
-        ];
+        let task = self.card.task_index(&q.task.instruction)?;
+        let inputs = step_inputs(
+            cfg,
+            features,
+            q.slice().to_vec(),
+            q.n_t,
+            q.v_prev.is_none(),
+            q.v_prev.unwrap_or(0.0),
+            q.t,
+            task,
+            self.state.clone(),
+        );
         let mut out = self.step.run(&inputs)?;
         if out.len() != 2 {
             return Err(Error::Shape {

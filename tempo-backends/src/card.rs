@@ -218,13 +218,7 @@ pub struct ModelCard {
 impl ModelCard {
     /// Reads and validates the card at `path` (the `card.json` itself or its folder).
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
-        let path = path.as_ref();
-        let file = if path.is_dir() { path.join(CARD_FILE) } else { path.to_path_buf() };
-        let bytes = std::fs::read(&file).map_err(|source| Error::Io {
-            action: "cannot read model card",
-            path: file.clone(),
-            source,
-        })?;
+        let (file, bytes) = read_card_file(path.as_ref(), CARD_FILE, "cannot read model card")?;
         let mut card: ModelCard = serde_json::from_slice(&bytes).map_err(|e| {
             Error::model_file(
                 &file,
@@ -420,6 +414,17 @@ impl ModelCard {
 
 fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// The card file `path` names (the file itself, or `file_name` inside that folder) and its bytes.
+pub(crate) fn read_card_file(
+    path: &Path,
+    file_name: &str,
+    action: &'static str,
+) -> Result<(PathBuf, Vec<u8>)> {
+    let file = if path.is_dir() { path.join(file_name) } else { path.to_path_buf() };
+    let bytes = std::fs::read(&file).map_err(|source| Error::Io { action, path: file.clone(), source })?;
+    Ok((file, bytes))
 }
 
 /// `path` if the file exists and, when `want` is given, has that SHA-256; else a

@@ -29,5 +29,7 @@ pub mod tch;
 
 pub use card::{CardFiles, Family, ModelCard, Normalization, Stats};
 pub use graph::{Graph, Part, Tensor, open_graph};
-pub use monitor_card::{FeatureInfo, FeatureSource, MonitorCard, MonitorFiles, open_monitor_step};
+pub use monitor_card::{
+    FeatureInfo, FeatureSource, MonitorCard, MonitorFiles, open_monitor_step, step_inputs,
+};
 pub use runtime::{BurnDevice, Runtime, RuntimeOptions};

@@ -6,8 +6,8 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use tempo_core::{Error, Result, write_atomic};
 
-use crate::card::{file_sha256, hex_sha256, verified_file};
-use crate::graph::Graph;
+use crate::card::{file_sha256, hex_sha256, read_card_file, verified_file};
+use crate::graph::{Graph, Tensor};
 use crate::rpm::RpmConfig;
 use crate::runtime::{Runtime, RuntimeOptions};
 
@@ -122,13 +122,7 @@ impl MonitorCard {
 
     /// Reads and validates the card at `path` (the `monitor.json` itself or its folder).
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
-        let path = path.as_ref();
-        let file = if path.is_dir() { path.join(MONITOR_FILE) } else { path.to_path_buf() };
-        let bytes = std::fs::read(&file).map_err(|source| Error::Io {
-            action: "cannot read monitor card",
-            path: file.clone(),
-            source,
-        })?;
+        let (file, bytes) = read_card_file(path.as_ref(), MONITOR_FILE, "cannot read monitor card")?;
         let mut card: MonitorCard = serde_json::from_slice(&bytes).map_err(|e| {
             Error::model_file(
                 &file,
@@ -229,6 +223,34 @@ impl MonitorCard {
         }
         Ok(())
     }
+}
+
+/// One decision's inputs to the step graph, in [`STEP_INPUTS`] order, batch 1 (`docs/MONITOR.md`):
+/// the slice holds `n_t` actions, `first` marks the episode's first decision (`v_prev` is then
+/// ignored), `task` is the index of the one-hot task input, `state` the core's carried state.
+#[allow(clippy::too_many_arguments)]
+pub fn step_inputs(
+    cfg: &RpmConfig,
+    features: Vec<f32>,
+    slice: Vec<f32>,
+    n_t: usize,
+    first: bool,
+    v_prev: f32,
+    t: usize,
+    task: usize,
+    state: Vec<f32>,
+) -> Vec<Tensor> {
+    let mut one_hot = vec![0.0; cfg.tasks];
+    one_hot[task] = 1.0;
+    vec![
+        Tensor { shape: vec![1, cfg.feature_dim], data: features },
+        Tensor { shape: vec![1, n_t, cfg.action_dim], data: slice },
+        Tensor { shape: vec![1, 1], data: vec![if first { 1.0 } else { 0.0 }] },
+        Tensor { shape: vec![1, 1], data: vec![v_prev] },
+        Tensor { shape: vec![1], data: vec![t as f32] },
+        Tensor { shape: vec![1, cfg.tasks], data: one_hot },
+        Tensor { shape: vec![1, state.len()], data: state },
+    ]
 }
 
 /// Loads the one-decision step graph of `card` on `runtime`.

@@ -7,7 +7,7 @@
 use std::path::PathBuf;
 
 use serde::Deserialize;
-use tempo_backends::{BurnDevice, MonitorCard, Runtime, RuntimeOptions, Tensor, open_monitor_step};
+use tempo_backends::{BurnDevice, MonitorCard, Runtime, RuntimeOptions, open_monitor_step, step_inputs};
 
 const TOLERANCE: f32 = 1e-4;
 
@@ -52,17 +52,17 @@ fn every_runtime_reproduces_pytorch_decision_by_decision() {
                 let mut state = vec![0.0; card.state_dim()];
                 let mut v_prev = 0.0;
                 for (i, d) in ep.decisions.iter().enumerate() {
-                    let mut task = vec![0.0; cfg.tasks];
-                    task[ep.task] = 1.0;
-                    let inputs = [
-                        Tensor::new(vec![1, cfg.feature_dim], d.features.clone()).unwrap(),
-                        Tensor::new(vec![1, d.n_t, cfg.action_dim], d.slice.clone()).unwrap(),
-                        Tensor::new(vec![1, 1], vec![if i == 0 { 1.0 } else { 0.0 }]).unwrap(),
-                        Tensor::new(vec![1, 1], vec![v_prev]).unwrap(),
-                        Tensor::new(vec![1], vec![d.t as f32]).unwrap(),
-                        Tensor::new(vec![1, cfg.tasks], task).unwrap(),
-                        Tensor::new(vec![1, state.len()], state.clone()).unwrap(),
-                    ];
+                    let inputs = step_inputs(
+                        &cfg,
+                        d.features.clone(),
+                        d.slice.clone(),
+                        d.n_t,
+                        i == 0,
+                        v_prev,
+                        d.t,
+                        ep.task,
+                        state.clone(),
+                    );
                     let out = step.run(&inputs).unwrap_or_else(|e| panic!("{name} on {runtime}: {e}"));
                     let v = out[0].data[0];
                     let diff = (v - ep.v[i]).abs();

@@ -176,18 +176,17 @@ mod tests {
     /// The step graph's inputs for decision `l` of `ep`.
     fn inputs(cfg: &RpmConfig, ep: &EpisodeSeq, l: usize, v_prev: f32, state: HostTensor) -> Vec<HostTensor> {
         let d = &ep.decisions[l];
-        let mut task = vec![0.0; cfg.tasks];
-        task[ep.task] = 1.0;
-        let t = |shape: Vec<usize>, data: Vec<f32>| HostTensor::new(shape, data).unwrap();
-        vec![
-            t(vec![1, cfg.feature_dim], d.features.clone()),
-            t(vec![1, d.n_t, cfg.action_dim], d.slice.clone()),
-            t(vec![1, 1], vec![if l == 0 { 1.0 } else { 0.0 }]),
-            t(vec![1, 1], vec![v_prev]),
-            t(vec![1], vec![d.t as f32]),
-            t(vec![1, cfg.tasks], task),
-            state,
-        ]
+        crate::step_inputs(
+            cfg,
+            d.features.clone(),
+            d.slice.clone(),
+            d.n_t,
+            l == 0,
+            v_prev,
+            d.t,
+            ep.task,
+            state.data,
+        )
     }
 
     /// Runs `step` decision by decision over `ep`; `v_prev` is the previous output, or the

@@ -326,22 +326,18 @@ mod tests {
                 let got = crate::rpm::predict(&model, &seq).unwrap();
                 let (mut state, mut v_prev) = (step.initial_state(), 0.0);
                 for (l, (d, want)) in ep.decisions.iter().zip(&ep.v).enumerate() {
-                    let mut task = vec![0.0; cfg.tasks];
-                    task[ep.task] = 1.0;
-                    let t = |shape: Vec<usize>, data: Vec<f32>| crate::Tensor::new(shape, data).unwrap();
-                    let out = crate::Graph::run(
-                        &mut step,
-                        &[
-                            t(vec![1, cfg.feature_dim], d.features.clone()),
-                            t(vec![1, d.n_t, cfg.action_dim], d.slice.clone()),
-                            t(vec![1, 1], vec![if l == 0 { 1.0 } else { 0.0 }]),
-                            t(vec![1, 1], vec![v_prev]),
-                            t(vec![1], vec![d.t as f32]),
-                            t(vec![1, cfg.tasks], task),
-                            state,
-                        ],
-                    )
-                    .unwrap();
+                    let inputs = crate::step_inputs(
+                        &cfg,
+                        d.features.clone(),
+                        d.slice.clone(),
+                        d.n_t,
+                        l == 0,
+                        v_prev,
+                        d.t,
+                        ep.task,
+                        state.data,
+                    );
+                    let out = crate::Graph::run(&mut step, &inputs).unwrap();
                     v_prev = out[0].data[0];
                     state = out[1].clone();
                     worst = worst.max((v_prev - want).abs()).max((got[l] - want).abs());
