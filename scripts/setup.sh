@@ -17,14 +17,26 @@ rust_minor=$(echo "$rust_version" | cut -d. -f2)
 
 mkdir -p .deps
 
+# pip keeps no cache and unpacks into .deps/tmp (the same disk as the result, emptied on exit), so a
+# wheel is stored once while it is installed; each step first checks the free space it needs.
+export PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_ROOT_USER_ACTION=ignore
+export TMPDIR="$PWD/.deps/tmp"
+rm -rf "$TMPDIR" && mkdir -p "$TMPDIR"
+trap 'rm -rf "$TMPDIR"' EXIT
+need_space() { # need_space MiB what
+    local free
+    free=$(df -Pm .deps | awk 'NR == 2 {print $4}')
+    [ "$free" -ge "$1" ] || die "$2 needs about $1 MiB of free disk space and $(pwd) has $free MiB: free some space (an old target directory, say) and run this again"
+}
+
 # MuJoCo 3.17.0 (feature `mujoco`, on by default in the `tempo` binary): the shared library from the
 # PyPI wheel `mujoco==3.17.0` (no Python import), into .deps/mujoco with a libmujoco.so symlink.
 MUJOCO_VERSION=3.17.0
 mj_dir=.deps/mujoco
 if [ ! -f "$mj_dir/libmujoco.so.$MUJOCO_VERSION" ] || [ ! -L "$mj_dir/libmujoco.so" ]; then
     echo "setup: installing MuJoCo $MUJOCO_VERSION into $mj_dir (from PyPI)"
+    need_space 100 "MuJoCo $MUJOCO_VERSION"
     tmp=$(mktemp -d)
-    trap 'rm -rf "$tmp"' EXIT
     python3 -m pip download --quiet --no-deps --only-binary=:all: "mujoco==$MUJOCO_VERSION" -d "$tmp" \
         || die "cannot download the mujoco==$MUJOCO_VERSION wheel from PyPI (pip download failed)"
     mkdir -p "$mj_dir"
@@ -64,8 +76,9 @@ torch_dir=.deps/libtorch
 torch_marker="$torch_dir/.tempowam-torch-$TORCH_VERSION"
 if [ ! -f "$torch_marker" ]; then
     echo "setup: installing libtorch $TORCH_VERSION into $torch_dir (from PyPI; about 1.2 GB once installed)"
+    need_space 3500 "libtorch $TORCH_VERSION (a 0.9 GB wheel unpacked to 1.2 GB)"
     rm -rf "$torch_dir.part"
-    PIP_ROOT_USER_ACTION=ignore python3 -m pip install --quiet --disable-pip-version-check --no-deps --only-binary=:all: \
+    python3 -m pip install --quiet --no-deps --only-binary=:all: \
         --target "$torch_dir.part" "torch==$TORCH_VERSION" nvidia-cuda-runtime==13.0.96 nvidia-cuda-cupti==13.0.85 \
         || die "cannot install the torch==$TORCH_VERSION wheel from PyPI (pip install --target failed)"
     [ -f "$torch_dir.part/torch/lib/libtorch_cpu.so" ] && [ -d "$torch_dir.part/torch/include/torch" ] \
@@ -81,9 +94,9 @@ ORT_VERSION=1.31.1
 ort_dir=.deps/onnxruntime
 if [ ! -f "$ort_dir/libonnxruntime.so.$ORT_VERSION" ]; then
     echo "setup: installing ONNX Runtime $ORT_VERSION into $ort_dir (from PyPI)"
+    need_space 200 "ONNX Runtime $ORT_VERSION"
     tmp_ort=$(mktemp -d)
-    trap 'rm -rf "${tmp:-}" "$tmp_ort"' EXIT
-    python3 -m pip download --quiet --disable-pip-version-check --no-deps --only-binary=:all: \
+    python3 -m pip download --quiet --no-deps --only-binary=:all: \
         "onnxruntime==$ORT_VERSION" -d "$tmp_ort" \
         || die "cannot download the onnxruntime==$ORT_VERSION wheel from PyPI (pip download failed)"
     mkdir -p "$ort_dir"
@@ -101,6 +114,16 @@ os.replace(part, os.path.join(out, name))
 PY
 fi
 
-# Native pieces of later features join here, each as its own idempotent step:
-#   Mesa lavapipe Vulkan (`burn-wgpu` on CPU).
+# Vulkan on the CPU through Mesa's lavapipe (feature `burn-wgpu`, which the test command runs on it
+# when no GPU driver is present): Debian's packages, installed only when they are missing.
+if ! ldconfig -p 2>/dev/null | grep -q 'libvulkan.so.1' || ! ls /usr/share/vulkan/icd.d/lvp_icd.*.json >/dev/null 2>&1; then
+    if command -v apt-get >/dev/null && [ "$(id -u)" = 0 ]; then
+        echo "setup: installing Vulkan with lavapipe (libvulkan1 mesa-vulkan-drivers) from Debian's packages"
+        apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libvulkan1 mesa-vulkan-drivers >/dev/null \
+            || die "cannot install libvulkan1 mesa-vulkan-drivers with apt-get (needed by the burn-wgpu feature and its test)"
+    else
+        echo "setup: warning: Vulkan (libvulkan.so.1 with Mesa's lavapipe) is missing; install libvulkan1 mesa-vulkan-drivers for the burn-wgpu feature" >&2
+    fi
+fi
+
 echo "setup: rustc $rust_version, $(python3 --version), MuJoCo $MUJOCO_VERSION in $mj_dir, libtorch $TORCH_VERSION in $torch_dir, ONNX Runtime $ORT_VERSION in $ort_dir"
