@@ -12,7 +12,7 @@ cargo fmt --all --check
 
 step "cargo clippy (all targets, warnings are errors)"
 cargo clippy --workspace --all-targets --features renderer --locked -- -D warnings
-cargo clippy -p tempo-backends --all-targets --features tch,ort,burn --locked -- -D warnings
+cargo clippy -p tempo-backends --all-targets --features tch,ort,burn,burn-wgpu --locked -- -D warnings
 
 step "cargo test (workspace)"
 cargo test --workspace --locked
@@ -24,8 +24,8 @@ if cargo tree -p tempo-core --edges normal --prefix none | grep -E '^(tch|ort|bu
     exit 1
 fi
 
-step "model runtimes against PyTorch's outputs, and broken model files (tempo-backends: tch, ort, burn)"
-cargo test --locked -p tempo-backends --features tch,ort,burn
+step "model runtimes against PyTorch's outputs, and broken model files (tempo-backends: tch, ort, burn on flex, ndarray and wgpu)"
+cargo test --locked -p tempo-backends --features tch,ort,burn,burn-wgpu
 
 step "offscreen rendering (feature renderer, headless EGL)"
 cargo test --locked -p tempo-adapters --features renderer --test camera

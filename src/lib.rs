@@ -15,6 +15,8 @@ pub use tempo_backends;
 pub use tempo_core;
 
 #[cfg(feature = "mujoco")]
+pub mod aac_floor;
+#[cfg(feature = "mujoco")]
 pub mod bench_env;
 pub mod bench_eval;
 pub mod bench_model;

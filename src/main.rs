@@ -176,6 +176,32 @@ enum DiagnoseWhat {
         #[command(flatten)]
         common: OpenLoopArgs,
     },
+    /// AAC's motion threshold move_th in TempoBench's action units, from expert demonstrations:
+    /// the median motion the expert makes in the first fraction of a chunk (JSON + table).
+    #[cfg(feature = "mujoco")]
+    AacFloor {
+        /// LeRobot dataset (repeat the flag).
+        #[arg(long = "dataset", required = true)]
+        datasets: Vec<PathBuf>,
+        /// Chunk size of the backbone AAC runs on.
+        #[arg(long, default_value_t = 32)]
+        horizon: usize,
+        /// k* / H: where in the chunk the expert's motion is read.
+        #[arg(long, default_value_t = 0.25)]
+        fraction: f64,
+        /// A window starts every this many frames.
+        #[arg(long, default_value_t = 4)]
+        stride: usize,
+        /// Also report the floor at these thresholds (repeat the flag).
+        #[arg(long)]
+        compare: Vec<f32>,
+        /// Eval config whose [core.aac] gives the action groups.
+        #[arg(long, default_value = "configs/eval-full.toml")]
+        config: PathBuf,
+        /// Output JSON.
+        #[arg(long, default_value = "runs/aac_floor.json")]
+        out: PathBuf,
+    },
 }
 
 #[cfg(feature = "burn")]
@@ -305,6 +331,25 @@ enum MonitorDiagnose {
         seed: u64,
         /// Output folder.
         #[arg(long, default_value = "runs/palindrome")]
+        out: PathBuf,
+        /// Feature cache.
+        #[arg(long, default_value = "runs/cache")]
+        cache: PathBuf,
+    },
+    /// Progress estimates on the held-out demonstrations against their labels u / T_ep (JSON +
+    /// PNG); rollouts get theirs in `tempo report`.
+    Traces {
+        /// Monitor folder.
+        #[arg(long, default_value = "monitors/rpm-fastwam-s")]
+        monitor: PathBuf,
+        /// LeRobot dataset (repeat the flag; default: the card's training datasets, in order).
+        #[arg(long = "dataset")]
+        datasets: Vec<PathBuf>,
+        /// Runtime of the feature encoder.
+        #[arg(long, default_value = "burn")]
+        encoder_runtime: String,
+        /// Output folder.
+        #[arg(long, default_value = "runs/traces")]
         out: PathBuf,
         /// Feature cache.
         #[arg(long, default_value = "runs/cache")]
@@ -694,6 +739,31 @@ fn main() -> anyhow::Result<()> {
         #[cfg(feature = "burn")]
         Command::Monitor {
             what:
+                MonitorWhat::Diagnose {
+                    what: MonitorDiagnose::Traces { monitor, datasets, encoder_runtime, out, cache },
+                },
+        } => {
+            let r =
+                tempowam::monitor::traces::run(&monitor, &datasets, &encoder_runtime, &out, &cache, tty())
+                    .context("tempo monitor diagnose traces failed")?;
+            println!("tempo monitor diagnose traces: {} on its held-out demonstrations\n", r.monitor);
+            println!(
+                "| task | demonstrations | corr(v_t, u / T_ep) | mean abs error |\n|---|---:|---:|---:|"
+            );
+            for (id, t) in &r.tasks {
+                println!("| {id} | {} | {:.3} | {:.3} |", t.traces.len(), t.corr, t.mean_abs_error);
+            }
+            println!(
+                "| all | {} | {:.3} | |",
+                r.tasks.values().map(|t| t.traces.len()).sum::<usize>(),
+                r.corr
+            );
+            println!("\nwritten to {}", out.display());
+            Ok(())
+        }
+        #[cfg(feature = "burn")]
+        Command::Monitor {
+            what:
                 MonitorWhat::Calibrate { monitor, datasets, tasks, horizon, source, encoder_runtime, out, cache },
         } => {
             let args = tempowam::monitor::CalibrateArgs {
@@ -741,6 +811,24 @@ fn main() -> anyhow::Result<()> {
                         tasks
                     };
                     ("chunk-reliability", tasks, Planner::Model { backbone, dir, runtime }, common)
+                }
+                DiagnoseWhat::AacFloor { datasets, horizon, fraction, stride, compare, config, out } => {
+                    let cfg = tempowam::eval::EvalConfig::load(&config)?;
+                    let params = cfg.core.aac.clone();
+                    let args = tempowam::aac_floor::FloorArgs {
+                        datasets,
+                        horizon,
+                        fraction,
+                        stride,
+                        compare,
+                        params,
+                    };
+                    let r =
+                        tempowam::aac_floor::run(&args, &out).context("tempo diagnose aac-floor failed")?;
+                    println!("tempo diagnose aac-floor: action groups from {}\n", config.display());
+                    println!("{}", r.to_markdown());
+                    println!("written to {}", out.display());
+                    return Ok(());
                 }
             };
             let o = OpenLoopOptions {

@@ -193,3 +193,22 @@ pub fn bar_chart(
     std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
 }
+
+/// Progress traces: each series is `(label, v_t)` pairs of one episode, drawn against the diagonal
+/// `v_t = label` that a perfect monitor follows.
+pub fn progress_chart(path: &Path, title: &str, traces: Vec<Series>) -> anyhow::Result<()> {
+    let mut series = traces;
+    series.push(Series {
+        label: "v_t = u / T_ep".into(),
+        points: vec![(0.0, 0.0), (1.0, 1.0)],
+        dashed: true,
+    });
+    line_chart(
+        path,
+        title,
+        "u / T_ep after the candidate slice (label)",
+        "predicted progress v_t",
+        (0.0, 1.02),
+        &series,
+    )
+}

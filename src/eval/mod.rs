@@ -9,6 +9,7 @@
 
 mod backbone;
 mod config;
+mod progress;
 mod report;
 mod run;
 

@@ -328,6 +328,7 @@ pub fn write_report(dir: &Path) -> anyhow::Result<String> {
                 &trajectories,
             )?;
         }
+        md.push_str(&super::progress::write(dir, &format!("{}_{runtime}", slug(backbone)), reports)?);
         all.push(BackboneResults { backbone: backbone.clone(), runtime: runtime.clone(), summary, groups });
     }
     write_atomic(&dir.join("summary.json"), serde_json::to_string_pretty(&all)?.as_bytes())?;

@@ -14,16 +14,10 @@ use tempo_backends::{FeatureSource, MonitorCard};
 use tempo_core::{Error, KappaTable};
 #[cfg(feature = "burn")]
 use {
-    super::features::load_or_compute,
-    super::sequences::{Spacing, episode_sequence},
+    super::replay::Replay,
     anyhow::{Context, bail, ensure},
     indicatif::{ProgressBar, ProgressStyle},
-    rand::SeedableRng,
-    rand_chacha::ChaCha8Rng,
     tempo_adapters::dataset,
-    tempo_adapters::zoo::FeatureEncoder,
-    tempo_backends::rpm::{TrainedRpm, predict},
-    tempo_backends::{BurnDevice, ModelCard, Runtime, RuntimeOptions},
     tempo_core::{fit_kappa_episode, kappa_task, write_atomic},
 };
 
@@ -127,9 +121,9 @@ pub struct CalibrateArgs {
     pub progress: bool,
 }
 
-#[cfg(feature = "burn")]
+#[cfg(any(feature = "burn", feature = "mujoco"))]
 /// The task id of an instruction: the TempoBench task's id where it is one, else the instruction.
-fn task_id(instruction: &str) -> (String, Option<f32>) {
+pub(crate) fn task_id(instruction: &str) -> (String, Option<f32>) {
     #[cfg(feature = "mujoco")]
     if let Some(def) = tempo_adapters::suite::all().iter().find(|d| d.instruction == instruction) {
         return (def.id.to_string(), Some(def.t_bar));
@@ -142,25 +136,15 @@ fn task_id(instruction: &str) -> (String, Option<f32>) {
 #[cfg(feature = "burn")]
 pub fn run(a: &CalibrateArgs) -> anyhow::Result<(Calibration, PathBuf)> {
     ensure!(!a.datasets.is_empty(), "give at least one --dataset");
-    let card = MonitorCard::load(&a.monitor)?;
-    let wam = ModelCard::load(&card.features.encoder)
-        .with_context(|| format!("the monitor's feature model {}", card.features.encoder.display()))?;
-    let horizon = a.horizon.unwrap_or(wam.horizon);
-    ensure!(card.n_p < horizon, "n_p {} must be below the chunk size {horizon}", card.n_p);
-    let source = a.source.unwrap_or(card.features.source);
-    let weights = card.weights(Runtime::Burn(BurnDevice::Flex))?;
-    let model = TrainedRpm::load(&card.config, &weights, BurnDevice::Flex)?;
-    let runtime: Runtime = a.encoder_runtime.parse()?;
-    let mut encoder = FeatureEncoder::open(&card.features.encoder, runtime, RuntimeOptions::default())?;
-    let spacing = Spacing { horizon, n_p: card.n_p, p_replan: 0.0, source };
-    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let mut replay = Replay::open(&a.monitor, a.horizon, a.source, &a.encoder_runtime)?;
+    let (horizon, source) = (replay.spacing.horizon, replay.spacing.source);
 
     // task id -> (instruction, T_bar from the benchmark if known, per-episode (points, len))
     type Fits = Vec<(Vec<(usize, f32)>, usize)>;
     let mut per_task: BTreeMap<String, (String, Option<f32>, Fits)> = BTreeMap::new();
     for dir in &a.datasets {
         let data = dataset::read(dir).with_context(|| format!("cannot read dataset {}", dir.display()))?;
-        let features = load_or_compute(&data, dir, &mut encoder, &a.cache, a.progress)?;
+        let features = replay.features(&data, dir, &a.cache, a.progress)?;
         let bar =
             if a.progress { ProgressBar::new(data.episodes.len() as u64) } else { ProgressBar::hidden() };
         bar.set_style(
@@ -173,15 +157,13 @@ pub fn run(a: &CalibrateArgs) -> anyhow::Result<(Calibration, PathBuf)> {
             if !a.tasks.is_empty() && !a.tasks.contains(&id) {
                 continue;
             }
-            let task = card.task_index(instruction)?;
-            let (seq, after) = episode_sequence(&data, &features, e, task, &spacing, &mut rng);
-            if seq.decisions.is_empty() {
+            let points = replay.episode(&data, &features, e)?;
+            if points.is_empty() {
                 continue;
             }
-            let v = predict(&model, &seq)?;
             let len = ep.actions.len() / data.meta.action_dim();
             let entry = per_task.entry(id).or_insert_with(|| (instruction.clone(), t_bar, Vec::new()));
-            entry.2.push((after.into_iter().zip(v).collect(), len));
+            entry.2.push((points, len));
         }
         bar.finish_and_clear();
     }
@@ -207,6 +189,7 @@ pub fn run(a: &CalibrateArgs) -> anyhow::Result<(Calibration, PathBuf)> {
             TaskCalibration { instruction, t_bar, episodes: kappas.len(), kappa, kappa_ep_range: (lo, hi) },
         );
     }
+    let card = &replay.card;
     let cal = Calibration {
         format: CALIBRATION_FORMAT.into(),
         monitor: card.name.clone(),

@@ -5,9 +5,13 @@ pub mod calibrate;
 pub mod features;
 #[cfg(feature = "burn")]
 pub mod palindrome;
+#[cfg(feature = "burn")]
+pub mod replay;
 pub mod schedule;
 #[cfg(feature = "burn")]
 pub mod sequences;
+#[cfg(feature = "burn")]
+pub mod traces;
 #[cfg(feature = "burn")]
 pub mod train;
 

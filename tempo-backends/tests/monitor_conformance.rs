@@ -7,7 +7,7 @@
 use std::path::PathBuf;
 
 use serde::Deserialize;
-use tempo_backends::{BurnDevice, MonitorCard, Runtime, RuntimeOptions, open_monitor_step, step_inputs};
+use tempo_backends::{MonitorCard, Runtime, RuntimeOptions, open_monitor_step, step_inputs};
 
 const TOLERANCE: f32 = 1e-4;
 
@@ -37,8 +37,7 @@ fn fixture(name: &str) -> PathBuf {
 
 #[test]
 fn every_runtime_reproduces_pytorch_decision_by_decision() {
-    let runtimes: Vec<Runtime> =
-        Runtime::compiled().into_iter().filter(|r| *r != Runtime::Burn(BurnDevice::Wgpu)).collect();
+    let runtimes = Runtime::compiled();
     for name in ["rpm", "rpm-lstm"] {
         let card = MonitorCard::load(fixture(name)).unwrap();
         let io: Io =

@@ -60,7 +60,7 @@ pub use config::{Config, ExecutorConfig, FixedConfig, TempoConfig};
 pub use environment::{Environment, Stage, StepOutcome};
 pub use error::{BoxError, Error, Result, check_finite};
 pub use executor::{Executor, ExecutorBuilder, call_seed};
-pub use metrics::{Row, Summary};
+pub use metrics::{Row, Summary, pearson};
 pub use model::{BoxModel, InferRequest, WorldActionModel};
 pub use monitor::{ConstantMonitor, FnMonitor, MonitorQuery, ProgressMonitor, fn_monitor};
 pub use observation::{Image, Observation};

@@ -157,8 +157,32 @@ impl Summary {
     }
 }
 
+/// Pearson correlation of `a` and `b` (paired, same length); NaN when either side is constant or
+/// empty.
+pub fn pearson(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len() as f64;
+    let (ma, mb) = (a.iter().sum::<f64>() / n, b.iter().sum::<f64>() / n);
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for (x, y) in a.iter().zip(b) {
+        sab += (x - ma) * (y - mb);
+        saa += (x - ma) * (x - ma);
+        sbb += (y - mb) * (y - mb);
+    }
+    sab / (saa * sbb).sqrt()
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn pearson_by_hand() {
+        // a - mean = (-1, 0, 1), b - mean = (-7/3, -1/3, 8/3): sab = 5, saa = 2, sbb = 38/3,
+        // r = 5 / sqrt(76/3) = 0.99339926779878...
+        assert!((super::pearson(&[1.0, 2.0, 3.0], &[2.0, 4.0, 7.0]) - 0.9933992677987828).abs() < 1e-12);
+        assert!((super::pearson(&[1.0, 2.0], &[3.0, 1.0]) + 1.0).abs() < 1e-12);
+        assert!(super::pearson(&[1.0, 1.0], &[1.0, 2.0]).is_nan());
+        assert!(super::pearson(&[], &[]).is_nan());
+    }
+
     use super::*;
     use crate::report::StopReason;
 

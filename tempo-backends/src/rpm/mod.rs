@@ -49,8 +49,7 @@ pub use network::{
 pub use step::BurnRpmStep;
 #[cfg(feature = "burn")]
 pub use train::{
-    Decision, EpisodeSeq, EpochReport, Progress, TrainOptions, TrainedRpm, pearson, predict, predict_batch,
-    train,
+    Decision, EpisodeSeq, EpochReport, Progress, TrainOptions, TrainedRpm, predict, predict_batch, train,
 };
 #[cfg(feature = "burn")]
 pub use weights::{

@@ -24,7 +24,7 @@ use rand::seq::SliceRandom;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use tempo_core::{Error, Result};
+use tempo_core::{Error, Result, pearson};
 
 use super::config::RpmConfig;
 use super::network::{Rpm, SeqBatch, SeqControl, SeqOutput, check_episode};
@@ -437,19 +437,6 @@ fn episode_loss(x: &[f64], y: &[f64], smooth: f64) -> f64 {
     bce + smooth * pairs
 }
 
-/// Pearson correlation; NaN when either side is constant or empty.
-pub fn pearson(a: &[f64], b: &[f64]) -> f64 {
-    let n = a.len() as f64;
-    let (ma, mb) = (a.iter().sum::<f64>() / n, b.iter().sum::<f64>() / n);
-    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
-    for (x, y) in a.iter().zip(b) {
-        sab += (x - ma) * (y - mb);
-        saa += (x - ma) * (x - ma);
-        sbb += (y - mb) * (y - mb);
-    }
-    sab / (saa * sbb).sqrt()
-}
-
 /// The checkpoint file of a checkpoint directory.
 const CHECKPOINT_FILE: &str = "checkpoint.json";
 /// Its `format`.
@@ -664,7 +651,6 @@ mod tests {
         // Stable for large logits: BCE(x = 100, y = 1) = 0 and BCE(x = -100, y = 1) = 100.
         assert!(episode_loss(&[100.0], &[1.0], 0.0).abs() < 1e-12);
         assert!((episode_loss(&[-100.0], &[1.0], 0.0) - 100.0).abs() < 1e-9);
-        assert!((pearson(&[1.0, 2.0, 3.0], &[2.0, 4.0, 7.0]) - 0.9933992677987828).abs() < 1e-12);
     }
 
     #[test]
@@ -704,6 +690,31 @@ mod tests {
         );
         for (key, t) in &init {
             assert_ne!(t.data, trained[key].data, "{key} did not change");
+        }
+    }
+
+    #[test]
+    fn every_compiled_device_trains_like_flex() {
+        // The same seeded run on each CPU backend and, with `burn-wgpu`, on wgpu (lavapipe when no
+        // GPU is present): same per-epoch losses within float tolerance.
+        let cfg = cfg();
+        let (train_set, heldout) = (synthetic(&cfg, 12, 4), synthetic(&cfg, 4, 5));
+        let mut devices = vec![BurnDevice::Flex, BurnDevice::Ndarray];
+        if cfg!(feature = "burn-wgpu") {
+            devices.push(BurnDevice::Wgpu);
+        }
+        let run = |device: BurnDevice| {
+            let opts = TrainOptions { epochs: 2, batch_size: 4, lr: 1e-3, device, ..TrainOptions::default() };
+            train(&cfg, &train_set, &heldout, &opts, &mut |_| {}).unwrap().1
+        };
+        let want = run(BurnDevice::Flex);
+        for device in &devices[1..] {
+            let got = run(*device);
+            for (a, b) in want.iter().zip(&got) {
+                for (x, y) in [(a.train_loss, b.train_loss), (a.heldout_loss, b.heldout_loss)] {
+                    assert!((x - y).abs() < 1e-4, "{device:?}: {a:?} vs {b:?}");
+                }
+            }
         }
     }
 

@@ -249,50 +249,50 @@ fn quat_from_rotvec(r: [f64; 3]) -> [f64; 4] {
     [r[0] * s, r[1] * s, r[2] * s, (angle / 2.0).cos()]
 }
 
-/// The motion floor `xi`: the first `k` whose prefix `chunk[..k]` moves more than `move_th`
-/// (translation norm of the summed deltas + composed rotation angle + weighted gripper toggle), or
-/// the whole chunk.
-pub fn motion_floor(chunk: &ActionChunk, p: &AacParams) -> usize {
-    let horizon = chunk.horizon();
+/// The floor's motion magnitude `m_k` of every prefix `chunk[..k]`, `k = 1..=H` (entry `k - 1`):
+/// translation norm of the summed deltas + composed rotation angle + weighted gripper toggle.
+pub fn motion_magnitudes(chunk: &ActionChunk, p: &AacParams) -> Vec<f64> {
     let [wt, wr, wg] = p.magnitude_weights.map(f64::from);
     let toggle_w = match p.variant {
         AacVariant::Code => wg,
         AacVariant::Paper => 1.0,
     };
+    let (mut trans, mut q) = ([0.0f64; 3], [0.0, 0.0, 0.0, 1.0]);
+    let mut toggled = false;
+    (1..=chunk.horizon())
+        .map(|k| {
+            let a = chunk.action(k - 1);
+            for (s, &d) in trans.iter_mut().zip(&p.translation) {
+                *s += a[d] as f64;
+            }
+            let r = match p.rotation.as_slice() {
+                [x, y, z] => [a[*x] as f64, a[*y] as f64, a[*z] as f64],
+                [yaw] => [0.0, 0.0, a[*yaw] as f64],
+                _ => [0.0; 3],
+            };
+            q = quat_mul(quat_from_rotvec(r), q);
+            if let Some(&g) = p.gripper.first()
+                && k >= 2
+            {
+                let on = |v: f32| v >= p.gripper_threshold;
+                toggled |= on(chunk.action(k - 2)[g]) != on(a[g]);
+            }
+            let norm = (trans[0] * trans[0] + trans[1] * trans[1] + trans[2] * trans[2]).sqrt();
+            let angle = 2.0 * q[3].clamp(-1.0, 1.0).acos();
+            wt * norm + wr * angle + toggle_w * if toggled { 1.0 } else { 0.0 }
+        })
+        .collect()
+}
+
+/// The motion floor `xi`: the first `k` (from 2 in the code variant, 1 in the paper's) whose
+/// prefix moves more than `move_th` ([`motion_magnitudes`]), or the whole chunk.
+pub fn motion_floor(chunk: &ActionChunk, p: &AacParams) -> usize {
     let first_k = match p.variant {
         AacVariant::Code => 2,
         AacVariant::Paper => 1,
     };
-    let (mut trans, mut q) = ([0.0f64; 3], [0.0, 0.0, 0.0, 1.0]);
-    let mut toggled = false;
-    for k in 1..=horizon {
-        let a = chunk.action(k - 1);
-        for (s, &d) in trans.iter_mut().zip(&p.translation) {
-            *s += a[d] as f64;
-        }
-        let r = match p.rotation.as_slice() {
-            [x, y, z] => [a[*x] as f64, a[*y] as f64, a[*z] as f64],
-            [yaw] => [0.0, 0.0, a[*yaw] as f64],
-            _ => [0.0; 3],
-        };
-        q = quat_mul(quat_from_rotvec(r), q);
-        if let Some(&g) = p.gripper.first()
-            && k >= 2
-        {
-            let on = |v: f32| v >= p.gripper_threshold;
-            toggled |= on(chunk.action(k - 2)[g]) != on(a[g]);
-        }
-        if k < first_k {
-            continue;
-        }
-        let norm = (trans[0] * trans[0] + trans[1] * trans[1] + trans[2] * trans[2]).sqrt();
-        let angle = 2.0 * q[3].clamp(-1.0, 1.0).acos();
-        let m = wt * norm + wr * angle + toggle_w * if toggled { 1.0 } else { 0.0 };
-        if m > p.move_th as f64 {
-            return k;
-        }
-    }
-    horizon
+    let m = motion_magnitudes(chunk, p);
+    (first_k..=m.len()).find(|&k| m[k - 1] > p.move_th as f64).unwrap_or(m.len())
 }
 
 /// AAC's execution length for one output: `max(h_ent, xi)` in `1..=H` (`2..=H` in the code variant
@@ -449,6 +449,10 @@ mod tests {
         let c = chunk(&rows.iter().map(|r| &r[..]).collect::<Vec<_>>());
         assert_eq!(motion_floor(&c, &p), 4);
         assert_eq!(motion_floor(&c, &AacParams { variant: AacVariant::Paper, ..p.clone() }), 3);
+        // The magnitudes themselves: 0.9 k, plus 0.2 once the gripper has toggled (from k = 2).
+        let m = motion_magnitudes(&c, &p);
+        let want = [0.9, 2.0, 2.9, 3.8, 4.7, 5.6];
+        assert!(m.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-6), "{m:?}");
     }
 
     #[test]

@@ -11,7 +11,10 @@ mod auto_horizon;
 mod fixed;
 mod tempo;
 
-pub use aac::{AacParams, AacScheme, AacVariant, aac_horizon, entropy_horizon, motion_floor, step_entropies};
+pub use aac::{
+    AacParams, AacScheme, AacVariant, aac_horizon, entropy_horizon, motion_floor, motion_magnitudes,
+    step_entropies,
+};
 pub use auto_horizon::{AutoHorizonParams, AutoHorizonScheme, AutoHorizonVariant, auto_horizon};
 pub use fixed::FixedScheme;
 pub use tempo::{OnMonitorError, TempoScheme};
