@@ -224,6 +224,12 @@ WARMUP_STEPS = 200
 MIN_LR_FRACTION = 0.02
 GRAD_CLIP = 1.0
 WEIGHT_DECAY = 1e-4
+# TempoBench actions: dx, dy, dz, dyaw are per-step deltas, the gripper an absolute opening target
+# (docs/TEMPOBENCH.md). Past a demonstration's end a chunk target either repeats the last action
+# (`--pad repeat`, what the shipped zoo was trained with) or stays (`--pad stay`: zero deltas and the
+# last gripper value).
+MOTION_DIMS = 4
+PAD_MODES = ("repeat", "stay")
 
 
 def _display_path(p: str) -> str:
@@ -237,11 +243,15 @@ def _display_path(p: str) -> str:
 class Samples:
     """Every frame of every episode of the datasets, normalised, as torch tensors.
 
-    For a frame u: state s[u], the one-hot task, the action chunk a[u:u+H] (the episode's last
-    action repeats past its end) and the future states s[u + 4 (j+1)] (the last state repeats).
+    For a frame u: state s[u], the one-hot task, the action chunk a[u:u+H] (past the episode's end
+    as `pad` says: the last action repeats, or zero motion with the last gripper value) and the
+    future states s[u + 4 (j+1)] (the last state repeats).
     """
 
-    def __init__(self, dirs: list[str], seed: int):
+    def __init__(self, dirs: list[str], seed: int, pad: str = "repeat"):
+        if pad not in PAD_MODES:
+            raise SystemExit(f"--pad {pad}: use one of {PAD_MODES}")
+        self.pad = pad
         import lerobot
 
         self.datasets = [lerobot.LeRobotDataset(d) for d in dirs]
@@ -260,6 +270,7 @@ class Samples:
         s_scale = np.maximum(np.asarray(self.state_stats["std"], np.float32), STD_FLOOR)
         a_mean = np.asarray(self.action_stats["mean"], np.float32)
         a_scale = np.maximum(np.asarray(self.action_stats["std"], np.float32), STD_FLOOR)
+        self.zero_motion = torch.from_numpy(((0.0 - a_mean) / a_scale)[:MOTION_DIMS].astype(np.float32))
 
         states, actions, tasks, ends, ep_rows = [], [], [], [], []
         offset = 0
@@ -298,11 +309,15 @@ class Samples:
 
     def batch(self, u: torch.Tensor, horizon: int, future: int = 0) -> dict[str, torch.Tensor]:
         last = (self.end[u] - 1)[:, None]
-        chunk = torch.minimum(u[:, None] + torch.arange(horizon)[None, :], last)
+        index = u[:, None] + torch.arange(horizon)[None, :]
+        actions = self.actions[torch.minimum(index, last)]
+        if self.pad == "stay":
+            past = (index > last)[..., None]
+            actions[..., :MOTION_DIMS] = torch.where(past, self.zero_motion, actions[..., :MOTION_DIMS])
         out = {
             "state": self.states[u],
             "task": torch.nn.functional.one_hot(self.task[u], self.num_tasks).to(torch.float32),
-            "actions": self.actions[chunk],
+            "actions": actions,
         }
         if future:
             fut = torch.minimum(u[:, None] + wam_models.FUTURE_STRIDE * torch.arange(1, future + 1)[None, :], last)
@@ -377,6 +392,29 @@ def lr_at(step: int, steps: int, lr: float) -> float:
     return lr * (MIN_LR_FRACTION + (1 - MIN_LR_FRACTION) * 0.5 * (1 + math.cos(math.pi * t)))
 
 
+def _load_init(model: nn.Module, init_dir: str, family: str) -> dict:
+    """Loads the weights of the model folder `init_dir` (same family and sizes) into `model`."""
+    from safetensors.torch import load_file
+
+    card_path = Path(init_dir) / "card.json"
+    if not card_path.is_file():
+        raise SystemExit(f"--init {init_dir}: no card.json there (expected a model folder written by this script)")
+    card = json.loads(card_path.read_text())
+    if card.get("family") != family:
+        raise SystemExit(f"--init {init_dir}: a {card.get('family')} model, not {family}")
+    weights = Path(init_dir) / card["files"]["safetensors"]
+    state = load_file(str(weights))
+    own = model.state_dict()
+    missing = [k for k in own if k not in state]
+    unexpected = [k for k in state if k not in own]
+    bad = [k for k, v in state.items() if k in own and own[k].shape != v.shape]
+    if missing or unexpected or bad:
+        raise SystemExit(f"--init {init_dir}: its weights do not fit this architecture (missing {missing}, "
+                         f"unexpected {unexpected}, other shapes {bad}); pass the same --arch-json it was trained with")
+    model.load_state_dict(state)
+    return {"model": _display_path(init_dir), "sha256": sha256_file(weights)}
+
+
 def train(args) -> None:
     from tqdm import tqdm
 
@@ -384,7 +422,7 @@ def train(args) -> None:
     torch.manual_seed(args.seed)
     np.random.seed(args.seed)
     t_load = time.time()
-    data = Samples(args.dataset, args.seed)
+    data = Samples(args.dataset, args.seed, args.pad)
     print(f"data: {data.frames} frames, {data.episodes} episodes ({len(data.train_rows)} train frames, "
           f"{len(data.heldout_rows)} held-out frames in {data.heldout_episodes} episodes), "
           f"{data.num_tasks} tasks, loaded in {time.time() - t_load:.1f} s")
@@ -393,6 +431,10 @@ def train(args) -> None:
         else json.loads(args.arch_json or "{}")
     torch.manual_seed(args.seed)
     model = wam_models.build(args.family, data.num_tasks, arch).train()
+    init = None
+    if args.init:
+        init = _load_init(model, args.init, args.family)
+        print(f"init: weights of {init['model']} (sha256 {init['sha256'][:16]}...)")
     n_params = sum(p.numel() for p in model.parameters())
     execution = wam_models.FASTWAM_EXECUTION if args.family == "fastwam" else wam_models.MOTUS_EXECUTION
     per_epoch = math.ceil(len(data.train_rows) / args.batch_size)
@@ -466,7 +508,10 @@ def train(args) -> None:
         "heldout_action_mse": heldout_action,
         "heldout_action_steps": execution,
         "torch": torch.__version__.split("+")[0],
+        "pad": args.pad,
     }
+    if init:
+        training["init"] = init
     t_exp = time.time()
     export_model(model, args.out, name=args.name, instructions=data.instructions,
                  normalization=data.normalization(), training=training)
@@ -490,6 +535,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--name", default=None, help="model name in the card (default: the --out folder's name)")
     ap.add_argument("--arch-json", default=None, help="JSON object (or a file holding one) overriding arch sizes")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--pad", choices=PAD_MODES, default="repeat",
+                    help="chunk targets past a demonstration's end: repeat the last action, or stay (zero motion)")
+    ap.add_argument("--init", default=None,
+                    help="start from the weights of this model folder (same family and sizes) instead of a seeded init")
     args = ap.parse_args(argv)
     args.name = args.name or Path(args.out).resolve().name
     for d in args.dataset:

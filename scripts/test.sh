@@ -34,7 +34,7 @@ step "examples (smoke tests)"
 cargo run --locked --example quickstart -- 5
 cargo run --locked --example custom_wam -- 3
 cargo run --locked --example swap_monitor_backend -- tempo-backends/tests/fixtures/rpm 2
-cargo run --locked --features tch --example swap_monitor_backend -- tempo-backends/tests/fixtures/rpm-lstm 1
+cargo run --locked --features tch,burn-wgpu --example swap_monitor_backend -- tempo-backends/tests/fixtures/rpm-lstm 1
 cargo run --locked --example cross_backbone -- 2 reach
 
 echo; echo "all checks passed"
