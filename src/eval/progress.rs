@@ -1,5 +1,5 @@
 //! How closely the monitor tracks progress on WAM rollouts: `v_t` against its label
-//! `(u + n_t) / T_ep` over the successful episodes of every TempoWAM scheme (a failed episode has no
+//! `min(u + n_t, T_ep) / T_ep` over the successful episodes of every TempoWAM scheme (a failed episode has no
 //! `T_ep`). A table per (backbone, runtime) and one PNG per (scheme, setting) with the lowest-seed
 //! successful episode of each task.
 
@@ -30,7 +30,8 @@ pub struct Tracking {
     pub mean_abs_error: f64,
 }
 
-/// `(label, v_t)` of every monitor decision of a successful episode.
+/// `(label, v_t)` of every monitor decision of a successful episode; the label is
+/// `min(u + n_t, T_ep) / T_ep`, as in training (a slice may reach past the episode's end).
 pub fn points(ep: &EpisodeReport) -> Vec<(f64, f64)> {
     if !ep.success || ep.steps == 0 {
         return Vec::new();
@@ -38,7 +39,7 @@ pub fn points(ep: &EpisodeReport) -> Vec<(f64, f64)> {
     ep.decisions
         .iter()
         .filter(|d| d.signals.v_t.is_finite() && !d.fallback)
-        .map(|d| ((d.u + d.n_t) as f64 / ep.steps as f64, d.signals.v_t as f64))
+        .map(|d| ((d.u + d.n_t).min(ep.steps) as f64 / ep.steps as f64, d.signals.v_t as f64))
         .collect()
 }
 
@@ -79,7 +80,7 @@ pub fn write(dir: &Path, slug: &str, reports: &[EpisodeReport]) -> anyhow::Resul
         return Ok(String::new());
     }
     let mut md = String::from(
-        "\nMonitor tracking on these rollouts (successful episodes; label `(u + n_t) / T_ep`):\n\n| scheme | setting | task | episodes | decisions | corr(v_t, label) | mean abs error |\n|---|---|---|---:|---:|---:|---:|\n",
+        "\nMonitor tracking on these rollouts (successful episodes; label `min(u + n_t, T_ep) / T_ep`):\n\n| scheme | setting | task | episodes | decisions | corr(v_t, label) | mean abs error |\n|---|---|---|---:|---:|---:|---:|\n",
     );
     for r in &rows {
         md.push_str(&format!(
@@ -151,6 +152,8 @@ mod tests {
         let good = ep("reach", 3, true, 40, &[(10, 10, 0.4), (20, 10, 0.8)]);
         assert_eq!(points(&good), vec![(0.5, 0.4000000059604645), (0.75, 0.800000011920929)]);
         assert!(points(&ep("reach", 4, false, 40, &[(10, 10, 0.4)])).is_empty());
+        // A slice past the end (u = 35, n_t = 10 of T_ep = 40) has label 1.
+        assert_eq!(points(&ep("reach", 5, true, 40, &[(35, 10, 0.9)]))[0].0, 1.0);
         let rows = tracking(&[good.clone(), ep("reach", 4, false, 40, &[(10, 10, 0.4)])]);
         assert_eq!(rows.len(), 1);
         assert_eq!((rows[0].episodes, rows[0].decisions), (1, 2));
