@@ -32,6 +32,11 @@ pub struct MonitorRow {
     pub p50_over_floor: f64,
     /// p99 over the floor.
     pub p99_over_floor: f64,
+    /// Median latency with a one-action slice (ms): the decision without the action encoder's
+    /// recurrence, which runs `n_t` sequential GRU steps over the same weights.
+    pub p50_n1_ms: f64,
+    /// `(p50 - p50_n1) / (n_p - 1)`: the cost of one more action-encoder step (ms).
+    pub act_step_ms: f64,
 }
 
 /// The benchmark.
@@ -117,31 +122,37 @@ pub fn run(dir: &Path, wam: &Path, decisions: usize, json: Option<&Path>) -> any
             let features: Vec<f32> = (0..cfg.feature_dim).map(|_| rng.random::<f32>()).collect();
             let slice: Vec<f32> =
                 (0..card.n_p * cfg.action_dim).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect();
-            let mut times = Vec::with_capacity(decisions);
-            let mut v_prev = None;
-            for i in 0..decisions + 10 {
-                if i % 10 == 0 {
-                    m.reset();
-                    v_prev = None;
+            // Episodes of 10 decisions on slices of n_t actions; the first 10 decisions warm up.
+            let mut time = |n_t: usize| -> anyhow::Result<(f64, f64)> {
+                let mut times = Vec::with_capacity(decisions);
+                let mut v_prev = None;
+                for i in 0..decisions + 10 {
+                    if i % 10 == 0 {
+                        m.reset();
+                        v_prev = None;
+                    }
+                    let slice = &slice[..n_t * cfg.action_dim];
+                    let q = MonitorQuery::new(
+                        &obs,
+                        &task,
+                        slice,
+                        cfg.action_dim,
+                        n_t,
+                        v_prev,
+                        i % 10,
+                        10 * (i % 10),
+                    )
+                    .with_features(Some(&features));
+                    let s = Instant::now();
+                    v_prev = Some(m.estimate(&q)?);
+                    if i >= 10 {
+                        times.push(s.elapsed().as_secs_f64() * 1e3);
+                    }
                 }
-                let q = MonitorQuery::new(
-                    &obs,
-                    &task,
-                    &slice,
-                    cfg.action_dim,
-                    card.n_p,
-                    v_prev,
-                    i % 10,
-                    10 * (i % 10),
-                )
-                .with_features(Some(&features));
-                let s = Instant::now();
-                v_prev = Some(m.estimate(&q)?);
-                if i >= 10 {
-                    times.push(s.elapsed().as_secs_f64() * 1e3);
-                }
-            }
-            let (p50, p99) = quantiles(times);
+                Ok(quantiles(times))
+            };
+            let (p50, p99) = time(card.n_p)?;
+            let (p50_n1, _) = time(1)?;
             rows.push(MonitorRow {
                 runtime: runtime.to_string(),
                 source: format!("{source:?}").to_lowercase(),
@@ -150,6 +161,8 @@ pub fn run(dir: &Path, wam: &Path, decisions: usize, json: Option<&Path>) -> any
                 pct_of_wam_call: 100.0 * p50 / wam_ms,
                 p50_over_floor: p50 / floor_ms,
                 p99_over_floor: p99 / floor_ms,
+                p50_n1_ms: p50_n1,
+                act_step_ms: (p50 - p50_n1) / (card.n_p.max(2) - 1) as f64,
             });
         }
     }
@@ -172,19 +185,21 @@ impl MonitorBench {
     /// A markdown table.
     pub fn to_markdown(&self) -> String {
         let mut s = format!(
-            "monitor {} ({} parameters), {} decisions per cell, n_t = n_p; weight-streaming floor {:.3} ms ({:.1} GB/s)\n\n| runtime | features | p50 (ms) | p99 (ms) | % of a WAM call | p50 / floor | p99 / floor |\n|---|---|---:|---:|---:|---:|---:|\n",
+            "monitor {} ({} parameters), {} decisions per cell, n_t = n_p; weight-streaming floor {:.3} ms ({:.1} GB/s)\n\n| runtime | features | p50 (ms) | p99 (ms) | % of a WAM call | p50 / floor | p99 / floor | p50 at n_t = 1 (ms) | per extra action (ms) |\n|---|---|---:|---:|---:|---:|---:|---:|---:|\n",
             self.monitor, self.parameters, self.decisions, self.floor_ms, self.floor_gb_per_s
         );
         for r in &self.rows {
             s.push_str(&format!(
-                "| {} | {} | {:.3} | {:.3} | {:.2} | {:.2} | {:.2} |\n",
+                "| {} | {} | {:.3} | {:.3} | {:.2} | {:.2} | {:.2} | {:.3} | {:.4} |\n",
                 r.runtime,
                 r.source,
                 r.p50_ms,
                 r.p99_ms,
                 r.pct_of_wam_call,
                 r.p50_over_floor,
-                r.p99_over_floor
+                r.p99_over_floor,
+                r.p50_n1_ms,
+                r.act_step_ms
             ));
         }
         s
