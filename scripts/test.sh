@@ -37,4 +37,11 @@ cargo run --locked --example swap_monitor_backend -- tempo-backends/tests/fixtur
 cargo run --locked --features tch,burn-wgpu --example swap_monitor_backend -- tempo-backends/tests/fixtures/rpm-lstm 1
 cargo run --locked --example cross_backbone -- 2 reach
 
+step "monitor training on burn-wgpu through the CLI (lavapipe when no GPU driver is present)"
+scratch=$(mktemp -d)
+cargo run --locked --features tch,burn-wgpu -- demos --out "$scratch/demos" --episodes 20 --task reach --threads 1
+cargo run --locked --features tch,burn-wgpu -- monitor train --dataset "$scratch/demos" --wam zoo/fastwam-s \
+    --size small --epochs 1 --device burn-wgpu --out "$scratch/monitor" --cache "$scratch/cache"
+rm -rf "$scratch"
+
 echo; echo "all checks passed"
