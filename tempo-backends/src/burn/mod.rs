@@ -56,17 +56,40 @@ pub fn open(
     Ok(Box::new(BurnGraph { card: card.clone(), part, net, device, runtime }))
 }
 
-/// The burn device a [`BurnDevice`] names.
+/// The burn device a [`BurnDevice`] names (no autodiff). On wgpu a first one-value transfer runs
+/// here, so that a machine without a wgpu driver gets an error that says what to install instead of
+/// a panic at the first forward pass.
 #[allow(deprecated)] // `Device::ndarray`: burn-ndarray is deprecated upstream but still selectable
-fn burn_device(device: BurnDevice) -> Result<Device> {
+pub(crate) fn burn_device(device: BurnDevice) -> Result<Device> {
     match device {
         BurnDevice::Flex => Ok(Device::flex()),
         BurnDevice::Ndarray => Ok(Device::ndarray()),
         #[cfg(feature = "burn-wgpu")]
-        BurnDevice::Wgpu => Ok(Device::wgpu(DeviceKind::DefaultDevice)),
+        BurnDevice::Wgpu => {
+            let dev = Device::wgpu(DeviceKind::DefaultDevice);
+            match catch_unwind(AssertUnwindSafe(|| Tensor::<1>::zeros([1], &dev).into_data())) {
+                Ok(_) => Ok(dev),
+                Err(panic) => Err(Error::backend(
+                    "burn-wgpu",
+                    format!(
+                        "no usable wgpu adapter ({}): install a Vulkan driver (without a GPU, Debian's libvulkan1 and mesa-vulkan-drivers, as scripts/setup.sh does) or pick runtime burn",
+                        panic_message(&*panic)
+                    ),
+                )),
+            }
+        }
         #[cfg(not(feature = "burn-wgpu"))]
         BurnDevice::Wgpu => Err(Error::FeatureDisabled { backend: "burn-wgpu", feature: "burn-wgpu" }),
     }
+}
+
+/// The message of a caught panic.
+fn panic_message(panic: &(dyn std::any::Any + Send)) -> &str {
+    panic
+        .downcast_ref::<String>()
+        .map(String::as_str)
+        .or_else(|| panic.downcast_ref::<&str>().copied())
+        .unwrap_or("a panic without a message")
 }
 
 /// A loaded network with the card it checks its inputs against.
@@ -87,12 +110,7 @@ impl Graph for BurnGraph {
         let inputs = Inputs::new(inputs, &self.card, self.part)?;
         // Shapes are checked above; a panic left is the backend's own (a lost GPU, say).
         catch_unwind(AssertUnwindSafe(|| self.net.run(&inputs, &self.device))).unwrap_or_else(|panic| {
-            let msg = panic
-                .downcast_ref::<String>()
-                .map(String::as_str)
-                .or_else(|| panic.downcast_ref::<&str>().copied())
-                .unwrap_or("a panic without a message");
-            Err(Error::backend("burn", format!("the forward pass panicked: {msg}")))
+            Err(Error::backend("burn", format!("the forward pass panicked: {}", panic_message(&*panic))))
         })
     }
 }

@@ -32,14 +32,6 @@ mod train;
 #[cfg(feature = "burn")]
 mod weights;
 
-#[cfg(feature = "burn")]
-use burn::prelude::Device;
-#[cfg(feature = "burn")]
-use tempo_core::Result;
-
-#[cfg(feature = "burn")]
-use crate::runtime::BurnDevice;
-
 pub use config::{Core, RpmConfig};
 #[cfg(feature = "burn")]
 pub use network::{
@@ -62,18 +54,5 @@ pub const SAFETENSORS_FILE: &str = "rpm.safetensors";
 /// The burn record, in a monitor folder.
 pub const BURN_FILE: &str = "rpm.bpk";
 
-/// The burn device a [`BurnDevice`] names (no autodiff).
 #[cfg(feature = "burn")]
-#[allow(deprecated)] // `Device::ndarray`: burn-ndarray is deprecated upstream but still selectable
-pub fn burn_device(device: BurnDevice) -> Result<Device> {
-    match device {
-        BurnDevice::Flex => Ok(Device::flex()),
-        BurnDevice::Ndarray => Ok(Device::ndarray()),
-        #[cfg(feature = "burn-wgpu")]
-        BurnDevice::Wgpu => Ok(Device::wgpu(burn::prelude::DeviceKind::DefaultDevice)),
-        #[cfg(not(feature = "burn-wgpu"))]
-        BurnDevice::Wgpu => {
-            Err(tempo_core::Error::FeatureDisabled { backend: "burn-wgpu", feature: "burn-wgpu" })
-        }
-    }
-}
+pub(crate) use crate::burn::burn_device;
