@@ -1,5 +1,5 @@
 //! The TempoBench commands end to end: experts, demos (and reading them back), the open-loop
-//! diagnostic and the environment benchmark, plus their bad input.
+//! diagnostic, AAC's motion-floor calibration and the environment benchmark, plus their bad input.
 #![cfg(feature = "mujoco")]
 
 use std::path::PathBuf;
@@ -140,5 +140,65 @@ fn env_benchmark_writes_json() {
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(v["tasks"].as_array().unwrap().len(), 8);
     assert!(v["tasks"][0]["steps_per_s_1_thread"].as_f64().unwrap() > 0.0);
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn aac_floor_is_the_median_expert_motion_over_a_quarter_chunk() {
+    let dir = scratch("aac-floor");
+    let ds = dir.join("ds");
+    ok(&tempo(&["demos", "--out", ds.to_str().unwrap(), "--episodes", "3", "--task", "push"]));
+    let json = dir.join("floor.json");
+    let text = ok(&tempo(&[
+        "diagnose",
+        "aac-floor",
+        "--dataset",
+        ds.to_str().unwrap(),
+        "--horizon",
+        "16",
+        "--stride",
+        "2",
+        "--compare",
+        "3.0",
+        "--out",
+        json.to_str().unwrap(),
+    ]));
+    assert!(text.contains("| push |"), "{text}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["k"], 4);
+    // The same windows by hand: every 2nd start with a full 16-step chunk; m_4 = |sum of the first
+    // 4 translation deltas| + |sum of their yaw deltas| (+ 0.2 once the gripper toggled).
+    let data = dataset::read(&ds).unwrap();
+    let mut m = Vec::new();
+    for ep in &data.episodes {
+        let a = |t: usize| &ep.actions[t * 5..(t + 1) * 5];
+        let len = ep.actions.len() / 5;
+        for u in (0..len - 15).step_by(2) {
+            let (mut d, mut yaw, mut toggled) = ([0.0f64; 3], 0.0f64, false);
+            for t in u..u + 4 {
+                for (s, x) in d.iter_mut().zip(a(t)) {
+                    *s += *x as f64;
+                }
+                yaw += a(t)[3] as f64;
+                toggled |= t > u && ((a(t)[4] >= 0.0) != (a(t - 1)[4] >= 0.0));
+            }
+            m.push(
+                (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+                    + yaw.abs()
+                    + if toggled { 0.2 } else { 0.0 },
+            );
+        }
+    }
+    m.sort_by(f64::total_cmp);
+    let median = m[(m.len() - 1) / 2 + (m.len() - 1) % 2];
+    assert_eq!(v["windows"], m.len());
+    let got = v["move_th"].as_f64().unwrap();
+    assert!((got - median).abs() < 1e-4 * median.max(1.0), "move_th {got}, by hand {median}");
+    assert_eq!(v["floors"].as_array().unwrap().len(), 2);
+    // Bad input: a missing dataset and a horizon no demonstration reaches.
+    let e = err(&tempo(&["diagnose", "aac-floor", "--dataset", dir.join("nope").to_str().unwrap()]));
+    assert!(e.contains("tempo demos"), "{e}");
+    let e = err(&tempo(&["diagnose", "aac-floor", "--dataset", ds.to_str().unwrap(), "--horizon", "5000"]));
+    assert!(e.contains("lower --horizon"), "{e}");
     std::fs::remove_dir_all(dir).unwrap();
 }
