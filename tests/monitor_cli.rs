@@ -1,0 +1,110 @@
+//! The monitor commands end to end on a small dataset: train, calibrate and the held-out trace
+//! diagnostic, plus their bad input.
+#![cfg(all(feature = "mujoco", feature = "burn"))]
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("tempo-monitor-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn tempo(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_tempo"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(args)
+        .output()
+        .expect("tempo runs")
+}
+
+fn ok(out: &Output) -> String {
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout.clone()).unwrap()
+}
+
+fn err(out: &Output) -> String {
+    assert!(!out.status.success(), "should fail: {}", String::from_utf8_lossy(&out.stdout));
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn train_calibrate_and_trace_a_small_monitor() {
+    let dir = scratch("all");
+    let (ds, monitor, cache, traces) = (dir.join("ds"), dir.join("m"), dir.join("cache"), dir.join("traces"));
+    let s = |p: &PathBuf| p.to_str().unwrap().to_string();
+    ok(&tempo(&["demos", "--out", &s(&ds), "--episodes", "20", "--task", "push", "--threads", "1"]));
+    let text = ok(&tempo(&[
+        "monitor",
+        "train",
+        "--dataset",
+        &s(&ds),
+        "--wam",
+        "zoo/fastwam-s",
+        "--size",
+        "small",
+        "--epochs",
+        "1",
+        "--out",
+        &s(&monitor),
+        "--cache",
+        &s(&cache),
+    ]));
+    assert!(text.contains(" / 1 held-out sequences"), "{text}");
+    ok(&tempo(&[
+        "monitor",
+        "calibrate",
+        "--monitor",
+        &s(&monitor),
+        "--dataset",
+        &s(&ds),
+        "--cache",
+        &s(&cache),
+    ]));
+    assert!(monitor.join("calibration.json").is_file() && monitor.join("calibration.png").is_file());
+
+    // Traces default to the card's training datasets: episode 19 is the one held out.
+    let text = ok(&tempo(&[
+        "monitor",
+        "diagnose",
+        "traces",
+        "--monitor",
+        &s(&monitor),
+        "--out",
+        &s(&traces),
+        "--cache",
+        &s(&cache),
+    ]));
+    assert!(text.contains("| push | 1 |"), "{text}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(traces.join("traces.json")).unwrap()).unwrap();
+    let push = &v["tasks"]["push"];
+    assert_eq!(push["traces"][0]["episode"], 19);
+    let points = push["traces"][0]["points"].as_array().unwrap();
+    assert!(!points.is_empty());
+    for p in points {
+        let (y, v) = (p[0].as_f64().unwrap(), p[1].as_f64().unwrap());
+        assert!((0.0..=1.0).contains(&y) && (0.0..=1.0).contains(&v), "{p}");
+    }
+    assert!(traces.join("traces.png").is_file());
+
+    // Bad input: a dataset that is not there, a monitor folder that is not one.
+    let e = err(&tempo(&[
+        "monitor",
+        "diagnose",
+        "traces",
+        "--monitor",
+        &s(&monitor),
+        "--dataset",
+        &s(&dir.join("nope")),
+        "--out",
+        &s(&traces),
+        "--cache",
+        &s(&cache),
+    ]));
+    assert!(e.contains("tempo demos"), "{e}");
+    let e = err(&tempo(&["monitor", "diagnose", "traces", "--monitor", &s(&ds), "--out", &s(&traces)]));
+    assert!(e.contains("monitor.json"), "{e}");
+    std::fs::remove_dir_all(dir).unwrap();
+}
