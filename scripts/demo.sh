@@ -4,4 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./scripts/setup.sh
-cargo run --release --locked -- eval --config configs/eval-quick.toml --out runs/eval-quick "$@"
+# One run folder per version of the config and flags: a rerun resumes (or just reprints) its own run,
+# and an edited config starts a fresh one instead of being refused by the resume check.
+key=$( { cat configs/eval-quick.toml; printf '%s\n' "$@"; } | sha256sum | cut -c1-12)
+cargo run --release --locked -- eval --config configs/eval-quick.toml --out "runs/eval-quick/$key" "$@"
