@@ -3,29 +3,16 @@
 #![cfg(feature = "mujoco")]
 
 use std::path::PathBuf;
-use std::process::{Command, Output};
 
 use tempo_adapters::dataset;
 use tempo_adapters::suite::{BenchEnv, DEMO_SEEDS, Setting, expert_episode};
 
+mod common;
+
+use common::{err, ok, tempo};
+
 fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("tempo-suite-cli-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
-
-fn tempo(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_tempo")).args(args).output().expect("tempo runs")
-}
-
-fn ok(out: &Output) -> String {
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    String::from_utf8(out.stdout.clone()).unwrap()
-}
-
-fn err(out: &Output) -> String {
-    assert!(!out.status.success(), "should fail: {}", String::from_utf8_lossy(&out.stdout));
-    String::from_utf8_lossy(&out.stderr).into_owned()
+    common::scratch("suite-cli", name)
 }
 
 #[test]
