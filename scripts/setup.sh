@@ -17,11 +17,12 @@ rust_minor=$(echo "$rust_version" | cut -d. -f2)
 
 mkdir -p .deps
 
-# pip keeps no cache and unpacks into .deps/tmp (the same disk as the result, emptied on exit), so a
-# wheel is stored once while it is installed; each step first checks the free space it needs.
+# pip keeps no cache and unpacks into a scratch folder under .deps (the same disk as the result,
+# removed on exit), so a wheel is stored once while it is installed; each step first checks the
+# free space it needs.
 export PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_ROOT_USER_ACTION=ignore
-export TMPDIR="$PWD/.deps/tmp"
-rm -rf "$TMPDIR" && mkdir -p "$TMPDIR"
+TMPDIR=$(mktemp -d "$PWD/.deps/tmp.XXXXXX")
+export TMPDIR
 trap 'rm -rf "$TMPDIR"' EXIT
 need_space() { # need_space MiB what
     local free
