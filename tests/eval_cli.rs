@@ -1,21 +1,13 @@
 //! `tempo eval` and `tempo report`: results, resume after an interruption, and bad input.
 
 use std::path::PathBuf;
-use std::process::{Command, Output};
+
+mod common;
+
+use common::{ok, tempo};
 
 fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("tempo-eval-cli-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
-
-fn tempo(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_tempo")).args(args).output().expect("tempo runs")
-}
-
-fn stdout_ok(out: &Output) -> String {
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    String::from_utf8(out.stdout.clone()).unwrap()
+    common::scratch("eval-cli", name)
 }
 
 fn lines(dir: &std::path::Path) -> usize {
@@ -26,7 +18,7 @@ fn lines(dir: &std::path::Path) -> usize {
 fn eval_writes_results_resumes_and_reports() {
     let dir = scratch("run");
     let d = dir.to_str().unwrap();
-    let text = stdout_ok(&tempo(&["eval", "--out", d, "--trials", "6", "--threads", "2"]));
+    let text = ok(&tempo(&["eval", "--out", d, "--trials", "6", "--threads", "2"]));
     // 3 schemes x 2 tasks x 2 settings x 6 trials.
     assert!(text.contains("72 episodes run, 0 found done"), "{text}");
     assert!(text.contains("| short | tempowam | clean |"), "{text}");
@@ -41,20 +33,20 @@ fn eval_writes_results_resumes_and_reports() {
         assert!(dir.join(f).is_file(), "{f}");
     }
     // Nothing left to do.
-    let text = stdout_ok(&tempo(&["eval", "--out", d, "--trials", "6"]));
+    let text = ok(&tempo(&["eval", "--out", d, "--trials", "6"]));
     assert!(text.contains("0 episodes run, 72 found done"), "{text}");
     // An interrupted write: the last line torn in half is dropped and its episode run again.
     let path = dir.join("results.jsonl");
     let full = std::fs::read_to_string(&path).unwrap();
     let cut = full.len() - full.lines().last().unwrap().len() / 2 - 1;
     std::fs::write(&path, &full[..cut]).unwrap();
-    let text = stdout_ok(&tempo(&["eval", "--out", d, "--trials", "6"]));
+    let text = ok(&tempo(&["eval", "--out", d, "--trials", "6"]));
     assert!(text.contains("1 episodes run, 71 found done"), "{text}");
     assert_eq!(lines(&dir), 72);
     // The report comes from the results alone.
     let before = std::fs::read_to_string(dir.join("summary.md")).unwrap();
     std::fs::remove_file(dir.join("summary.md")).unwrap();
-    stdout_ok(&tempo(&["report", d]));
+    ok(&tempo(&["report", d]));
     assert_eq!(std::fs::read_to_string(dir.join("summary.md")).unwrap(), before);
     // Another config in the same folder is refused.
     let out = tempo(&["eval", "--out", d, "--trials", "7"]);
@@ -103,7 +95,7 @@ fn eval_benchmark_writes_json() {
     let dir = scratch("bench");
     std::fs::create_dir_all(&dir).unwrap();
     let json = dir.join("eval.json");
-    let text = stdout_ok(&tempo(&["bench", "eval", "--episodes", "40", "--json", json.to_str().unwrap()]));
+    let text = ok(&tempo(&["bench", "eval", "--episodes", "40", "--json", json.to_str().unwrap()]));
     assert!(text.contains("| tempowam |"), "{text}");
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let schemes = v["schemes"].as_array().unwrap();

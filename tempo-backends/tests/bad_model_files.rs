@@ -97,21 +97,27 @@ fn assert_model_file(result: Result<impl Sized, Error>, path: &Path, needles: &[
     }
 }
 
-#[test]
-fn a_missing_weight_file_is_named() {
-    for (family, part) in [("motus", Part::Model), ("fastwam", Part::Model), ("fastwam", Part::Encoder)] {
+/// For each (family, part) and each runtime's file: breaks the weight file in a fresh copy of the
+/// fixture with `break_file`, then checks that the card and, where compiled in, the runtime refuse
+/// it with a model-file error naming the file and holding `needles`.
+fn each_broken_file(
+    cases: &[(&str, Part)],
+    tag: &str,
+    break_file: impl Fn(&Scratch, &str),
+    needles: &[&str],
+) {
+    for &(family, part) in cases {
         for runtime in ONE_PER_FILE {
-            let dir = Scratch::copy_of(family, "missing");
+            let dir = Scratch::copy_of(family, tag);
             let card = dir.card();
             let name = card.part(part).unwrap().2.for_runtime(runtime).to_owned();
-            fs::remove_file(dir.path(&name)).unwrap();
-            let needles = ["is missing", "restore it or re-export the model"];
-            assert_model_file(card.weights(part, runtime), &dir.path(&name), &needles);
+            break_file(&dir, &name);
+            assert_model_file(card.weights(part, runtime), &dir.path(&name), needles);
             if runtime.compiled_in() {
                 assert_model_file(
                     open_graph(&card, part, runtime, RuntimeOptions::default()),
                     &dir.path(&name),
-                    &needles,
+                    needles,
                 );
             }
         }
@@ -119,25 +125,23 @@ fn a_missing_weight_file_is_named() {
 }
 
 #[test]
+fn a_missing_weight_file_is_named() {
+    each_broken_file(
+        &[("motus", Part::Model), ("fastwam", Part::Model), ("fastwam", Part::Encoder)],
+        "missing",
+        |dir, name| fs::remove_file(dir.path(name)).unwrap(),
+        &["is missing", "restore it or re-export the model"],
+    );
+}
+
+#[test]
 fn a_truncated_weight_file_fails_its_sha256_check() {
-    for (family, part) in [("motus", Part::Model), ("fastwam", Part::Encoder)] {
-        for runtime in ONE_PER_FILE {
-            let dir = Scratch::copy_of(family, "truncated");
-            let card = dir.card();
-            let name = card.part(part).unwrap().2.for_runtime(runtime).to_owned();
-            dir.truncate(&name);
-            let needles =
-                ["is truncated or was changed since it was written", "sha256", "re-export the model"];
-            assert_model_file(card.weights(part, runtime), &dir.path(&name), &needles);
-            if runtime.compiled_in() {
-                assert_model_file(
-                    open_graph(&card, part, runtime, RuntimeOptions::default()),
-                    &dir.path(&name),
-                    &needles,
-                );
-            }
-        }
-    }
+    each_broken_file(
+        &[("motus", Part::Model), ("fastwam", Part::Encoder)],
+        "truncated",
+        |dir, name| dir.truncate(name),
+        &["is truncated or was changed since it was written", "sha256", "re-export the model"],
+    );
 }
 
 #[test]
