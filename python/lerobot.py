@@ -4,6 +4,7 @@
     ds.states [N, S] float32, ds.actions [N, A] float32, ds.task_index [N] int64,
     ds.episodes: list of Episode(index, start, end, task_index) over those rows (sorted by
     episode, then frame), ds.instructions (in task-index order), ds.stats (meta/stats.json).
+    ds.images() [N, H, W, 3] uint8: the camera frames (feature observation.image, PNG), same rows.
 
     pooled = pool_stats([ds1.stats["observation.state"], ds2.stats["observation.state"]])
 
@@ -27,6 +28,7 @@ import pyarrow.parquet as pq
 
 STATE = "observation.state"
 ACTION = "action"
+IMAGE = "observation.image"
 
 
 class DatasetError(RuntimeError):
@@ -144,6 +146,7 @@ class LeRobotDataset:
         fr = t.column("frame_index").to_numpy().astype(np.int64)
         task = t.column("task_index").to_numpy().astype(np.int64)
         order = np.lexsort((fr, ep))
+        self._order = order
         if not np.array_equal(order, np.arange(len(order))):
             states, actions, ep, fr, task = states[order], actions[order], ep[order], fr[order], task[order]
         self.states = np.ascontiguousarray(states)
@@ -168,6 +171,43 @@ class LeRobotDataset:
     @property
     def num_frames(self) -> int:
         return len(self.states)
+
+    @property
+    def image_shape(self) -> tuple[int, ...] | None:
+        """[H, W, C] of the image feature, or None when the dataset has no images."""
+        feat = self.info.get("features", {}).get(IMAGE)
+        return tuple(int(v) for v in feat["shape"]) if feat and feat.get("dtype") == "image" else None
+
+    def images(self) -> np.ndarray:
+        """Every frame's image as [N, H, W, 3] uint8, in the rows of `states` (PNG decoded)."""
+        import io
+
+        from PIL import Image
+
+        shape = self.image_shape
+        if shape is None:
+            raise DatasetError(f"{self.root}: no image feature {IMAGE!r}; record one with `tempo demos --images`")
+        h, w, c = shape
+        if c != 3:
+            raise DatasetError(f"{self.root}: {IMAGE} has {c} channels, expected RGB (3)")
+        out = np.empty((self.num_frames, h, w, 3), np.uint8)
+        row = 0
+        for f in self._data_files():
+            col = pq.read_table(f, columns=[IMAGE]).column(IMAGE).combine_chunks()
+            for cell in col.to_pylist():
+                data = cell.get("bytes") if cell else None
+                if data is None and cell and cell.get("path"):
+                    data = (self.root / cell["path"]).read_bytes()
+                if data is None:
+                    raise DatasetError(f"{f}: image of row {row} has neither bytes nor a path")
+                img = np.asarray(Image.open(io.BytesIO(data)).convert("RGB"))
+                if img.shape != (h, w, 3):
+                    raise DatasetError(f"{f}: image of row {row} is {img.shape}, info.json says {(h, w, 3)}")
+                out[row] = img
+                row += 1
+        if row != self.num_frames:
+            raise DatasetError(f"{self.root}: {row} images for {self.num_frames} frames")
+        return out[self._order]
 
     # -- stats -----------------------------------------------------------------------------
 

@@ -3,7 +3,7 @@
 
     .venv/bin/python python/make_fixtures.py
 
-Writes tempo-backends/tests/fixtures/{fastwam,motus}/: card.json, every weight file (through the
+Writes tempo-backends/tests/fixtures/{fastwam,fastwam-image,motus}/: card.json, every weight file (through the
 same export function as python/train_wam.py) and io.json, the inputs of one batch of 3 and the
 outputs PyTorch computes for them in float32:
 
@@ -36,6 +36,14 @@ TINY = {
                     attention_step=3, future=4),
     "motus": dict(enc_hidden=40, feature=24, latent=8, gru_hidden=16),
 }
+# Fixture folder -> (family, arch). The image fixture reads 32x32 images (2x2 after the CNN, so
+# the flatten order is checked) and has its own (non-zero) image head.
+FIXTURES = {
+    "fastwam": ("fastwam", TINY["fastwam"]),
+    "fastwam-image": ("fastwam", dict(TINY["fastwam"], d=16, heads=2, layers=1, enc_hidden=24, mlp_hidden=32,
+                                      image=32, cnn=4)),
+    "motus": ("motus", TINY["motus"]),
+}
 QK_SCALE = 3.0
 HORIZON = {"fastwam": 32, "motus": 16}
 EXECUTION = {"fastwam": 24, "motus": 16}
@@ -57,9 +65,16 @@ def io_block(module, inputs: tuple[torch.Tensor, ...], input_names, output_names
     }
 
 
-def make(family: str, out_dir: Path) -> None:
+def make(fixture: str, out_dir: Path) -> None:
+    family, arch = FIXTURES[fixture]
     torch.manual_seed(SEED)
-    model = wam_models.build(family, len(INSTRUCTIONS), TINY[family], horizon=HORIZON[family]).eval()
+    model = wam_models.build(family, len(INSTRUCTIONS), arch, horizon=HORIZON[family]).eval()
+    side = train_wam.image_side(model)
+    if side:
+        # The image head starts at zero for training (wam_models.ImageEncoder); a fixture needs it live.
+        with torch.no_grad():
+            model.enc.image.fc.weight.normal_(0.0, 0.05)
+            model.enc.image.fc.bias.normal_(0.0, 0.05)
     if family == "fastwam":
         # Sharper attention than PyTorch's default init gives (near-uniform probabilities would
         # make the `attention` output a weak check): scale the query and key projections.
@@ -75,21 +90,23 @@ def make(family: str, out_dir: Path) -> None:
     training = {"datasets": [], "frames": 0, "seed": SEED, "epochs": 0, "steps": 0, "batch_size": 0,
                 "lr": 0.0, "seconds": 0.0, "final_loss": 0.0, "torch": torch.__version__.split("+")[0],
                 "note": "random initialisation (no training): a conformance fixture, see python/make_fixtures.py"}
-    card = train_wam.export_model(model, out_dir, name=f"{family}-fixture", instructions=INSTRUCTIONS,
+    card = train_wam.export_model(model, out_dir, name=f"{fixture}-fixture", instructions=INSTRUCTIONS,
                                   normalization=norm, training=training, default_execution=EXECUTION[family])
 
     # The batch: three different normal states, one-hot tasks 0, 1, 2, normal noise.
     gen = torch.Generator().manual_seed(SEED + 1)
     state = torch.randn(BATCH, model.state_dim, generator=gen)
     task = torch.eye(len(INSTRUCTIONS))[torch.arange(BATCH) % len(INSTRUCTIONS)]
-    inputs: tuple[torch.Tensor, ...] = (state, task)
+    obs: tuple[torch.Tensor, ...] = (state, task)
+    if side:
+        obs = (state, task, torch.rand(BATCH, 3, side, side, generator=gen))
+    inputs = obs
     if family == "fastwam":
-        noise = torch.randn(BATCH, model.horizon, model.action_dim, generator=gen)
-        inputs = (state, task, noise)
+        inputs = obs + (torch.randn(BATCH, model.horizon, model.action_dim, generator=gen),)
     io = {"model": io_block(model, inputs, card["inputs"], card["outputs"])}
     if family == "fastwam":
         enc = card["encoder"]
-        io["encoder"] = io_block(model.encoder().eval(), (state, task), enc["inputs"], enc["outputs"])
+        io["encoder"] = io_block(model.encoder().eval(), obs, enc["inputs"], enc["outputs"])
     train_wam.write_json_atomic(out_dir / "io.json", io)
 
     verify(out_dir)
@@ -135,12 +152,12 @@ def verify(out_dir: Path, tol: float = 1e-5) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default=str(ROOT / "tempo-backends/tests/fixtures"), help="fixture root")
-    ap.add_argument("--family", choices=["fastwam", "motus"], action="append", help="default: both")
+    ap.add_argument("--fixture", choices=list(FIXTURES), action="append", help="default: all")
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    for family in args.family or ["fastwam", "motus"]:
-        make(family, Path(args.out) / family)
+    for fixture in args.fixture or list(FIXTURES):
+        make(fixture, Path(args.out) / fixture)
 
 
 if __name__ == "__main__":

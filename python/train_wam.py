@@ -80,15 +80,30 @@ def sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
+def image_side(model: nn.Module) -> int:
+    """The side of the image a model reads (0: none)."""
+    return getattr(model.arch, "image", 0) if model.family == "fastwam" else 0
+
+
+def input_names(model: nn.Module, part: str = "model") -> list[str]:
+    """The graph inputs of `part` ("model" or "encoder"), in order (docs/ZOO.md)."""
+    names = ["state", "task"] + (["image"] if image_side(model) else [])
+    return names + (["noise"] if part == "model" and model.family == "fastwam" else [])
+
+
 def example_inputs(model: nn.Module, batch: int, gen: torch.Generator, part: str = "model") -> tuple[torch.Tensor, ...]:
-    """Random graph inputs: normal states, one-hot tasks (cycling), normal noise (fastwam model)."""
+    """Random graph inputs: normal states, one-hot tasks (cycling), uniform [0, 1] images, normal
+    noise (fastwam model)."""
     state = torch.randn(batch, model.state_dim, generator=gen)
     task = torch.zeros(batch, model.num_tasks)
     task[torch.arange(batch), torch.arange(batch) % model.num_tasks] = 1.0
+    out = [state, task]
+    side = image_side(model)
+    if side:
+        out.append(torch.rand(batch, 3, side, side, generator=gen))
     if part == "model" and model.family == "fastwam":
-        noise = torch.randn(batch, model.horizon, model.action_dim, generator=gen)
-        return state, task, noise
-    return state, task
+        out.append(torch.randn(batch, model.horizon, model.action_dim, generator=gen))
+    return tuple(out)
 
 
 def _as_tuple(out) -> tuple[torch.Tensor, ...]:
@@ -176,7 +191,7 @@ def export_model(model: nn.Module, out_dir: str | Path, *, name: str, instructio
     family = model.family
     if len(instructions) != model.num_tasks:
         raise ValueError(f"{len(instructions)} instructions for a model with {model.num_tasks} tasks")
-    inputs = ["state", "task", "noise"] if family == "fastwam" else ["state", "task"]
+    inputs = input_names(model)
     outputs = (["actions", "features", "attention", "future_states"] if family == "fastwam"
                else ["actions", "features", "latent"])
     if default_execution is None:
@@ -202,8 +217,9 @@ def export_model(model: nn.Module, out_dir: str | Path, *, name: str, instructio
     }
     weight_files = list(files.values())
     if family == "fastwam":
-        enc_files = _export_part(model.encoder(), model, "encoder", out_dir, "encoder", ["state", "task"], ["features"])
-        card["encoder"] = {"inputs": ["state", "task"], "outputs": ["features"], "files": enc_files}
+        enc_inputs = input_names(model, "encoder")
+        enc_files = _export_part(model.encoder(), model, "encoder", out_dir, "encoder", enc_inputs, ["features"])
+        card["encoder"] = {"inputs": enc_inputs, "outputs": ["features"], "files": enc_files}
         weight_files += list(enc_files.values())
     card["sha256"] = {f: sha256_file(out_dir / f) for f in weight_files}
     card["training"] = training
@@ -248,7 +264,7 @@ class Samples:
     future states s[u + 4 (j+1)] (the last state repeats).
     """
 
-    def __init__(self, dirs: list[str], seed: int, pad: str = "repeat"):
+    def __init__(self, dirs: list[str], seed: int, pad: str = "repeat", image: int = 0):
         if pad not in PAD_MODES:
             raise SystemExit(f"--pad {pad}: use one of {PAD_MODES}")
         self.pad = pad
@@ -284,6 +300,16 @@ class Samples:
                 ep_rows.append((offset + e.start, offset + e.end))
             ends.append(end)
             offset += d.num_frames
+        self.images = None
+        if image:
+            for d in self.datasets:
+                if d.image_shape != (image, image, 3):
+                    raise SystemExit(f"{d.root}: images {d.image_shape}, the model reads {image}x{image} RGB "
+                                     f"(record them with `tempo demos --images`)")
+            t_img = time.time()
+            # uint8 [N, H, W, 3]; a batch becomes float [B, 3, H, W] in [0, 1].
+            self.images = torch.from_numpy(np.concatenate([d.images() for d in self.datasets]))
+            print(f"images: {len(self.images)} frames of {image}x{image} decoded in {time.time() - t_img:.1f} s")
         self.states = torch.from_numpy(np.concatenate(states).astype(np.float32))
         self.actions = torch.from_numpy(np.concatenate(actions).astype(np.float32))
         self.task = torch.from_numpy(np.concatenate(tasks))
@@ -319,6 +345,8 @@ class Samples:
             "task": torch.nn.functional.one_hot(self.task[u], self.num_tasks).to(torch.float32),
             "actions": actions,
         }
+        if self.images is not None:
+            out["image"] = self.images[u].permute(0, 3, 1, 2).to(torch.float32) / 255.0
         if future:
             fut = torch.minimum(u[:, None] + wam_models.FUTURE_STRIDE * torch.arange(1, future + 1)[None, :], last)
             out["future"] = self.states[fut]
@@ -335,7 +363,7 @@ def fastwam_loss(model: wam_models.FastWam, b: dict, gen: torch.Generator | None
     noise = torch.randn(a.shape, generator=gen)
     tau = torch.rand(a.shape[0], 1, generator=gen)
     x_tau = (1.0 - tau[:, :, None]) * noise + tau[:, :, None] * a
-    features = model.enc(b["state"], b["task"])
+    features = model.enc(b["state"], b["task"], b.get("image"))
     ctx = model.context(features, b["task"])
     v = model.velocity(x_tau, tau, ctx)
     flow = torch.mean((v - (a - noise)) ** 2)
@@ -374,7 +402,7 @@ def evaluate(model, data: Samples, rows: torch.Tensor, execution: int, max_actio
         b = _batch_for(model, data, u)
         if model.family == "fastwam":
             noise = torch.randn(b["actions"].shape, generator=gen)
-            pred = model(b["state"], b["task"], noise)[0]
+            pred = model(b["state"], b["task"], *([b["image"]] if "image" in b else []), noise)[0]
         else:
             pred = model(b["state"], b["task"])[0]
         err += float(torch.mean((pred[:, :execution] - b["actions"][:, :execution]) ** 2)) * len(u)
@@ -405,13 +433,18 @@ def _load_init(model: nn.Module, init_dir: str, family: str) -> dict:
     weights = Path(init_dir) / card["files"]["safetensors"]
     state = load_file(str(weights))
     own = model.state_dict()
-    missing = [k for k in own if k not in state]
+    # An image model may continue a state-only one: its image branch keeps its own init (the
+    # branch's last layer is zero, so the model starts out computing what the state-only one did).
+    new_branch = [k for k in own if k.startswith("enc.image.") and k not in state]
+    missing = [k for k in own if k not in state and k not in new_branch]
     unexpected = [k for k in state if k not in own]
     bad = [k for k, v in state.items() if k in own and own[k].shape != v.shape]
     if missing or unexpected or bad:
         raise SystemExit(f"--init {init_dir}: its weights do not fit this architecture (missing {missing}, "
                          f"unexpected {unexpected}, other shapes {bad}); pass the same --arch-json it was trained with")
-    model.load_state_dict(state)
+    model.load_state_dict(state, strict=not new_branch)
+    if new_branch:
+        print(f"init: the image branch ({len(new_branch)} tensors) is new; its last layer starts at zero")
     return {"model": _display_path(init_dir), "sha256": sha256_file(weights)}
 
 
@@ -422,13 +455,14 @@ def train(args) -> None:
     torch.manual_seed(args.seed)
     np.random.seed(args.seed)
     t_load = time.time()
-    data = Samples(args.dataset, args.seed, args.pad)
+    arch = json.loads(Path(args.arch_json).read_text()) if args.arch_json and Path(args.arch_json).is_file() \
+        else json.loads(args.arch_json or "{}")
+    image = int(arch.get("image", 0)) if args.family == "fastwam" else 0
+    data = Samples(args.dataset, args.seed, args.pad, image)
     print(f"data: {data.frames} frames, {data.episodes} episodes ({len(data.train_rows)} train frames, "
           f"{len(data.heldout_rows)} held-out frames in {data.heldout_episodes} episodes), "
           f"{data.num_tasks} tasks, loaded in {time.time() - t_load:.1f} s")
 
-    arch = json.loads(Path(args.arch_json).read_text()) if args.arch_json and Path(args.arch_json).is_file() \
-        else json.loads(args.arch_json or "{}")
     torch.manual_seed(args.seed)
     model = wam_models.build(args.family, data.num_tasks, arch).train()
     init = None

@@ -30,6 +30,10 @@ class FastWamArch:
     flow_steps: int = 5
     attention_step: int = 3
     future: int = 8
+    # Side in pixels of the square RGB image the encoder also reads (0: state only) and the
+    # channels of the CNN's first convolution (docs/ZOO.md, "Images").
+    image: int = 0
+    cnn: int = 16
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -65,29 +69,70 @@ def silu(x: torch.Tensor) -> torch.Tensor:
 # --------------------------------------------------------------------------------------------
 
 
-class FastWamEncoder(nn.Module):
-    """features = norm(fc2(SiLU(fc1(concat(state, task)))))."""
+# Every convolution of the image CNN: kernel 4, stride 2, padding 1 (halves the side).
+CONV_KERNEL, CONV_STRIDE, CONV_PADDING = 4, 2, 1
+CONV_LAYERS = 4
 
-    def __init__(self, state_dim: int, num_tasks: int, enc_hidden: int, d: int):
+
+class ImageEncoder(nn.Module):
+    """fc(flatten(SiLU(conv4(... SiLU(conv1(image)))))): image [B, 3, side, side] in [0, 1].
+
+    Channels c, 2c, 2c, 2c; each convolution halves the side, so `fc` reads 2c * (side / 16)^2
+    values. `fc` starts at zero, so a model continued from a state-only one (train_wam.py --init)
+    starts out computing exactly what that model computed.
+    """
+
+    def __init__(self, side: int, c: int, enc_hidden: int):
+        super().__init__()
+        if side % 16 != 0 or side < 16:
+            raise ValueError(f"image side {side} must be a multiple of 16")
+        chans = [3, c, 2 * c, 2 * c, 2 * c]
+        self.convs = nn.ModuleList([nn.Conv2d(chans[i], chans[i + 1], CONV_KERNEL, CONV_STRIDE, CONV_PADDING)
+                                    for i in range(CONV_LAYERS)])
+        self.fc = nn.Linear(2 * c * (side // 16) ** 2, enc_hidden)
+        nn.init.zeros_(self.fc.weight)
+        nn.init.zeros_(self.fc.bias)
+
+    def forward(self, image: torch.Tensor) -> torch.Tensor:
+        x = image
+        for conv in self.convs:
+            x = silu(conv(x))
+        return self.fc(x.reshape(x.size(0), -1))
+
+
+class FastWamEncoder(nn.Module):
+    """features = norm(fc2(SiLU(fc1(concat(state, task)) [+ image(image)]))).
+
+    The image term (module `image`, an [`ImageEncoder`]) exists when the arch's `image` side is
+    not 0.
+    """
+
+    def __init__(self, state_dim: int, num_tasks: int, enc_hidden: int, d: int, image: int = 0, cnn: int = 16):
         super().__init__()
         self.fc1 = nn.Linear(state_dim + num_tasks, enc_hidden)
         self.fc2 = nn.Linear(enc_hidden, d)
         self.norm = nn.LayerNorm(d, eps=LN_EPS)
+        self.image = ImageEncoder(image, cnn, enc_hidden) if image else None
 
-    def forward(self, state: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
-        x = torch.cat([state, task], dim=-1)
-        return self.norm(self.fc2(silu(self.fc1(x))))
+    def forward(self, state: torch.Tensor, task: torch.Tensor, image: torch.Tensor | None = None) -> torch.Tensor:
+        h = self.fc1(torch.cat([state, task], dim=-1))
+        if self.image is not None:
+            h = h + self.image(image)
+        return self.norm(self.fc2(silu(h)))
 
 
 class Encoder(nn.Module):
-    """The FastWAM-style encoder alone (encoder.* files): state_dict keys `enc.*`."""
+    """The FastWAM-style encoder alone (encoder.* files): state_dict keys `enc.*`.
+
+    forward(state, task) -> features, or forward(state, task, image) for an image model.
+    """
 
     def __init__(self, enc: FastWamEncoder):
         super().__init__()
         self.enc = enc
 
-    def forward(self, state: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
-        return self.enc(state, task)
+    def forward(self, state: torch.Tensor, task: torch.Tensor, image: torch.Tensor | None = None) -> torch.Tensor:
+        return self.enc(state, task, image)
 
 
 class Attention(nn.Module):
@@ -183,7 +228,7 @@ class Decoder(nn.Module):
 
 
 class FastWam(nn.Module):
-    """FastWAM-style stand-in. forward(state, task, noise) -> (actions, features, attention, future_states)."""
+    """FastWAM-style stand-in. forward(state, task, [image,] noise) -> (actions, features, attention, future_states)."""
 
     family = "fastwam"
 
@@ -195,7 +240,7 @@ class FastWam(nn.Module):
         self.arch = arch
         self.state_dim, self.action_dim, self.horizon, self.num_tasks = state_dim, action_dim, horizon, num_tasks
         d = arch.d
-        self.enc = FastWamEncoder(state_dim, num_tasks, arch.enc_hidden, d)
+        self.enc = FastWamEncoder(state_dim, num_tasks, arch.enc_hidden, d, arch.image, arch.cnn)
         self.ctx_proj = nn.Linear(d, (arch.ctx - 1) * d)
         self.task_proj = nn.Linear(num_tasks, d)
         self.future_head = Mlp2(d, arch.enc_hidden, arch.future * state_dim)
@@ -220,8 +265,14 @@ class FastWam(nn.Module):
         """The decoder's velocity alone (training: no attention probabilities)."""
         return self.dec(x, tau, ctx, need_probs=False)[0]
 
-    def forward(self, state: torch.Tensor, task: torch.Tensor, noise: torch.Tensor):
-        features = self.enc(state, task)
+    def forward(self, state: torch.Tensor, task: torch.Tensor, image_or_noise: torch.Tensor,
+                noise: torch.Tensor | None = None):
+        """forward(state, task, noise), or forward(state, task, image, noise) for an image model."""
+        if self.arch.image:
+            image = image_or_noise
+        else:
+            image, noise = None, image_or_noise
+        features = self.enc(state, task, image)
         ctx = self.context(features, task)
         future = self.future_states(features)
         k_steps = self.arch.flow_steps

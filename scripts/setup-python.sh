@@ -35,5 +35,5 @@ else
     echo "setup-python: $venv is up to date with $req"
 fi
 
-"$venv/bin/python" -c 'import torch, onnx, onnxruntime, safetensors, numpy, pyarrow, tqdm' \
+"$venv/bin/python" -c 'import torch, onnx, onnxruntime, safetensors, numpy, pyarrow, tqdm, PIL' \
     || die "$venv is missing a package from $req: delete $stamp and run this script again"

@@ -32,14 +32,6 @@ pub enum Family {
 }
 
 impl Family {
-    /// Input tensor names of the full model, in order.
-    pub fn inputs(self) -> &'static [&'static str] {
-        match self {
-            Family::Fastwam => &["state", "task", "noise"],
-            Family::Motus => &["state", "task"],
-        }
-    }
-
     /// Output tensor names of the full model, in order.
     pub fn outputs(self) -> &'static [&'static str] {
         match self {
@@ -151,6 +143,17 @@ pub struct FastWamArch {
     pub attention_step: usize,
     /// Predicted future states.
     pub future: usize,
+    /// Side in pixels of the square RGB image the encoder also reads through its CNN; 0 (the
+    /// default) for a state-only model.
+    #[serde(default)]
+    pub image: usize,
+    /// Channels of the CNN's first convolution (the others have twice as many).
+    #[serde(default = "default_cnn")]
+    pub cnn: usize,
+}
+
+fn default_cnn() -> usize {
+    16
 }
 
 /// Sizes of the Motus-style architecture (`docs/ZOO.md`).
@@ -300,6 +303,30 @@ impl ModelCard {
         })
     }
 
+    /// Side of the square RGB image the model reads (input `image`, `[B, 3, side, side]`, values
+    /// `byte / 255`), or `None` for a state-only model.
+    pub fn image_side(&self) -> Option<usize> {
+        match self.family {
+            Family::Fastwam => self.fastwam_arch().ok().map(|a| a.image).filter(|&s| s > 0),
+            Family::Motus => None,
+        }
+    }
+
+    /// The observation inputs every part reads first: `state`, `task` and, for an image model,
+    /// `image`.
+    pub fn observation_inputs(&self) -> &'static [&'static str] {
+        if self.image_side().is_some() { &["state", "task", "image"] } else { &["state", "task"] }
+    }
+
+    /// Input tensor names of the full model, in order (`docs/ZOO.md`).
+    pub fn model_inputs(&self) -> Vec<&'static str> {
+        let mut names = self.observation_inputs().to_vec();
+        if self.family == Family::Fastwam {
+            names.push("noise");
+        }
+        names
+    }
+
     /// Input and output names and weight files of `part`.
     pub fn part(&self, part: Part) -> Result<(&[String], &[String], &CardFiles)> {
         match part {
@@ -365,27 +392,15 @@ impl ModelCard {
         fn names(v: &[String]) -> Vec<&str> {
             v.iter().map(String::as_str).collect()
         }
-        if names(&self.inputs) != self.family.inputs() || names(&self.outputs) != self.family.outputs() {
-            return Err(format!(
-                "lists inputs {:?} and outputs {:?}; a {} model has inputs {:?} and outputs {:?} (docs/ZOO.md)",
-                self.inputs,
-                self.outputs,
-                self.family,
-                self.family.inputs(),
-                self.family.outputs()
-            ));
-        }
-        if let Some(e) = &self.encoder
-            && (names(&e.inputs) != ["state", "task"] || names(&e.outputs) != ["features"])
-        {
-            return Err(format!(
-                "encoder lists inputs {:?} and outputs {:?}; an encoder has inputs [\"state\", \"task\"] and outputs [\"features\"]",
-                e.inputs, e.outputs
-            ));
-        }
         match self.family {
             Family::Fastwam => {
                 let a = self.fastwam_arch().map_err(|e| e.to_string())?;
+                if a.image > 0 && (a.image % 16 != 0 || a.cnn == 0) {
+                    return Err(format!(
+                        "arch.image {} / arch.cnn {}: the image side must be a multiple of 16 (the CNN halves it four times) and cnn >= 1",
+                        a.image, a.cnn
+                    ));
+                }
                 if a.d != self.feature_dim || a.heads == 0 || a.d % a.heads != 0 || a.ctx < 2 {
                     return Err(format!(
                         "arch {a:?} is inconsistent: need d = feature_dim, d divisible by heads, ctx >= 2"
@@ -407,6 +422,25 @@ impl ModelCard {
                     ));
                 }
             }
+        }
+        let want_inputs = self.model_inputs();
+        if names(&self.inputs) != want_inputs || names(&self.outputs) != self.family.outputs() {
+            return Err(format!(
+                "lists inputs {:?} and outputs {:?}; this {} model has inputs {want_inputs:?} and outputs {:?} (docs/ZOO.md)",
+                self.inputs,
+                self.outputs,
+                self.family,
+                self.family.outputs()
+            ));
+        }
+        let want_inputs = self.observation_inputs();
+        if let Some(e) = &self.encoder
+            && (names(&e.inputs) != want_inputs || names(&e.outputs) != ["features"])
+        {
+            return Err(format!(
+                "encoder lists inputs {:?} and outputs {:?}; this model's encoder has inputs {want_inputs:?} and outputs [\"features\"]",
+                e.inputs, e.outputs
+            ));
         }
         Ok(())
     }

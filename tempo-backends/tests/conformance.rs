@@ -1,6 +1,6 @@
 //! Every runtime compiled in against PyTorch, on the committed fixtures of every family.
 //!
-//! `tests/fixtures/{fastwam,motus}/` hold tiny random-init models exported by
+//! `tests/fixtures/{fastwam,fastwam-image,motus}/` hold tiny random-init models exported by
 //! `python/make_fixtures.py` (card, TorchScript, ONNX, safetensors) and `io.json`, one batch of 3
 //! inputs with the outputs PyTorch computed for them. For each runtime, family and part (the model,
 //! and the encoder where the card has one) this checks, within [`TOL`] on every value:
@@ -19,8 +19,10 @@ use tempo_backends::{ModelCard, Part, Runtime, RuntimeOptions, Tensor, open_grap
 
 /// Largest absolute difference allowed between two runtimes' values.
 const TOL: f32 = 1e-4;
-/// Families with fixtures.
-const FAMILIES: [&str; 2] = ["fastwam", "motus"];
+/// The fixtures, and the family each belongs to (`fastwam-image` reads 32x32 images through the
+/// encoder's CNN).
+const FIXTURES: [(&str, &str); 3] =
+    [("fastwam", "fastwam"), ("fastwam-image", "fastwam"), ("motus", "motus")];
 /// At most this many failure lines per (runtime, family, part, check) are reported.
 const MAX_REPORTED: usize = 8;
 
@@ -198,11 +200,11 @@ fn every_runtime_matches_pytorch_on_every_family() {
         return;
     }
     let mut failures = Vec::new();
-    for family in FAMILIES {
+    for (family, card_family) in FIXTURES {
         let dir = fixture_dir(family);
         let card = ModelCard::load(&dir)
             .unwrap_or_else(|e| panic!("fixture {family}: {e}; regenerate with python/make_fixtures.py"));
-        assert_eq!(card.family.to_string(), family, "fixture {family} holds a {} card", card.family);
+        assert_eq!(card.family.to_string(), card_family, "fixture {family} holds a {} card", card.family);
         let io_path = dir.join("io.json");
         let text = std::fs::read_to_string(&io_path).unwrap_or_else(|e| {
             panic!("cannot read {}: {e}; regenerate with python/make_fixtures.py", io_path.display())
@@ -224,12 +226,20 @@ fn every_runtime_matches_pytorch_on_every_family() {
 }
 
 #[test]
-fn the_fastwam_fixture_has_an_encoder_and_motus_has_none() {
+fn the_fastwam_fixtures_have_an_encoder_and_motus_has_none() {
     // The conformance test covers the encoder only where the card lists one: make sure it does.
     let fastwam = ModelCard::load(fixture_dir("fastwam")).unwrap();
+    let image = ModelCard::load(fixture_dir("fastwam-image")).unwrap();
     let motus = ModelCard::load(fixture_dir("motus")).unwrap();
-    assert!(fastwam.encoder.is_some());
+    assert!(fastwam.encoder.is_some() && image.encoder.is_some());
     assert!(motus.encoder.is_none());
+    // The image fixture feeds its image to the model and to the encoder; the state-only card
+    // (written before cards had `arch.image`) reads as state-only.
+    assert_eq!(image.image_side(), Some(32));
+    assert_eq!(image.inputs, ["state", "task", "image", "noise"]);
+    assert_eq!(image.encoder.as_ref().unwrap().inputs, ["state", "task", "image"]);
+    assert_eq!(fastwam.image_side(), None);
+    assert_eq!(fastwam.model_inputs(), ["state", "task", "noise"]);
 }
 
 #[test]

@@ -2,7 +2,8 @@
 //! with self- and cross-attention run for `flow_steps` Euler steps, and a future-state head.
 
 use burn::module::{Initializer, Param};
-use burn::nn::{LayerNorm, Linear};
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::{LayerNorm, Linear, PaddingConfig2d};
 use burn::prelude::*;
 use burn::tensor::activation::silu;
 use tempo_core::Result;
@@ -11,12 +12,47 @@ use crate::burn::Net;
 use crate::burn::layers::{Attention, Inputs, Mlp, layer_norm, linear, to_tensor};
 use crate::card::ModelCard;
 
-/// `features = norm(fc2(SiLU(fc1(concat(state, task)))))` (module `enc`).
+/// Convolutions of the image CNN; each has kernel 4, stride 2 and padding 1 (halves the side).
+const CONV_LAYERS: usize = 4;
+
+/// `fc(flatten(SiLU(conv4(... SiLU(conv1(image))))))` (module `enc.image`): channels `c, 2c, 2c,
+/// 2c`, so `fc` reads `2c * (side / 16)^2` values, flattened channel-major as PyTorch does.
+#[derive(Module, Debug)]
+struct ImageEncoder {
+    convs: Vec<Conv2d>,
+    fc: Linear,
+}
+
+impl ImageEncoder {
+    fn new(side: usize, c: usize, enc_hidden: usize, device: &Device) -> Self {
+        let chans = [3, c, 2 * c, 2 * c, 2 * c];
+        let convs = (0..CONV_LAYERS)
+            .map(|i| {
+                Conv2dConfig::new([chans[i], chans[i + 1]], [4, 4])
+                    .with_stride([2, 2])
+                    .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
+                    .init(device)
+            })
+            .collect();
+        ImageEncoder { convs, fc: linear(2 * c * (side / 16).pow(2), enc_hidden, device) }
+    }
+
+    fn forward(&self, image: Tensor<4>) -> Tensor<2> {
+        let mut x = image;
+        for conv in &self.convs {
+            x = silu(conv.forward(x));
+        }
+        self.fc.forward(x.flatten(1, 3))
+    }
+}
+
+/// `features = norm(fc2(SiLU(fc1(concat(state, task)) [+ image(image)])))` (module `enc`).
 #[derive(Module, Debug)]
 pub struct FastWamEncoder {
     fc1: Linear,
     fc2: Linear,
     norm: LayerNorm,
+    image: Option<ImageEncoder>,
 }
 
 impl FastWamEncoder {
@@ -27,16 +63,23 @@ impl FastWamEncoder {
             fc1: linear(i, a.enc_hidden, device),
             fc2: linear(a.enc_hidden, a.d, device),
             norm: layer_norm(a.d, device),
+            image: card.image_side().map(|side| ImageEncoder::new(side, a.cnn, a.enc_hidden, device)),
         })
     }
 
-    fn forward(&self, state: Tensor<2>, task: Tensor<2>) -> Tensor<2> {
-        let x = Tensor::cat(vec![state, task], 1);
-        self.norm.forward(self.fc2.forward(silu(self.fc1.forward(x))))
+    /// The features of the observation inputs (`state`, `task` and, for an image model, `image`);
+    /// returns them with the task one-hot, which the decoder's context also reads.
+    fn forward(&self, inputs: &Inputs, device: &Device) -> Result<(Tensor<2>, Tensor<2>)> {
+        let (state, task) = inputs.state_task(device)?;
+        let mut h = self.fc1.forward(Tensor::cat(vec![state, task.clone()], 1));
+        if let Some(image) = &self.image {
+            h = h + image.forward(inputs.image(device)?);
+        }
+        Ok((self.norm.forward(self.fc2.forward(silu(h))), task))
     }
 }
 
-/// The encoder alone (`encoder.*` files, keys `enc.*`): `state`, `task` -> `features`.
+/// The encoder alone (`encoder.*` files, keys `enc.*`): `state`, `task` [, `image`] -> `features`.
 #[derive(Module, Debug)]
 pub struct Encoder {
     enc: FastWamEncoder,
@@ -51,8 +94,7 @@ impl Encoder {
 
 impl Net for Encoder {
     fn run(&self, inputs: &Inputs, device: &Device) -> Result<Vec<crate::Tensor>> {
-        let (state, task) = inputs.state_task(device)?;
-        Ok(vec![to_tensor(self.enc.forward(state, task))?])
+        Ok(vec![to_tensor(self.enc.forward(inputs, device)?.0)?])
     }
 }
 
@@ -171,10 +213,10 @@ impl FastWam {
 impl Net for FastWam {
     fn run(&self, inputs: &Inputs, device: &Device) -> Result<Vec<crate::Tensor>> {
         let b = inputs.batch();
-        let (state, task) = inputs.state_task(device)?;
-        let noise: Tensor<3> = inputs.get(2, [b, self.horizon, self.action_dim], device)?;
+        let (features, task) = self.enc.forward(inputs, device)?;
+        let noise: Tensor<3> =
+            inputs.get(inputs.observations(), [b, self.horizon, self.action_dim], device)?;
 
-        let features = self.enc.forward(state, task.clone());
         let d = features.dims()[1];
         let obs = self.ctx_proj.forward(features.clone()).reshape([b, self.ctx - 1, d]);
         let ctx = Tensor::cat(vec![obs, self.task_proj.forward(task).unsqueeze_dim(1)], 1);

@@ -91,6 +91,7 @@ pub struct Inputs<'a> {
     batch: usize,
     state_dim: usize,
     tasks: usize,
+    image: Option<usize>,
 }
 
 impl<'a> Inputs<'a> {
@@ -115,7 +116,14 @@ impl<'a> Inputs<'a> {
                 hint: "a forward pass needs at least one sample",
             });
         }
-        Ok(Inputs { inputs, names, batch, state_dim: card.state_dim, tasks: card.instructions.len() })
+        Ok(Inputs {
+            inputs,
+            names,
+            batch,
+            state_dim: card.state_dim,
+            tasks: card.instructions.len(),
+            image: card.image_side(),
+        })
     }
 
     /// The batch size `B`.
@@ -131,6 +139,20 @@ impl<'a> Inputs<'a> {
         ))
     }
 
+    /// How many observation inputs come first (`state`, `task` and, for an image model, `image`):
+    /// the index of the next input.
+    pub fn observations(&self) -> usize {
+        if self.image.is_some() { 3 } else { 2 }
+    }
+
+    /// The third input of an image model, `image [B, 3, side, side]`.
+    pub fn image(&self, device: &Device) -> Result<Tensor<4>> {
+        let side = self.image.ok_or_else(|| {
+            Error::config("model card", "describes a state-only model: it has no `image` input")
+        })?;
+        self.get(2, [self.batch, 3, side, side], device)
+    }
+
     /// Input `i` on `device`; [`Error::Shape`] naming it unless its shape is `want`.
     pub fn get<const D: usize>(&self, i: usize, want: [usize; D], device: &Device) -> Result<Tensor<D>> {
         let t = &self.inputs[i];
@@ -139,7 +161,7 @@ impl<'a> Inputs<'a> {
                 what: format!("input `{}` of shape {:?} (want {want:?})", self.names[i], t.shape),
                 expected: want.iter().product(),
                 got: t.data.len(),
-                hint: "feed the shapes the model card implies: state [B, state_dim], task [B, instructions], noise [B, horizon, action_dim]",
+                hint: "feed the shapes the model card implies: state [B, state_dim], task [B, instructions], image [B, 3, side, side] (image models), noise [B, horizon, action_dim]",
             });
         }
         Ok(Tensor::from_data(TensorData::new(t.data.clone(), want), device))
