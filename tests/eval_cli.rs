@@ -67,6 +67,16 @@ fn bad_eval_configs_say_what_is_wrong() {
         ("seed = 1000001\n", "overlap"),
         ("schemes = [\"auto-horizon\"]\n", "attention"),
         ("tasks = [\"juggle\"]\n", "traverse, thread"),
+        // A model that reads 32x32 images: a build without the renderer cannot feed it, and one
+        // with it renders 64x64.
+        (
+            "backbones = [\"tempo-backends/tests/fixtures/fastwam-image\"]\nruntimes = [\"ort\"]\ntasks = [\"reach\"]\n",
+            if cfg!(feature = "renderer") {
+                "reads 32x32 images, but TempoBench renders 64x64"
+            } else {
+                "reads 32x32 camera images: rebuild with `--features renderer`"
+            },
+        ),
     ];
     for (i, (toml, want)) in cases.iter().enumerate() {
         let cfg = dir.join(format!("c{i}.toml"));

@@ -64,6 +64,22 @@ fn suite_check(cfg: &EvalConfig, backbone: &str, dir: &std::path::Path, runtime:
         )
     })?;
     card.check_env(tempo_adapters::suite::STATE_DIM, tempo_adapters::suite::ACTION_DIM)?;
+    if let Some(side) = card.image_side() {
+        if !cfg!(feature = "renderer") {
+            bail!(
+                "backbone `{backbone}` ({}) reads {side}x{side} camera images: rebuild with `--features renderer` so that TempoBench renders them",
+                dir.display()
+            );
+        }
+        #[cfg(feature = "renderer")]
+        if side != tempo_adapters::suite::camera::SIZE {
+            bail!(
+                "backbone `{backbone}` ({}) reads {side}x{side} images, but TempoBench renders {n}x{n}: retrain it on `tempo demos --images` data",
+                dir.display(),
+                n = tempo_adapters::suite::camera::SIZE
+            );
+        }
+    }
     let runtime: tempo_backends::Runtime = runtime.parse()?;
     runtime.ensure_compiled_in()?;
     for t in &cfg.tasks {
@@ -125,6 +141,8 @@ fn suite_instance(
     let opts = tempo_backends::RuntimeOptions { threads: cfg.intra_threads };
     let model = tempo_adapters::zoo::load(dir, runtime.parse()?, opts)
         .with_context(|| format!("cannot load the model in {}", dir.display()))?;
+    let card = tempo_backends::ModelCard::load(dir)?;
+    let env: Box<dyn Environment> = if card.image_side().is_some() { rendered(env)? } else { Box::new(env) };
     let (monitor, kappa) = match cfg.monitors.get(backbone).filter(|_| with_monitor) {
         Some(m) => {
             let (monitor, kappa) = open_monitor(m, runtime, opts).with_context(|| {
@@ -134,7 +152,20 @@ fn suite_instance(
         }
         None => (None, KappaTable::default()),
     };
-    Ok(Instance { env: Box::new(env), model, monitor, kappa })
+    Ok(Instance { env, model, monitor, kappa })
+}
+
+/// `env` with the camera frame in every observation (for a model that reads images).
+#[cfg(feature = "renderer")]
+fn rendered(env: tempo_adapters::suite::BenchEnv) -> anyhow::Result<Box<dyn Environment>> {
+    let env = tempo_adapters::suite::camera::RenderedEnv::new(env)
+        .context("cannot open the offscreen renderer (EGL) that the model's images need")?;
+    Ok(Box::new(env))
+}
+
+#[cfg(all(feature = "mujoco", not(feature = "renderer")))]
+fn rendered(_env: tempo_adapters::suite::BenchEnv) -> anyhow::Result<Box<dyn Environment>> {
+    bail!("this model reads camera images: rebuild with `--features renderer`")
 }
 
 /// The monitor a spec names, with its calibration.

@@ -59,8 +59,10 @@ pub fn load_or_compute(
     for ep in &dataset.episodes {
         let instruction = &dataset.meta.tasks[ep.task_index];
         let mut obs = Observation::new(vec![0.0; state_dim], "demo", instruction.clone());
-        for state in ep.states.chunks_exact(state_dim) {
+        for (i, state) in ep.states.chunks_exact(state_dim).enumerate() {
             obs.state.copy_from_slice(state);
+            // A model that reads images gets each frame's (an image-less dataset errors there).
+            obs.image = ep.images.as_ref().map(|images| images[i].clone());
             all.extend_from_slice(&encoder.encode(&obs)?);
             bar.inc(1);
         }

@@ -1,7 +1,7 @@
 //! Offscreen rendering of TempoBench (feature `renderer`, headless EGL).
 #![cfg(feature = "renderer")]
 
-use tempo_adapters::suite::camera::{Camera, SIZE};
+use tempo_adapters::suite::camera::{Camera, RenderedEnv, SIZE};
 use tempo_adapters::suite::{BenchEnv, Setting};
 use tempo_core::Environment;
 
@@ -32,4 +32,25 @@ fn randomized_setting_jitters_camera_and_colours() {
     rand.reset(4).unwrap();
     let (c, r) = (cam_c.capture(&mut clean).unwrap(), cam_r.capture(&mut rand).unwrap());
     assert_ne!(c, r);
+}
+
+#[test]
+fn a_rendered_env_shows_the_camera_frame_of_every_step_and_stays_send() {
+    fn send<T: Send>(_: &T) {}
+    let mut bare = BenchEnv::new("push", Setting::randomized()).unwrap();
+    let mut cam = Camera::new(&bare).unwrap();
+    let mut rendered = RenderedEnv::new(BenchEnv::new("push", Setting::randomized()).unwrap()).unwrap();
+    send(&rendered);
+    for seed in [3, 4] {
+        bare.reset(seed).unwrap();
+        rendered.reset(seed).unwrap();
+        for step in 0..5 {
+            let (want, got) = (cam.capture(&mut bare).unwrap(), rendered.observation());
+            assert_eq!(got.image.as_ref(), Some(&want), "seed {seed}, step {step}");
+            assert_eq!(got.state, bare.observation().state);
+            assert_eq!(got.step, step);
+            let a = bare.expert_action();
+            assert_eq!(bare.step(&a).unwrap(), rendered.step(&a).unwrap());
+        }
+    }
 }

@@ -3,15 +3,24 @@
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 
 use tempo_adapters::zoo::{FastWam, Motus, standard_normal};
 use tempo_backends::{BurnDevice, Graph, ModelCard, Runtime, Tensor};
-use tempo_core::{Error, InferRequest, Observation, TaskInfo, WorldActionModel};
+use tempo_core::{Error, Image, InferRequest, Observation, TaskInfo, WorldActionModel};
 
-/// A graph that returns its noise as actions, the normalised state as features, uniform attention.
+/// A graph that returns its noise (the last input) as actions, the normalised state as features,
+/// uniform attention; it keeps the inputs of its last call.
 struct Echo {
     nan: bool,
     motus: bool,
+    seen: Arc<Mutex<Vec<Tensor>>>,
+}
+
+impl Echo {
+    fn new(nan: bool, motus: bool) -> Self {
+        Echo { nan, motus, seen: Arc::default() }
+    }
 }
 
 impl Graph for Echo {
@@ -20,6 +29,7 @@ impl Graph for Echo {
     }
 
     fn run(&mut self, inputs: &[Tensor]) -> tempo_core::Result<Vec<Tensor>> {
+        *self.seen.lock().unwrap() = inputs.to_vec();
         let n = inputs[0].shape[0];
         let mut features = Vec::new();
         for i in 0..n {
@@ -34,7 +44,7 @@ impl Graph for Echo {
                 Tensor { shape: vec![1, 2], data: vec![0.0; 2] },
             ]);
         }
-        let mut actions = inputs[2].data.clone();
+        let mut actions = inputs[inputs.len() - 1].data.clone();
         if self.nan {
             actions[3] = f32::NAN;
         }
@@ -47,21 +57,29 @@ impl Graph for Echo {
     }
 }
 
-fn card(family: &str) -> ModelCard {
+/// The JSON of a tiny card of `family`; a FastWAM-style card reads `image`x`image` images when
+/// `image` is not 0.
+fn card_json(family: &str, image: usize) -> String {
     let (inputs, outputs, arch) = if family == "fastwam" {
         (
-            r#"["state", "task", "noise"]"#,
+            if image > 0 {
+                r#"["state", "task", "image", "noise"]"#
+            } else {
+                r#"["state", "task", "noise"]"#
+            },
             r#"["actions", "features", "attention", "future_states"]"#,
-            r#"{"d": 4, "heads": 2, "layers": 1, "ctx": 2, "enc_hidden": 4, "mlp_hidden": 4, "flow_steps": 2, "attention_step": 1, "future": 1}"#,
+            format!(
+                r#"{{"d": 4, "heads": 2, "layers": 1, "ctx": 2, "enc_hidden": 4, "mlp_hidden": 4, "flow_steps": 2, "attention_step": 1, "future": 1, "image": {image}, "cnn": 2}}"#
+            ),
         )
     } else {
         (
             r#"["state", "task"]"#,
             r#"["actions", "features", "latent"]"#,
-            r#"{"enc_hidden": 4, "feature": 4, "latent": 2, "gru_hidden": 4}"#,
+            r#"{"enc_hidden": 4, "feature": 4, "latent": 2, "gru_hidden": 4}"#.to_owned(),
         )
     };
-    let json = format!(
+    format!(
         r#"{{"format": "tempowam-model-card/1", "name": "test-{family}", "family": "{family}",
         "horizon": 4, "default_execution": 3, "state_dim": 3, "action_dim": 2, "feature_dim": 4,
         "instructions": ["go left", "go right"], "arch": {arch},
@@ -69,14 +87,23 @@ fn card(family: &str) -> ModelCard {
                           "action": {{"mean": [0.5, -0.5], "std": [2, 0.001]}}}},
         "inputs": {inputs}, "outputs": {outputs},
         "files": {{"torchscript": "m.pt", "onnx": "m.onnx", "safetensors": "m.safetensors"}}}}"#
-    );
+    )
+}
+
+/// Loads `json` as a card from a scratch folder, which it then removes; the error if it is refused.
+fn load_card(json: &str) -> tempo_core::Result<ModelCard> {
     static NEXT: AtomicUsize = AtomicUsize::new(0);
     let n = NEXT.fetch_add(1, Ordering::Relaxed);
-    let dir: PathBuf =
-        std::env::temp_dir().join(format!("tempo-zoo-test-{family}-{}-{n}", std::process::id()));
+    let dir: PathBuf = std::env::temp_dir().join(format!("tempo-zoo-test-{}-{n}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     std::fs::write(dir.join("card.json"), json).unwrap();
-    ModelCard::load(&dir).unwrap()
+    let card = ModelCard::load(&dir);
+    std::fs::remove_dir_all(&dir).unwrap();
+    card
+}
+
+fn card(family: &str) -> ModelCard {
+    load_card(&card_json(family, 0)).unwrap()
 }
 
 fn obs() -> (Observation, TaskInfo) {
@@ -88,7 +115,7 @@ fn obs() -> (Observation, TaskInfo) {
 
 #[test]
 fn actions_are_the_seeded_noise_denormalised_and_features_the_normalised_state() {
-    let mut m = FastWam::with_graph(card("fastwam"), Box::new(Echo { nan: false, motus: false })).unwrap();
+    let mut m = FastWam::with_graph(card("fastwam"), Box::new(Echo::new(false, false))).unwrap();
     let (o, t) = obs();
     let out = m.infer(&InferRequest::new(&o, &t, 42)).unwrap();
     let mut noise = vec![0.0; 8];
@@ -112,7 +139,7 @@ fn actions_are_the_seeded_noise_denormalised_and_features_the_normalised_state()
 
 #[test]
 fn sample_zero_of_a_batch_is_the_single_sample_and_the_others_differ() {
-    let mut m = FastWam::with_graph(card("fastwam"), Box::new(Echo { nan: false, motus: false })).unwrap();
+    let mut m = FastWam::with_graph(card("fastwam"), Box::new(Echo::new(false, false))).unwrap();
     let (o, t) = obs();
     let one = m.infer(&InferRequest::new(&o, &t, 7)).unwrap();
     let five = m.infer(&InferRequest::new(&o, &t, 7).with_samples(5).with_attention(true)).unwrap();
@@ -128,7 +155,7 @@ fn sample_zero_of_a_batch_is_the_single_sample_and_the_others_differ() {
 
 #[test]
 fn nan_in_an_output_is_a_typed_error_naming_the_tensor() {
-    let mut m = FastWam::with_graph(card("fastwam"), Box::new(Echo { nan: true, motus: false })).unwrap();
+    let mut m = FastWam::with_graph(card("fastwam"), Box::new(Echo::new(true, false))).unwrap();
     let (o, t) = obs();
     let err = m.infer(&InferRequest::new(&o, &t, 1)).unwrap_err();
     assert!(matches!(err, Error::NonFinite { .. }), "{err}");
@@ -138,7 +165,7 @@ fn nan_in_an_output_is_a_typed_error_naming_the_tensor() {
 
 #[test]
 fn an_unknown_instruction_or_a_wrong_state_size_says_what_the_model_expects() {
-    let mut m = FastWam::with_graph(card("fastwam"), Box::new(Echo { nan: false, motus: false })).unwrap();
+    let mut m = FastWam::with_graph(card("fastwam"), Box::new(Echo::new(false, false))).unwrap();
     let t = TaskInfo::new("up", "go up", "clean", 20.0);
     let o = Observation::new(vec![0.0; 3], "up", "go up");
     let msg = m.infer(&InferRequest::new(&o, &t, 1)).unwrap_err().to_string();
@@ -152,7 +179,7 @@ fn an_unknown_instruction_or_a_wrong_state_size_says_what_the_model_expects() {
 
 #[test]
 fn motus_is_deterministic_and_refuses_samples() {
-    let mut m = Motus::with_graph(card("motus"), Box::new(Echo { nan: false, motus: true })).unwrap();
+    let mut m = Motus::with_graph(card("motus"), Box::new(Echo::new(false, true))).unwrap();
     let (o, t) = obs();
     let out = m.infer(&InferRequest::new(&o, &t, 3)).unwrap();
     // a_n = i / 10 -> i/10 * [2, 0.01] + [0.5, -0.5]
@@ -166,11 +193,52 @@ fn motus_is_deterministic_and_refuses_samples() {
 
 #[test]
 fn a_card_of_the_wrong_family_or_with_inconsistent_dims_is_refused() {
-    assert!(Motus::with_graph(card("fastwam"), Box::new(Echo { nan: false, motus: true })).is_err());
-    let dir = std::env::temp_dir().join(format!("tempo-zoo-test-bad-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let good = std::fs::read_to_string(card("motus").dir().join("card.json")).unwrap();
-    std::fs::write(dir.join("card.json"), good.replace(r#""mean": [1, 2, 3]"#, r#""mean": [1, 2]"#)).unwrap();
-    let msg = ModelCard::load(&dir).unwrap_err().to_string();
+    assert!(Motus::with_graph(card("fastwam"), Box::new(Echo::new(false, true))).is_err());
+    let bad = card_json("motus", 0).replace(r#""mean": [1, 2, 3]"#, r#""mean": [1, 2]"#);
+    let msg = load_card(&bad).unwrap_err().to_string();
     assert!(msg.contains("normalization.state has 2 means"), "{msg}");
+    // An image side the CNN cannot halve four times, and inputs that leave out the image.
+    let msg = load_card(&card_json("fastwam", 24)).unwrap_err().to_string();
+    assert!(msg.contains("arch.image 24") && msg.contains("multiple of 16"), "{msg}");
+    let no_image = card_json("fastwam", 16).replace(r#""image", "noise""#, r#""noise""#);
+    let msg = load_card(&no_image).unwrap_err().to_string();
+    assert!(msg.contains(r#"has inputs ["state", "task", "image", "noise"]"#), "{msg}");
+}
+
+#[test]
+fn an_image_model_gets_the_frame_channel_major_in_zero_to_one() {
+    let card = load_card(&card_json("fastwam", 16)).unwrap();
+    assert_eq!(card.image_side(), Some(16));
+    let echo = Echo::new(false, false);
+    let seen = echo.seen.clone();
+    let mut m = FastWam::with_graph(card, Box::new(echo)).unwrap();
+    let (mut o, t) = obs();
+    // Pixel p has RGB (p mod 256, 255, 0) except pixel 1, which is (0, 51, 255).
+    let mut data: Vec<u8> = (0..256).flat_map(|p| [p as u8, 255, 0]).collect();
+    data[3..6].copy_from_slice(&[0, 51, 255]);
+    o.image = Some(Image { width: 16, height: 16, channels: 3, data });
+    m.infer(&InferRequest::new(&o, &t, 1).with_samples(2)).unwrap();
+    let inputs = seen.lock().unwrap().clone();
+    assert_eq!(inputs.len(), 4, "state, task, image, noise");
+    let image = &inputs[2];
+    assert_eq!(image.shape, [2, 3, 16, 16]);
+    let plane = 256;
+    // [sample, channel, row, col]: channel c of pixel p is at c * 256 + p.
+    assert_eq!(image.data[255], 255.0 / 255.0, "red of pixel 255");
+    assert_eq!(image.data[2], 2.0 / 255.0, "red of pixel 2");
+    assert_eq!(image.data[1], 0.0, "red of pixel 1");
+    assert_eq!(image.data[plane + 1], 51.0 / 255.0, "green of pixel 1");
+    assert_eq!(image.data[plane], 1.0, "green of pixel 0");
+    assert_eq!(image.data[2 * plane + 1], 1.0, "blue of pixel 1");
+    assert_eq!(image.data[..3 * plane], image.data[3 * plane..], "every sample sees the same frame");
+    assert_eq!(inputs[3].shape, [2, 4, 2], "the noise comes last");
+
+    // No image, or one of another size: errors that say what the model reads.
+    o.image = None;
+    let msg = m.infer(&InferRequest::new(&o, &t, 1)).unwrap_err().to_string();
+    assert!(msg.contains("has no image") && msg.contains("16x16 RGB") && msg.contains("renderer"), "{msg}");
+    o.image = Some(Image { width: 8, height: 8, channels: 3, data: vec![0; 192] });
+    let err = m.infer(&InferRequest::new(&o, &t, 1)).unwrap_err();
+    assert!(matches!(err, Error::Shape { expected: 768, got: 192, .. }), "{err}");
+    assert!(err.to_string().contains("8x8x3") && err.to_string().contains("want 16x16x3"), "{err}");
 }

@@ -1,12 +1,17 @@
 //! Offscreen 64x64 RGB images of TempoBench from the fixed `front` camera (feature `renderer`).
 //!
 //! MuJoCo renders headless through EGL (Mesa llvmpipe on a CPU-only machine). A renderer holds a GL
-//! context and is not `Send`, so it lives beside an environment, one per thread, rather than
-//! inside it.
+//! context and is not `Send`, so a [`Camera`] lives beside an environment, one per thread, rather
+//! than inside it; [`RenderedEnv`] is an environment whose observations carry the frame, rendered
+//! through a camera of the thread it runs on.
+
+use std::cell::RefCell;
+use std::collections::HashMap;
+use std::collections::hash_map::Entry;
 
 use mujoco_rs::prelude::*;
 use mujoco_rs::renderer::MjRenderer;
-use tempo_core::{Error, Image, Result};
+use tempo_core::{EnvSpec, Environment, Error, Image, Observation, Result, StepOutcome};
 
 use super::env::BenchEnv;
 
@@ -45,5 +50,79 @@ impl Camera {
         let rgb =
             self.renderer.rgb_flat().ok_or_else(|| Error::config("renderer", "RGB rendering is off"))?;
         Ok(Image { width: SIZE, height: SIZE, channels: 3, data: rgb.to_vec() })
+    }
+}
+
+thread_local! {
+    /// This thread's cameras, one per task scene (a GL context cannot leave its thread).
+    static CAMERAS: RefCell<HashMap<String, Camera>> = RefCell::new(HashMap::new());
+}
+
+/// A [`BenchEnv`] whose observations carry the `front` camera's 64x64 frame, for models that read
+/// images.
+///
+/// The environment itself stays `Send`: the renderer is not, so each thread renders through a
+/// camera of its own per task scene, made on first use and kept for the thread's lifetime.
+pub struct RenderedEnv {
+    env: BenchEnv,
+    obs: Observation,
+}
+
+impl RenderedEnv {
+    /// Wraps `env`; fails when this thread cannot open a renderer (no EGL driver).
+    pub fn new(mut env: BenchEnv) -> Result<Self> {
+        let obs = env.observation().clone();
+        with_camera(&mut env, |_, _| Ok(()))?;
+        Ok(RenderedEnv { env, obs })
+    }
+
+    /// The wrapped environment.
+    pub fn inner(&self) -> &BenchEnv {
+        &self.env
+    }
+
+    fn capture(&mut self) -> Result<()> {
+        let src = self.env.observation();
+        self.obs.state.clone_from(&src.state);
+        self.obs.instruction.clone_from(&src.instruction);
+        self.obs.task.clone_from(&src.task);
+        self.obs.step = src.step;
+        self.obs.image = Some(with_camera(&mut self.env, Camera::capture)?);
+        Ok(())
+    }
+}
+
+/// Runs `f` with this thread's camera for `env`'s task, making it on first use.
+fn with_camera<T>(env: &mut BenchEnv, f: impl FnOnce(&mut Camera, &mut BenchEnv) -> Result<T>) -> Result<T> {
+    CAMERAS.with(|cameras| {
+        let mut cameras = cameras.borrow_mut();
+        let task = &env.spec().task;
+        let key = format!("{}/{}", task.task, task.setting);
+        let camera = match cameras.entry(key) {
+            Entry::Occupied(e) => e.into_mut(),
+            Entry::Vacant(e) => e.insert(Camera::new(env)?),
+        };
+        f(camera, env)
+    })
+}
+
+impl Environment for RenderedEnv {
+    fn spec(&self) -> &EnvSpec {
+        self.env.spec()
+    }
+
+    fn reset(&mut self, seed: u64) -> Result<()> {
+        self.env.reset(seed)?;
+        self.capture()
+    }
+
+    fn observation(&self) -> &Observation {
+        &self.obs
+    }
+
+    fn step(&mut self, action: &[f32]) -> Result<StepOutcome> {
+        let outcome = self.env.step(action)?;
+        self.capture()?;
+        Ok(outcome)
     }
 }

@@ -39,7 +39,7 @@ impl FeatureEncoder {
     /// The features of `obs`.
     pub fn encode(&mut self, obs: &Observation) -> Result<Vec<f32>> {
         let task = self.card.task_index(&obs.instruction)?;
-        let inputs = io::state_task(&self.card, task, obs, 1)?;
+        let inputs = io::observation_inputs(&self.card, task, obs, 1)?;
         let mut out = io::run(self.graph.as_mut(), &self.card, &inputs, &self.outputs, &self.shapes)?;
         Ok(std::mem::take(&mut out[0].data))
     }

@@ -63,10 +63,10 @@ impl WorldActionModel for FastWam {
         }
         let (h, a) = (self.card.horizon, self.card.action_dim);
         let task = self.card.task_index(&req.obs.instruction)?;
-        let [state, task] = io::state_task(&self.card, task, req.obs, n)?;
+        let mut inputs = io::observation_inputs(&self.card, task, req.obs, n)?;
         let mut noise = vec![0.0; n * h * a];
         noise::standard_normal(req.seed, &mut noise);
-        let inputs = [state, task, Tensor { shape: vec![n, h, a], data: noise }];
+        inputs.push(Tensor { shape: vec![n, h, a], data: noise });
         let shapes: Vec<Vec<usize>> = self.shapes.iter().map(|s| [&[n][..], s].concat()).collect();
         let mut out = io::run(self.graph.as_mut(), &self.card, &inputs, &self.card.outputs, &shapes)?;
         let attention = std::mem::take(&mut out[2].data);

@@ -53,7 +53,7 @@ impl WorldActionModel for Motus {
             });
         }
         let task = self.card.task_index(&req.obs.instruction)?;
-        let inputs = io::state_task(&self.card, task, req.obs, 1)?;
+        let inputs = io::observation_inputs(&self.card, task, req.obs, 1)?;
         let mut out = io::run(self.graph.as_mut(), &self.card, &inputs, &self.card.outputs, &self.shapes)?;
         let features = std::mem::take(&mut out[1].data);
         let mut actions = std::mem::take(&mut out[0].data);
