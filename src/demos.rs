@@ -49,6 +49,9 @@ pub struct DemoOptions {
     pub overwrite: bool,
     /// Record a 64x64 RGB image per frame (needs the `renderer` feature).
     pub images: bool,
+    /// DART perturbation: standard deviation of the noise added to the executed motion values
+    /// (the recorded actions stay the expert's); 0 records the plain expert.
+    pub perturb: f64,
     /// Worker threads.
     pub threads: usize,
     /// Progress bar.
@@ -68,6 +71,11 @@ pub struct DemoSummary {
 pub fn run(o: &DemoOptions) -> anyhow::Result<DemoSummary> {
     let setting = Setting::named(&o.setting)?;
     ensure!(o.episodes > 0, "--episodes must be at least 1");
+    ensure!(
+        o.perturb.is_finite() && o.perturb >= 0.0,
+        "--perturb {} must be a finite standard deviation >= 0",
+        o.perturb
+    );
     ensure!(
         DEMO_SEEDS.contains(&o.seed) && o.seed + (o.episodes as u64) * 4 < DEMO_SEEDS.end,
         "--seed {} is out of range: demonstrations use seeds {}..{} (evaluation seeds lie below), so pick a seed in that range",
@@ -98,8 +106,10 @@ pub fn run(o: &DemoOptions) -> anyhow::Result<DemoSummary> {
         // Up to 4 tries per wanted episode: a failed expert episode is skipped, never recorded.
         while kept.len() < o.episodes && seed < o.seed + 4 * o.episodes as u64 {
             let mut frames = Vec::new();
-            let ep = expert_episode_with(&mut env, seed, true, |env| camera.capture_into(env, &mut frames))
-                .with_context(|| format!("{} seed {seed}", def.id))?;
+            let ep = expert_episode_with(&mut env, seed, true, o.perturb, |env| {
+                camera.capture_into(env, &mut frames)
+            })
+            .with_context(|| format!("{} seed {seed}", def.id))?;
             seed += 1;
             if ep.success {
                 let episode = Episode::new(i, ep.states, ep.actions);

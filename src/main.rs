@@ -126,6 +126,10 @@ enum Command {
         /// Record a 64x64 RGB image per frame (build with `--features renderer`).
         #[arg(long)]
         images: bool,
+        /// DART: add Gaussian noise of this standard deviation to the executed motion values
+        /// (dx, dy, dz, dyaw); the recorded actions stay the expert's corrections.
+        #[arg(long, default_value_t = 0.0)]
+        perturb: f64,
         /// Worker threads (default: all cores).
         #[arg(long)]
         threads: Option<usize>,
@@ -576,7 +580,7 @@ fn main() -> anyhow::Result<()> {
             Ok(())
         }
         #[cfg(feature = "mujoco")]
-        Command::Demos { out, episodes, setting, tasks, seed, overwrite, images, threads } => {
+        Command::Demos { out, episodes, setting, tasks, seed, overwrite, images, perturb, threads } => {
             let o = tempowam::demos::DemoOptions {
                 out,
                 episodes,
@@ -585,6 +589,7 @@ fn main() -> anyhow::Result<()> {
                 seed,
                 overwrite,
                 images,
+                perturb,
                 threads: default_threads(threads),
                 progress: tty(),
             };

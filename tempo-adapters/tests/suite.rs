@@ -1,7 +1,9 @@
 //! TempoBench: determinism, success predicates, stage labels, T_bar and bad input.
 #![cfg(feature = "mujoco")]
 
-use tempo_adapters::suite::{self, ACTION_DIM, BenchEnv, DEMO_SEEDS, Setting, expert_episode};
+use tempo_adapters::suite::{
+    self, ACTION_DIM, BenchEnv, DEMO_SEEDS, Setting, expert_episode, expert_episode_with,
+};
 use tempo_core::{Environment, Error};
 
 #[test]
@@ -25,6 +27,30 @@ fn same_task_setting_and_seed_give_bit_identical_trajectories() {
             assert_eq!(expert_episode(&mut a, 7, true).unwrap(), ea, "{} / {}: replay", def.id, setting.name);
         }
     }
+}
+
+#[test]
+fn a_perturbed_episode_records_the_expert_corrections_of_the_states_it_reached() {
+    let mut env = BenchEnv::new("push", Setting::clean()).unwrap();
+    let plain = expert_episode(&mut env, 5, true).unwrap();
+    let same = expert_episode_with(&mut env, 5, true, 0.0, |_| Ok(())).unwrap();
+    assert_eq!(plain, same, "perturb 0 is the plain expert");
+    let dart = expert_episode_with(&mut env, 5, true, 0.3, |_| Ok(())).unwrap();
+    assert_eq!(dart, expert_episode_with(&mut env, 5, true, 0.3, |_| Ok(())).unwrap(), "seeded");
+    assert_eq!(dart.states[..suite::STATE_DIM], plain.states[..suite::STATE_DIM], "same start");
+    assert_ne!(dart.states, plain.states, "the noise moved the trajectory");
+    // A fresh environment replays the perturbed episode frame by frame (the expert keeps a phase
+    // of its own, so it is not asked twice per frame here).
+    let mut frame = 0;
+    let mut check = BenchEnv::new("push", Setting::clean()).unwrap();
+    expert_episode_with(&mut check, 5, false, 0.3, |env| {
+        let s = &dart.states[frame * suite::STATE_DIM..(frame + 1) * suite::STATE_DIM];
+        assert_eq!(env.observation().state, s, "frame {frame}");
+        frame += 1;
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!(frame, dart.steps);
 }
 
 #[test]
