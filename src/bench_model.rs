@@ -11,7 +11,7 @@ use std::time::Instant;
 use anyhow::Context;
 use serde::Serialize;
 use tempo_backends::{ModelCard, Runtime, RuntimeOptions};
-use tempo_core::{BoxModel, InferRequest, Observation, TaskInfo, write_atomic};
+use tempo_core::{BoxModel, Image, InferRequest, Observation, TaskInfo, write_atomic};
 
 /// The batch sizes measured: one chunk, and AAC's five samples in one batched forward.
 pub const BATCHES: [usize; 2] = [1, 5];
@@ -88,7 +88,14 @@ pub fn run(
         let card = ModelCard::load(dir)?;
         let instruction = card.instructions[0].clone();
         // A typical state: the training data's mean.
-        let obs = Observation::new(card.normalization.state.mean.clone(), "bench", instruction.clone());
+        let mut obs = Observation::new(card.normalization.state.mean.clone(), "bench", instruction.clone());
+        // An image model sees a mid-grey frame (the CNN costs the same for any picture).
+        obs.image = card.image_side().map(|side| Image {
+            width: side,
+            height: side,
+            channels: 3,
+            data: vec![128; side * side * 3],
+        });
         let task = TaskInfo::new("bench", instruction, "clean", 100.0);
         for &runtime in runtimes {
             for batch in BATCHES {

@@ -20,7 +20,7 @@ use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use tempo_adapters::suite::{BenchEnv, Setting, SuiteTask};
-use tempo_core::{BoxModel, Environment, InferRequest, call_seed, write_atomic};
+use tempo_core::{BoxModel, Environment, InferRequest, Observation, call_seed, write_atomic};
 
 use crate::plot::{Series, line_chart};
 use crate::pool::run_jobs;
@@ -42,16 +42,42 @@ pub enum Planner {
     },
 }
 
+/// A loaded planning model, and whether it reads camera images.
+struct PlanModel {
+    model: BoxModel,
+    images: bool,
+}
+
 impl Planner {
-    fn open(&self) -> anyhow::Result<Option<BoxModel>> {
+    fn open(&self) -> anyhow::Result<Option<PlanModel>> {
         Ok(match self {
             Planner::Expert => None,
-            Planner::Model { dir, runtime, .. } => Some(
-                tempo_adapters::zoo::load(dir, runtime.parse()?, Default::default())
-                    .with_context(|| format!("cannot load the model in {}", dir.display()))?,
-            ),
+            Planner::Model { dir, runtime, .. } => {
+                let images = tempo_backends::ModelCard::load(dir)?.image_side().is_some();
+                anyhow::ensure!(
+                    !images || cfg!(feature = "renderer"),
+                    "the model in {} reads camera images: rebuild with `--features renderer`",
+                    dir.display()
+                );
+                let model = tempo_adapters::zoo::load(dir, runtime.parse()?, Default::default())
+                    .with_context(|| format!("cannot load the model in {}", dir.display()))?;
+                Some(PlanModel { model, images })
+            }
         })
     }
+}
+
+/// What a model plans from: the environment's observation, with the camera frame when it reads
+/// images.
+fn observation(env: &mut BenchEnv, images: bool) -> anyhow::Result<Observation> {
+    let obs = env.observation().clone();
+    if !images {
+        return Ok(obs);
+    }
+    #[cfg(feature = "renderer")]
+    return Ok(Observation { image: Some(tempo_adapters::suite::camera::render(env)?), ..obs });
+    #[cfg(not(feature = "renderer"))]
+    anyhow::bail!("the model reads camera images: rebuild with `--features renderer`")
 }
 
 /// What to run.
@@ -153,7 +179,7 @@ struct Trial {
 /// The open-loop plan of `k` actions from the environment's current state.
 fn plan(
     env: &mut BenchEnv,
-    model: Option<&mut BoxModel>,
+    model: Option<&mut PlanModel>,
     seed: u64,
     k: usize,
 ) -> anyhow::Result<Vec<[f32; 5]>> {
@@ -172,8 +198,9 @@ fn plan(
             env.restore(&snap)?;
             env.set_nominal(false);
         }
-        Some(model) => {
-            let out = model.infer(&InferRequest::new(env.observation(), &env.spec().task, seed))?;
+        Some(m) => {
+            let obs = observation(env, m.images)?;
+            let out = m.model.infer(&InferRequest::new(&obs, &env.spec().task, seed))?;
             let chunk = out.actions;
             for i in 0..k.min(chunk.horizon()) {
                 let mut a = [0.0; 5];
@@ -190,7 +217,7 @@ fn episode_trials(
     setting: &Setting,
     seed: u64,
     o: &OpenLoopOptions,
-    mut model: Option<BoxModel>,
+    mut model: Option<PlanModel>,
 ) -> anyhow::Result<Vec<Trial>> {
     let mut env = BenchEnv::with_task(task.clone(), setting.clone())?;
     let max = env.spec().max_steps;

@@ -87,9 +87,14 @@ impl RenderedEnv {
         self.obs.instruction.clone_from(&src.instruction);
         self.obs.task.clone_from(&src.task);
         self.obs.step = src.step;
-        self.obs.image = Some(with_camera(&mut self.env, Camera::capture)?);
+        self.obs.image = Some(render(&mut self.env)?);
         Ok(())
     }
+}
+
+/// The current frame of `env`, through this thread's camera for its task (made on first use).
+pub fn render(env: &mut BenchEnv) -> Result<Image> {
+    with_camera(env, Camera::capture)
 }
 
 /// Runs `f` with this thread's camera for `env`'s task, making it on first use.
