@@ -27,8 +27,9 @@ fi
 step "model runtimes against PyTorch's outputs, and broken model files (tempo-backends: tch, ort, burn on flex, ndarray and wgpu)"
 cargo test --locked -p tempo-backends --features tch,ort,burn,burn-wgpu
 
-step "offscreen rendering (feature renderer, headless EGL)"
+step "offscreen rendering (feature renderer, headless EGL), and the image model evaluated on rendered frames"
 cargo test --locked -p tempo-adapters --features renderer --test camera
+cargo test --locked --features renderer --test eval_images
 
 step "examples (smoke tests)"
 cargo run --locked --example quickstart -- 5

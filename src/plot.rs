@@ -43,7 +43,9 @@ pub fn line_chart(
         .iter()
         .flat_map(|s| s.points.iter().map(|p| p.0))
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
-    anyhow::ensure!(x0.is_finite() && x1 > x0, "nothing to plot for {title}");
+    anyhow::ensure!(x0.is_finite(), "nothing to plot for {title}");
+    // Points at one x only (one task and setting, say) still plot, on an axis around them.
+    let (x0, x1) = if x1 > x0 { (x0, x1) } else { (x0 - 0.5, x1 + 0.5) };
     let tmp = path.with_extension("png.tmp.png");
     {
         let root = BitMapBackend::new(&tmp, (900, 560)).into_drawing_area();
@@ -211,4 +213,29 @@ pub fn progress_chart(path: &Path, title: &str, traces: Vec<Series>) -> anyhow::
         (0.0, 1.02),
         &series,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn chart(points: Vec<(f64, f64)>) -> anyhow::Result<Vec<u8>> {
+        let dir =
+            std::env::temp_dir().join(format!("tempo-plot-test-{}-{}", std::process::id(), points.len()));
+        std::fs::create_dir_all(&dir)?;
+        let path = dir.join("chart.png");
+        let series = [Series { label: "a".into(), points, dashed: true }];
+        let drawn =
+            line_chart(&path, "title", "x", "y", (0.0, 1.0), &series).and_then(|_| Ok(std::fs::read(&path)?));
+        std::fs::remove_dir_all(&dir)?;
+        drawn
+    }
+
+    #[test]
+    fn a_single_point_plots_and_no_point_is_an_error() {
+        let png = chart(vec![(3.0, 0.5)]).unwrap();
+        assert_eq!(&png[1..4], b"PNG");
+        let e = chart(Vec::new()).unwrap_err().to_string();
+        assert!(e.contains("nothing to plot for title"), "{e}");
+    }
 }

@@ -1,0 +1,53 @@
+//! A model that reads camera images, evaluated on TempoBench: `tempo eval` renders each frame
+//! (feature `renderer`, headless EGL) and the adapter feeds it to the model's CNN.
+#![cfg(feature = "renderer")]
+
+mod common;
+
+use common::{ok, scratch, tempo};
+
+#[test]
+fn the_image_model_runs_closed_loop_on_rendered_frames() {
+    let dir = scratch("eval-images", "run");
+    let run = |out: &std::path::Path| {
+        ok(&tempo(&[
+            "eval",
+            "--backbone",
+            "zoo/fastwam-img",
+            "--runtime",
+            "ort",
+            "--scheme",
+            "fixed:24",
+            "--task",
+            "press_button",
+            "--setting",
+            "randomized",
+            "--episodes",
+            "2",
+            "--threads",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
+        ]))
+    };
+    run(&dir.join("a"));
+    run(&dir.join("b"));
+    // Each episode without its timings.
+    let read = |sub: &str| -> Vec<serde_json::Value> {
+        let text = std::fs::read_to_string(dir.join(sub).join("results.jsonl")).unwrap();
+        text.lines()
+            .map(|l| {
+                let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+                let o = v.as_object_mut().unwrap();
+                o.retain(|k, _| !k.ends_with("_seconds"));
+                v
+            })
+            .collect()
+    };
+    let (a, b) = (read("a"), read("b"));
+    assert_eq!(a.len(), 2, "{a:?}");
+    assert!(a.iter().all(|e| e["model"] == "fastwam-img" && e["calls"].as_u64().unwrap() >= 1), "{a:?}");
+    // The same seeds give the same episodes: rendering and the CNN are deterministic.
+    assert_eq!(a, b);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
