@@ -89,5 +89,20 @@ fn train_calibrate_and_trace_a_small_monitor() {
     assert!(e.contains("tempo demos"), "{e}");
     let e = err(&tempo(&["monitor", "diagnose", "traces", "--monitor", &s(&ds), "--out", &s(&traces)]));
     assert!(e.contains("monitor.json"), "{e}");
+    // A model whose encoder reads images, over demonstrations recorded without them.
+    let e = err(&tempo(&[
+        "monitor",
+        "train",
+        "--dataset",
+        &s(&ds),
+        "--wam",
+        "zoo/fastwam-img",
+        "--out",
+        &s(&dir.join("img-monitor")),
+        "--cache",
+        &s(&cache),
+    ]));
+    assert!(e.contains("has no camera images") && e.contains("tempo demos --images"), "{e}");
+    assert!(!dir.join("img-monitor").exists(), "nothing written");
     std::fs::remove_dir_all(dir).unwrap();
 }

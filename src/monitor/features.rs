@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, bail};
+use anyhow::{Context, bail, ensure};
 use indicatif::{ProgressBar, ProgressStyle};
 use sha2::{Digest, Sha256};
 use tempo_adapters::dataset::Dataset;
@@ -36,6 +36,14 @@ pub fn load_or_compute(
 ) -> anyhow::Result<FrameFeatures> {
     let dim = encoder.dim();
     let state_dim = dataset.meta.state_dim();
+    if let Some(side) = encoder.card().image_side() {
+        ensure!(
+            dataset.episodes.iter().all(|e| e.images.is_some()),
+            "{} has no camera images, but the encoder of model `{}` reads {side}x{side} frames: record the demonstrations with `tempo demos --images` (built with --features renderer)",
+            dataset_dir.display(),
+            encoder.card().name
+        );
+    }
     let frames: usize = dataset.episodes.iter().map(|e| e.states.len() / state_dim).sum();
     let path = cache_path(cache, dataset_dir, frames, encoder.card().hash());
     if let Ok(bytes) = std::fs::read(&path) {
