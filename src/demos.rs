@@ -5,7 +5,9 @@ use std::path::PathBuf;
 use anyhow::{Context, ensure};
 use indicatif::{ProgressBar, ProgressStyle};
 use tempo_adapters::dataset::{DatasetMeta, DatasetWriter, Episode};
-use tempo_adapters::suite::{self, BenchEnv, DEMO_SEEDS, Setting, SuiteTask, expert_episode_with};
+use tempo_adapters::suite::{
+    self, BenchEnv, DEMO_SEEDS, Perturbation, Setting, SuiteTask, expert_episode_with,
+};
 use tempo_core::Image;
 
 use crate::pool::run_jobs;
@@ -49,9 +51,9 @@ pub struct DemoOptions {
     pub overwrite: bool,
     /// Record a 64x64 RGB image per frame (needs the `renderer` feature).
     pub images: bool,
-    /// DART perturbation: standard deviation of the noise added to the executed motion values
-    /// (the recorded actions stay the expert's); 0 records the plain expert.
-    pub perturb: f64,
+    /// Noise on the executed motion values (the recorded actions stay the expert's); the default
+    /// records the plain expert.
+    pub perturb: Perturbation,
     /// Worker threads.
     pub threads: usize,
     /// Progress bar.
@@ -72,9 +74,9 @@ pub fn run(o: &DemoOptions) -> anyhow::Result<DemoSummary> {
     let setting = Setting::named(&o.setting)?;
     ensure!(o.episodes > 0, "--episodes must be at least 1");
     ensure!(
-        o.perturb.is_finite() && o.perturb >= 0.0,
+        o.perturb.sigma.is_finite() && o.perturb.sigma >= 0.0,
         "--perturb {} must be a finite standard deviation >= 0",
-        o.perturb
+        o.perturb.sigma
     );
     ensure!(
         DEMO_SEEDS.contains(&o.seed) && o.seed + (o.episodes as u64) * 4 < DEMO_SEEDS.end,

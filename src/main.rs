@@ -130,6 +130,10 @@ enum Command {
         /// (dx, dy, dz, dyaw); the recorded actions stay the expert's corrections.
         #[arg(long, default_value_t = 0.0)]
         perturb: f64,
+        /// With --perturb: perturb only this many consecutive steps from a random start within
+        /// the task's mean length, and record only what follows (recovery demonstrations).
+        #[arg(long, default_value_t = 0)]
+        perturb_steps: usize,
         /// Worker threads (default: all cores).
         #[arg(long)]
         threads: Option<usize>,
@@ -580,7 +584,18 @@ fn main() -> anyhow::Result<()> {
             Ok(())
         }
         #[cfg(feature = "mujoco")]
-        Command::Demos { out, episodes, setting, tasks, seed, overwrite, images, perturb, threads } => {
+        Command::Demos {
+            out,
+            episodes,
+            setting,
+            tasks,
+            seed,
+            overwrite,
+            images,
+            perturb,
+            perturb_steps,
+            threads,
+        } => {
             let o = tempowam::demos::DemoOptions {
                 out,
                 episodes,
@@ -589,7 +604,7 @@ fn main() -> anyhow::Result<()> {
                 seed,
                 overwrite,
                 images,
-                perturb,
+                perturb: tempo_adapters::suite::Perturbation { sigma: perturb, burst: perturb_steps },
                 threads: default_threads(threads),
                 progress: tty(),
             };

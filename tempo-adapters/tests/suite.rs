@@ -2,7 +2,7 @@
 #![cfg(feature = "mujoco")]
 
 use tempo_adapters::suite::{
-    self, ACTION_DIM, BenchEnv, DEMO_SEEDS, Setting, expert_episode, expert_episode_with,
+    self, ACTION_DIM, BenchEnv, DEMO_SEEDS, Perturbation, Setting, expert_episode, expert_episode_with,
 };
 use tempo_core::{Environment, Error};
 
@@ -33,17 +33,18 @@ fn same_task_setting_and_seed_give_bit_identical_trajectories() {
 fn a_perturbed_episode_records_the_expert_corrections_of_the_states_it_reached() {
     let mut env = BenchEnv::new("push", Setting::clean()).unwrap();
     let plain = expert_episode(&mut env, 5, true).unwrap();
-    let same = expert_episode_with(&mut env, 5, true, 0.0, |_| Ok(())).unwrap();
-    assert_eq!(plain, same, "perturb 0 is the plain expert");
-    let dart = expert_episode_with(&mut env, 5, true, 0.3, |_| Ok(())).unwrap();
-    assert_eq!(dart, expert_episode_with(&mut env, 5, true, 0.3, |_| Ok(())).unwrap(), "seeded");
+    let same = expert_episode_with(&mut env, 5, true, Perturbation::default(), |_| Ok(())).unwrap();
+    assert_eq!(plain, same, "no perturbation is the plain expert");
+    let sigma = Perturbation { sigma: 0.3, burst: 0 };
+    let dart = expert_episode_with(&mut env, 5, true, sigma, |_| Ok(())).unwrap();
+    assert_eq!(dart, expert_episode_with(&mut env, 5, true, sigma, |_| Ok(())).unwrap(), "seeded");
     assert_eq!(dart.states[..suite::STATE_DIM], plain.states[..suite::STATE_DIM], "same start");
     assert_ne!(dart.states, plain.states, "the noise moved the trajectory");
     // A fresh environment replays the perturbed episode frame by frame (the expert keeps a phase
     // of its own, so it is not asked twice per frame here).
     let mut frame = 0;
     let mut check = BenchEnv::new("push", Setting::clean()).unwrap();
-    expert_episode_with(&mut check, 5, false, 0.3, |env| {
+    expert_episode_with(&mut check, 5, false, sigma, |env| {
         let s = &dart.states[frame * suite::STATE_DIM..(frame + 1) * suite::STATE_DIM];
         assert_eq!(env.observation().state, s, "frame {frame}");
         frame += 1;
@@ -51,6 +52,21 @@ fn a_perturbed_episode_records_the_expert_corrections_of_the_states_it_reached()
     })
     .unwrap();
     assert_eq!(frame, dart.steps);
+
+    // A recovery demonstration: a burst of 6 noisy steps, then the clean expert, recorded from
+    // there on; the perturbed steps before it are not in the recording.
+    let burst = Perturbation { sigma: 0.3, burst: 6 };
+    let rec = expert_episode_with(&mut env, 5, true, burst, |_| Ok(())).unwrap();
+    assert!(rec.start >= 6 && rec.success, "{}", rec.start);
+    assert_eq!(rec.states.len(), (rec.steps - rec.start) * suite::STATE_DIM);
+    assert_eq!(rec.stages.len(), rec.steps - rec.start);
+    let mut calls = 0;
+    expert_episode_with(&mut env, 5, false, burst, |_| {
+        calls += 1;
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!(calls, rec.steps - rec.start, "before_step runs for recorded steps only");
 }
 
 #[test]

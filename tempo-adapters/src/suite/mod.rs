@@ -15,7 +15,7 @@ pub mod task;
 mod tasks;
 
 pub use env::{ACTION_DIM, BenchEnv, STATE_DIM, SuiteTask};
-pub use rollout::{ExpertEpisode, expert_episode, expert_episode_with};
+pub use rollout::{ExpertEpisode, Perturbation, expert_episode, expert_episode_with};
 pub use setting::{Push, Setting};
 pub use task::{DEMO_SEEDS, TaskDef, all, find};
 

@@ -6,11 +6,24 @@ use tempo_core::{Environment, Result};
 
 use super::env::{ACTION_DIM, BenchEnv, STATE_DIM};
 
-/// Action values the DART perturbation moves: the motion deltas `dx, dy, dz, dyaw` (not the gripper).
+/// Action values a perturbation moves: the motion deltas `dx, dy, dz, dyaw` (not the gripper).
 const MOTION_DIMS: usize = 4;
 /// Mixed into the episode seed for the perturbation's own random stream, so that a perturbed
 /// episode starts from the same scene as the unperturbed one.
 const PERTURB_STREAM: u64 = 0x0da7_5eed;
+
+/// How a demonstration leaves the expert's path: Gaussian noise on the executed motion values,
+/// while the recorded action stays the expert's at the state reached.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Perturbation {
+    /// Standard deviation of the noise, in action units (0: the plain expert).
+    pub sigma: f64,
+    /// 0: every step is perturbed (DART). `M > 0`: `M` consecutive steps from a start drawn in
+    /// `0..t_bar` (the task's mean demonstration length) are perturbed and only the steps after
+    /// them are recorded: a recovery demonstration, whose every recorded action chunk is the clean
+    /// expert's from a state off its path.
+    pub burst: usize,
+}
 
 /// One expert episode: outcome and, when recorded, every frame.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -27,56 +40,69 @@ pub struct ExpertEpisode {
     pub actions: Vec<f32>,
     /// Stage label of each step (after the action), when recorded.
     pub stages: Vec<String>,
+    /// The first recorded step (0 unless a perturbation burst came before it).
+    pub start: usize,
 }
 
 /// Runs the expert for one episode seeded `seed`; records frames when `record`.
 pub fn expert_episode(env: &mut BenchEnv, seed: u64, record: bool) -> Result<ExpertEpisode> {
-    expert_episode_with(env, seed, record, 0.0, |_| Ok(()))
+    expert_episode_with(env, seed, record, Perturbation::default(), |_| Ok(()))
 }
 
-/// [`expert_episode`], calling `before_step` on the environment before every action (to capture
-/// an image of the frame, say).
-///
-/// `perturb > 0` runs the episode DART-style: each executed action is the expert's plus Gaussian
-/// noise of that standard deviation on the motion values, while the recorded action stays the
-/// expert's, so the demonstrations show how the expert corrects a drift. The noise has its own
-/// random stream from `seed`; `perturb = 0` is the plain expert.
+/// [`expert_episode`] under `perturb`, calling `before_step` on the environment before every
+/// recorded action (to capture an image of the frame, say). The noise has its own random stream
+/// from `seed`.
 pub fn expert_episode_with(
     env: &mut BenchEnv,
     seed: u64,
     record: bool,
-    perturb: f64,
+    perturb: Perturbation,
     mut before_step: impl FnMut(&mut BenchEnv) -> Result<()>,
 ) -> Result<ExpertEpisode> {
+    use rand::RngExt;
     env.reset(seed)?;
     let max = env.spec().max_steps;
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ PERTURB_STREAM);
-    let mut ep = ExpertEpisode { seed, ..ExpertEpisode::default() };
+    let noisy = if perturb.sigma <= 0.0 {
+        0..0
+    } else if perturb.burst == 0 {
+        0..max
+    } else {
+        let t_bar = env.spec().task.t_bar.max(1.0) as usize;
+        let from = rng.random_range(0..t_bar);
+        from..from + perturb.burst
+    };
+    let start = if perturb.burst > 0 { noisy.end } else { 0 };
+    let mut ep = ExpertEpisode { seed, start, ..ExpertEpisode::default() };
     if record {
         ep.states.reserve(max * STATE_DIM);
         ep.actions.reserve(max * ACTION_DIM);
     }
     let mut executed = [0f32; ACTION_DIM];
     while ep.steps < max {
-        before_step(env)?;
+        let recorded = ep.steps >= start;
+        if recorded {
+            before_step(env)?;
+        }
         let a = env.expert_action();
-        if record {
+        if record && recorded {
             ep.states.extend_from_slice(&env.observation().state);
             ep.actions.extend_from_slice(&a);
         }
         executed.copy_from_slice(&a);
-        if perturb > 0.0 {
+        if noisy.contains(&ep.steps) {
             for v in &mut executed[..MOTION_DIMS] {
-                *v += (perturb * super::normal(&mut rng)) as f32;
+                *v += (perturb.sigma * super::normal(&mut rng)) as f32;
             }
         }
         let o = env.step(&executed)?;
         ep.steps += 1;
-        if record {
+        if record && recorded {
             ep.stages.push(o.stage.name.to_string());
         }
         if o.done {
-            ep.success = o.success;
+            // A recovery demonstration that ended before its recording began records nothing.
+            ep.success = o.success && ep.steps > start;
             break;
         }
     }
