@@ -283,6 +283,7 @@ mod tests {
         assert_eq!(c2.factor(), after);
         c2.on_episode_start(&TaskInfo::new("other", "", "clean", 50.0)).unwrap();
         assert_eq!(c2.factor(), 0.8);
+        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
     }
 
     #[test]
@@ -299,6 +300,7 @@ mod tests {
         let dir_path = path.with_file_name("as-dir");
         std::fs::create_dir_all(&dir_path).unwrap();
         assert!(matches!(SharedDeltaBook::open(&dir_path), Err(Error::CalibrationFile { .. })));
+        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
     }
 
     #[test]
@@ -316,6 +318,6 @@ mod tests {
         c.on_episode_start(&task).unwrap();
         assert!(c.on_episode_end(false).is_err());
         assert_eq!(std::fs::read_to_string(&path).unwrap(), before);
-        std::fs::remove_dir_all(&blocker).unwrap();
+        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
     }
 }
