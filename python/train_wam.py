@@ -35,7 +35,10 @@ import wam_models  # noqa: E402
 CARD_FORMAT = "tempowam-model-card/1"
 STD_FLOOR = 0.01
 OPSET = 17
-PARITY_TOL = 1e-5
+# TorchScript and ONNX against eager PyTorch, max abs difference: the bar of the Rust conformance
+# test (tempo-backends/tests/conformance.rs). Five Euler steps accumulate float32 rounding: 1e-5
+# is too tight for trained weights (1.3e-5 was seen on ONNX at batch 5).
+PARITY_TOL = 1e-4
 
 
 # --------------------------------------------------------------------------------------------
@@ -421,16 +424,21 @@ def lr_at(step: int, steps: int, lr: float) -> float:
 
 
 def _load_init(model: nn.Module, init_dir: str, family: str) -> dict:
-    """Loads the weights of the model folder `init_dir` (same family and sizes) into `model`."""
+    """Loads the weights of the model folder `init_dir` (same family and sizes) into `model`, or
+    of a safetensors file of its state_dict (what a failed export keeps, `unexported.safetensors`)."""
     from safetensors.torch import load_file
 
-    card_path = Path(init_dir) / "card.json"
-    if not card_path.is_file():
-        raise SystemExit(f"--init {init_dir}: no card.json there (expected a model folder written by this script)")
-    card = json.loads(card_path.read_text())
-    if card.get("family") != family:
-        raise SystemExit(f"--init {init_dir}: a {card.get('family')} model, not {family}")
-    weights = Path(init_dir) / card["files"]["safetensors"]
+    if Path(init_dir).is_file():
+        weights = Path(init_dir)
+    else:
+        card_path = Path(init_dir) / "card.json"
+        if not card_path.is_file():
+            raise SystemExit(f"--init {init_dir}: no card.json there (expected a model folder written by this "
+                             f"script, or a .safetensors file of its weights)")
+        card = json.loads(card_path.read_text())
+        if card.get("family") != family:
+            raise SystemExit(f"--init {init_dir}: a {card.get('family')} model, not {family}")
+        weights = Path(init_dir) / card["files"]["safetensors"]
     state = load_file(str(weights))
     own = model.state_dict()
     # An image model may continue a state-only one: its image branch keeps its own init (the
@@ -478,7 +486,8 @@ def train(args) -> None:
         steps = int(round(args.epochs * per_epoch))
     else:
         steps = DEFAULT_STEPS[args.family]
-    steps = max(1, steps)
+    if steps < 0 or (steps == 0 and not init):
+        raise SystemExit(f"--steps {steps}: train at least one step (0 only with --init, to export its weights)")
     print(f"model: {args.family} {model.arch.to_dict()}, {n_params} parameters; {steps} steps of "
           f"batch {args.batch_size} ({steps / per_epoch:.2f} epochs), lr {args.lr} (warm-up + cosine), "
           f"clip {GRAD_CLIP}, {args.threads} threads")
@@ -513,11 +522,12 @@ def train(args) -> None:
         bar.set_postfix(loss=f"{ema:.4f}", lr=f"{opt.param_groups[0]['lr']:.2e}", refresh=False)
     bar.close()
     seconds = time.time() - t0
-    final_loss = float(np.mean(recent))
+    final_loss = float(np.mean(recent)) if recent else None
     t_eval = time.time()
     heldout_loss, heldout_action = evaluate(model, data, data.heldout_rows, execution)
-    print(f"training: {seconds:.1f} s wall ({seconds / steps * 1000:.0f} ms/step); final train loss "
-          f"{final_loss:.5f} (mean of the last {len(recent)} steps); held-out loss {heldout_loss:.5f}; "
+    print(f"training: {seconds:.1f} s wall ({seconds / max(steps, 1) * 1000:.0f} ms/step); final train loss "
+          f"{final_loss if final_loss is None else round(final_loss, 5)} (mean of the last {len(recent)} steps); "
+          f"held-out loss {heldout_loss:.5f}; "
           f"held-out action MSE over the first {execution} steps {heldout_action:.5f} (normalised; "
           f"evaluated in {time.time() - t_eval:.1f} s)")
 
@@ -547,8 +557,19 @@ def train(args) -> None:
     if init:
         training["init"] = init
     t_exp = time.time()
-    export_model(model, args.out, name=args.name, instructions=data.instructions,
-                 normalization=data.normalization(), training=training)
+    try:
+        export_model(model, args.out, name=args.name, instructions=data.instructions,
+                     normalization=data.normalization(), training=training)
+    except Exception as e:
+        # Keep what training produced: a failed export must not cost the training run.
+        from safetensors.torch import save_file
+
+        keep = Path(args.out) / "unexported.safetensors"
+        tensors = {k: v.detach().contiguous().clone() for k, v in model.state_dict().items()}
+        _atomic(keep, lambda p: save_file(tensors, str(p)))
+        raise SystemExit(f"export failed: {e}\nthe trained weights are kept in {keep}: once the cause is "
+                         f"fixed, export them with the same command and `--init {keep} --steps 0`") from e
+    (Path(args.out) / "unexported.safetensors").unlink(missing_ok=True)
     out = Path(args.out)
     size = sum(p.stat().st_size for p in out.iterdir() if p.is_file())
     print(f"exported to {out} ({size / 1e6:.2f} MB) in {time.time() - t_exp:.1f} s; "
