@@ -76,11 +76,6 @@ impl RenderedEnv {
         Ok(RenderedEnv { env, obs })
     }
 
-    /// The wrapped environment.
-    pub fn inner(&self) -> &BenchEnv {
-        &self.env
-    }
-
     fn capture(&mut self) -> Result<()> {
         let src = self.env.observation();
         self.obs.state.clone_from(&src.state);
