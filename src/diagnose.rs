@@ -53,13 +53,14 @@ impl Planner {
         Ok(match self {
             Planner::Expert => None,
             Planner::Model { dir, runtime, .. } => {
-                let images = tempo_backends::ModelCard::load(dir)?.image_side().is_some();
+                let card = tempo_backends::ModelCard::load(dir)?;
+                let images = card.image_side().is_some();
                 anyhow::ensure!(
                     !images || cfg!(feature = "renderer"),
                     "the model in {} reads camera images: rebuild with `--features renderer`",
                     dir.display()
                 );
-                let model = tempo_adapters::zoo::load(dir, runtime.parse()?, Default::default())
+                let model = tempo_adapters::zoo::open(card, runtime.parse()?, Default::default())
                     .with_context(|| format!("cannot load the model in {}", dir.display()))?;
                 Some(PlanModel { model, images })
             }

@@ -139,10 +139,10 @@ fn suite_instance(
     use tempo_adapters::suite::{BenchEnv, Setting};
     let env = BenchEnv::new(task, Setting::named(setting)?)?;
     let opts = tempo_backends::RuntimeOptions { threads: cfg.intra_threads };
-    let model = tempo_adapters::zoo::load(dir, runtime.parse()?, opts)
-        .with_context(|| format!("cannot load the model in {}", dir.display()))?;
     let card = tempo_backends::ModelCard::load(dir)?;
     let env: Box<dyn Environment> = if card.image_side().is_some() { rendered(env)? } else { Box::new(env) };
+    let model = tempo_adapters::zoo::open(card, runtime.parse()?, opts)
+        .with_context(|| format!("cannot load the model in {}", dir.display()))?;
     let (monitor, kappa) = match cfg.monitors.get(backbone).filter(|_| with_monitor) {
         Some(m) => {
             let (monitor, kappa) = open_monitor(m, runtime, opts).with_context(|| {

@@ -30,7 +30,11 @@ use tempo_core::{BoxModel, Result};
 
 /// Loads the model whose card is at `dir` (or is `dir`) on `runtime`, wrapped by its family adapter.
 pub fn load(dir: impl AsRef<Path>, runtime: Runtime, opts: RuntimeOptions) -> Result<BoxModel> {
-    let card = ModelCard::load(dir)?;
+    open(ModelCard::load(dir)?, runtime, opts)
+}
+
+/// The model of an already loaded `card` on `runtime`, wrapped by its family adapter.
+pub fn open(card: ModelCard, runtime: Runtime, opts: RuntimeOptions) -> Result<BoxModel> {
     Ok(match card.family {
         Family::Fastwam => Box::new(FastWam::new(card, runtime, opts)?),
         Family::Motus => Box::new(Motus::new(card, runtime, opts)?),
