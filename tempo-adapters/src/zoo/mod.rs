@@ -3,7 +3,9 @@
 //!
 //! An adapter owns its family's conventions: normalisation from the model card (pooled from the
 //! training datasets' `meta/stats.json`), chunk size and default execution horizon, noise drawn
-//! from the call seed, and which outputs exist. The tensor contract is in `docs/ZOO.md`.
+//! from the call seed, which outputs exist, and, for a FastWAM-style model whose card sets
+//! `arch.image`, the observation's camera frame as a channel-major `image` input (TempoBench
+//! renders it with `suite::camera::RenderedEnv`). The tensor contract is in `docs/ZOO.md`.
 //!
 //! ```no_run
 //! use tempo_adapters::zoo;
