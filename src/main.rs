@@ -71,12 +71,14 @@ enum Command {
         #[arg(long)]
         threads: Option<usize>,
     },
-    /// Regenerates summary.md, summary.json and the plots of a run folder from its results alone.
+    /// Regenerates summary.md, summary.json and the plots of run folders from their results alone.
     Report {
-        /// Run folder written by `tempo eval`.
-        dir: PathBuf,
-        /// Also write this markdown file (e.g. docs/RESULTS.md) with the run's commands, wall time
-        /// and figures (copied beside it into results/).
+        /// Run folders written by `tempo eval` (one or more).
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Also write this markdown file (e.g. docs/RESULTS.md) with the runs' commands, wall time
+        /// and figures (copied beside it into results/); several folders give one section each,
+        /// headed by its seed range.
         #[arg(long)]
         publish: Option<PathBuf>,
     },
@@ -551,12 +553,17 @@ fn main() -> anyhow::Result<()> {
             println!("written to {}", out.display());
             Ok(())
         }
-        Command::Report { dir, publish } => {
-            let md = match &publish {
-                Some(target) => tempowam::eval::publish(&dir, target).context("tempo report failed")?,
-                None => tempowam::eval::write_report(&dir).context("tempo report failed")?,
-            };
-            println!("{}", md.split_once("```\n\n").map_or(md.as_str(), |(_, rest)| rest));
+        Command::Report { dirs, publish } => {
+            if let Some(target) = &publish {
+                let md = tempowam::eval::publish(&dirs, target).context("tempo report failed")?;
+                println!("{}", md.split_once("```\n\n").map_or(md.as_str(), |(_, rest)| rest));
+                return Ok(());
+            }
+            for dir in &dirs {
+                let md = tempowam::eval::write_report(dir)
+                    .with_context(|| format!("tempo report failed on {}", dir.display()))?;
+                println!("{}", md.split_once("```\n\n").map_or(md.as_str(), |(_, rest)| rest));
+            }
             Ok(())
         }
         #[cfg(feature = "mujoco")]

@@ -37,6 +37,7 @@ mod config;
 mod environment;
 mod error;
 mod executor;
+pub mod interval;
 mod metrics;
 mod model;
 mod monitor;
