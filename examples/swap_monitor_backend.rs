@@ -55,7 +55,10 @@ fn main() -> anyhow::Result<()> {
                 let q = MonitorQuery::new(&obs, &task, &slice, cfg.action_dim, n_t, *prev, t, u)
                     .with_features(Some(&features));
                 let v = m.estimate(&q)?;
-                let cx = RateContext { v_prev: prev.unwrap_or(0.0), v_t: v, n_t, u, t_bar: task.t_bar };
+                // Every slice runs here, so the previous estimate described this decision's step.
+                let u_ref = if prev.is_some() { u } else { 0 };
+                let cx =
+                    RateContext { v_prev: prev.unwrap_or(0.0), v_t: v, n_t, u, u_ref, t_bar: task.t_bar };
                 let go = rate.rates(&cx).raw_ratio >= 1.0;
                 row.push((v, go));
                 *prev = Some(v);

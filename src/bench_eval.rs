@@ -82,11 +82,10 @@ fn episodes(cfg: &EvalConfig, name: &str, seeds: std::ops::Range<u64>) -> anyhow
     // Build every environment, model and scheme first: construction is not what is measured.
     let mut runs = Vec::new();
     for (i, (task, setting)) in combos.iter().enumerate() {
-        let inst =
-            instance(cfg, &cfg.backbones[0], &cfg.runtimes[0], task, setting, spec == SchemeSpec::Tempo)?;
+        let inst = instance(cfg, &cfg.backbones[0], &cfg.runtimes[0], task, setting, spec.is_tempo())?;
         let k = inst.model.spec().default_execution;
         let scheme: tempo_core::BoxScheme = match spec {
-            SchemeSpec::Tempo => Box::new(cfg.core.tempo.build(
+            SchemeSpec::Tempo(_) => Box::new(spec.tempo_config(&cfg.core.tempo).build(
                 inst.monitor.context("tempo bench eval needs a backbone with a progress monitor")?,
                 tempo_core::KappaTable::default(),
                 tempo_core::SharedDeltaBook::in_memory(),

@@ -5,15 +5,15 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
-use tempo_core::Config;
+use tempo_core::{Config, RateSpan, TempoConfig};
 
 /// An execution scheme named in the config.
 #[derive(Debug, Clone, PartialEq)]
 pub enum SchemeSpec {
     /// `fixed:K`, or `fixed` for the model's default execution horizon.
     Fixed(Option<usize>),
-    /// `tempowam`.
-    Tempo,
+    /// `tempowam`, or `tempowam:slice` / `tempowam:elapsed` to override `core.tempo.rate_span`.
+    Tempo(Option<RateSpan>),
     /// `aac`.
     Aac,
     /// `auto-horizon`.
@@ -21,20 +21,40 @@ pub enum SchemeSpec {
 }
 
 impl SchemeSpec {
-    /// Parses `fixed`, `fixed:24`, `tempowam`, `aac` or `auto-horizon`.
+    /// Parses `fixed`, `fixed:24`, `tempowam` (`tempowam:slice`, `tempowam:elapsed`), `aac` or
+    /// `auto-horizon`.
     pub fn parse(s: &str) -> anyhow::Result<Self> {
         Ok(match s {
             "fixed" => SchemeSpec::Fixed(None),
-            "tempowam" => SchemeSpec::Tempo,
+            "tempowam" => SchemeSpec::Tempo(None),
+            "tempowam:slice" => SchemeSpec::Tempo(Some(RateSpan::Slice)),
+            "tempowam:elapsed" => SchemeSpec::Tempo(Some(RateSpan::Elapsed)),
             "aac" => SchemeSpec::Aac,
             "auto-horizon" => SchemeSpec::AutoHorizon,
             _ => match s.strip_prefix("fixed:").map(str::parse::<usize>) {
                 Some(Ok(k)) if k > 0 => SchemeSpec::Fixed(Some(k)),
                 _ => {
-                    bail!("unknown scheme `{s}`: use fixed, fixed:K (K >= 1), tempowam, aac or auto-horizon")
+                    bail!(
+                        "unknown scheme `{s}`: use fixed, fixed:K (K >= 1), tempowam, tempowam:slice, \
+                         tempowam:elapsed, aac or auto-horizon"
+                    )
                 }
             },
         })
+    }
+
+    /// Whether this is TempoWAM (which needs a monitor and a delta' book).
+    pub fn is_tempo(&self) -> bool {
+        matches!(self, SchemeSpec::Tempo(_))
+    }
+
+    /// The TempoWAM constants this scheme runs with: `base` with the scheme's rate span, if it names one.
+    pub fn tempo_config(&self, base: &TempoConfig) -> TempoConfig {
+        let mut tempo = base.clone();
+        if let SchemeSpec::Tempo(Some(span)) = self {
+            tempo.rate_span = *span;
+        }
+        tempo
     }
 }
 
@@ -201,9 +221,17 @@ mod tests {
     fn schemes_parse_and_bad_ones_list_the_valid_names() {
         assert_eq!(SchemeSpec::parse("fixed:24").unwrap(), SchemeSpec::Fixed(Some(24)));
         assert_eq!(SchemeSpec::parse("fixed").unwrap(), SchemeSpec::Fixed(None));
+        assert_eq!(SchemeSpec::parse("tempowam").unwrap(), SchemeSpec::Tempo(None));
+        assert_eq!(SchemeSpec::parse("tempowam:slice").unwrap(), SchemeSpec::Tempo(Some(RateSpan::Slice)));
+        assert_eq!(
+            SchemeSpec::parse("tempowam:elapsed").unwrap(),
+            SchemeSpec::Tempo(Some(RateSpan::Elapsed))
+        );
+        let err = SchemeSpec::parse("tempowam:steps").unwrap_err().to_string();
+        assert!(err.contains("tempowam:slice"), "{err}");
         assert_eq!(SchemeSpec::parse("auto-horizon").unwrap(), SchemeSpec::AutoHorizon);
         let err = SchemeSpec::parse("fixed:0").unwrap_err().to_string();
-        assert!(err.contains("tempowam, aac or auto-horizon"), "{err}");
+        assert!(err.contains("tempowam:elapsed, aac or auto-horizon"), "{err}");
         assert!(SchemeSpec::parse("tempo").is_err());
     }
 

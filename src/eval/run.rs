@@ -108,14 +108,14 @@ fn build_scheme(
 ) -> anyhow::Result<BoxScheme> {
     Ok(match spec {
         SchemeSpec::Fixed(k) => Box::new(FixedScheme::new(k.unwrap_or(default_k))),
-        SchemeSpec::Tempo => {
+        SchemeSpec::Tempo(_) => {
             let book = book.expect("tempowam jobs get a delta' book");
             let Some(monitor) = monitor else {
                 bail!(
                     "scheme `{name}` needs a progress monitor, and this build has none for backbone `{backbone}`"
                 )
             };
-            Box::new(cfg.core.tempo.build(monitor, kappa, book)?.with_name(name))
+            Box::new(spec.tempo_config(&cfg.core.tempo).build(monitor, kappa, book)?.with_name(name))
         }
         SchemeSpec::Aac => Box::new(AacScheme::new(cfg.core.aac.clone())),
         SchemeSpec::AutoHorizon => Box::new(AutoHorizonScheme::new(cfg.core.auto_horizon)),
@@ -179,7 +179,7 @@ pub fn run(cfg: &EvalConfig, out: &Path, threads: usize, progress: bool) -> anyh
     let mut books: BTreeMap<String, SharedDeltaBook> = BTreeMap::new();
     for j in &jobs {
         let key = format!("{}-{}-{}-{}", j.backbone, j.runtime, j.scheme, j.setting);
-        if SchemeSpec::parse(&j.scheme)? == SchemeSpec::Tempo && !books.contains_key(&key) {
+        if SchemeSpec::parse(&j.scheme)?.is_tempo() && !books.contains_key(&key) {
             let path = out.join("delta").join(format!("{}.json", key.replace([':', '/'], "_")));
             books.insert(key, SharedDeltaBook::open(path)?);
         }
@@ -200,7 +200,7 @@ pub fn run(cfg: &EvalConfig, out: &Path, threads: usize, progress: bool) -> anyh
     let start = Instant::now();
     let ran = run_jobs(&jobs, threads, |_, j| -> anyhow::Result<usize> {
         let spec = SchemeSpec::parse(&j.scheme)?;
-        let inst = instance(cfg, &j.backbone, &j.runtime, &j.task, &j.setting, spec == SchemeSpec::Tempo)?;
+        let inst = instance(cfg, &j.backbone, &j.runtime, &j.task, &j.setting, spec.is_tempo())?;
         let default_k = inst.model.spec().default_execution;
         let book = books.get(&format!("{}-{}-{}-{}", j.backbone, j.runtime, j.scheme, j.setting)).cloned();
         let scheme =

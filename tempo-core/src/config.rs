@@ -12,6 +12,7 @@
 //! n_p = 10
 //! threshold = 1.0
 //! rho_floor = 0.2
+//! rate_span = "elapsed"           # or "slice" (the paper's literal n_t)
 //! ema_lambda = 0.5
 //! kappa_floor = 0.05
 //! on_monitor_error = "fallback"   # or "fail"
@@ -43,7 +44,7 @@ use serde::{Deserialize, Serialize};
 use crate::calibrate::{Calibrator, DeltaCalibrator, DeltaParams, EmaKappa, KappaTable, SharedDeltaBook};
 use crate::error::{Error, Result};
 use crate::monitor::ProgressMonitor;
-use crate::rate::AepRate;
+use crate::rate::{AepRate, RateSpan};
 use crate::scheme::{AacParams, AutoHorizonParams, FixedScheme, OnMonitorError, TempoScheme};
 
 /// The TempoWAM constants (paper Sec. "Implementation details").
@@ -56,6 +57,9 @@ pub struct TempoConfig {
     pub threshold: f32,
     /// Floor of the needed rate, in units of `1 / T_bar` (0.2).
     pub rho_floor: f32,
+    /// What divides the estimate's change in `rho_cur`: `elapsed` (the steps between what `v_{t-1}`
+    /// and `v_t` describe) or `slice` (`n_t`, the paper's literal formula); see `docs/ALGORITHM.md`.
+    pub rate_span: RateSpan,
     /// In-episode EMA coefficient `lambda` of `kappa` (0.5).
     pub ema_lambda: f32,
     /// Lower bound of `kappa` (0.05; not in the paper, keeps the factor positive).
@@ -73,6 +77,7 @@ impl Default for TempoConfig {
             n_p: 10,
             threshold: 1.0,
             rho_floor: 0.2,
+            rate_span: RateSpan::default(),
             ema_lambda: 0.5,
             kappa_floor: 0.05,
             on_monitor_error: OnMonitorError::default(),
@@ -114,7 +119,7 @@ impl TempoConfig {
             Box::new(EmaKappa::new(kappa, self.ema_lambda).with_floor(self.kappa_floor)),
             Box::new(DeltaCalibrator::new(self.delta, delta_book)),
         ];
-        Ok(TempoScheme::new(monitor, AepRate { floor: self.rho_floor }, calibrators)
+        Ok(TempoScheme::new(monitor, AepRate { floor: self.rho_floor, span: self.rate_span }, calibrators)
             .with_n_p(self.n_p)
             .with_threshold(self.threshold)
             .with_on_monitor_error(self.on_monitor_error))
@@ -222,6 +227,11 @@ mod tests {
         assert_eq!(c.tempo.n_p, 10);
         assert_eq!(c.tempo.ema_lambda, 0.5);
         assert_eq!(c.tempo.rho_floor, 0.2);
+        assert_eq!(c.tempo.rate_span, RateSpan::Elapsed);
+        let c = Config::from_toml("[tempo]\nrate_span = \"slice\"\n", "x").unwrap();
+        assert_eq!(c.tempo.rate_span, RateSpan::Slice);
+        let err = Config::from_toml("[tempo]\nrate_span = \"steps\"\n", "x").unwrap_err().to_string();
+        assert!(err.contains("slice") && err.contains("elapsed"), "{err}");
         assert_eq!(
             c.tempo.delta,
             DeltaParams { init: 0.8, target: 0.95, eta: 0.05, min: 0.4, max: 1.0, beta: 0.9 }
@@ -264,6 +274,7 @@ mod tests {
         c.aac.gripper.clear();
         c.aac.rotation = vec![3];
         c.tempo.n_p = 4;
+        c.tempo.rate_span = RateSpan::Slice;
         c.executor.max_steps = Some(300);
         let back = Config::from_toml(&c.to_toml(), "x").unwrap();
         assert_eq!(back, c);

@@ -65,7 +65,7 @@ pub use metrics::{Row, Summary, pearson};
 pub use model::{BoxModel, InferRequest, WorldActionModel};
 pub use monitor::{ConstantMonitor, FnMonitor, MonitorQuery, ProgressMonitor, fn_monitor};
 pub use observation::{Image, Observation};
-pub use rate::{AepRate, RateContext, RateRule, Rates};
+pub use rate::{AepRate, RateContext, RateRule, RateSpan, Rates};
 pub use report::{
     ChunkEnd, ChunkRecord, DecisionRecord, EpisodeReport, StopReason, TraceWriter, write_trace,
 };

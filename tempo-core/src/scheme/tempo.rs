@@ -47,6 +47,8 @@ pub struct TempoScheme {
     threshold: f32,
     name: String,
     v_prev: Option<f32>,
+    /// The step `v_prev` described (`u + n_t` of the decision that made it; 0 before the first).
+    u_ref: usize,
     t_bar: f32,
 }
 
@@ -68,6 +70,7 @@ impl TempoScheme {
             threshold: 1.0,
             name: "tempowam".into(),
             v_prev: None,
+            u_ref: 0,
             t_bar: 1.0,
         }
     }
@@ -126,7 +129,14 @@ impl TempoScheme {
     /// The AEP decision for estimate `v_t`.
     fn rate_decision(&mut self, cx: &DecisionContext<'_>, v_t: f32) -> Result<DecisionOutcome> {
         let v_prev = self.v_prev.unwrap_or(0.0);
-        let rates = self.rule.rates(&RateContext { v_prev, v_t, n_t: cx.n_t, u: cx.u, t_bar: self.t_bar });
+        let rates = self.rule.rates(&RateContext {
+            v_prev,
+            v_t,
+            n_t: cx.n_t,
+            u: cx.u,
+            u_ref: self.u_ref,
+            t_bar: self.t_bar,
+        });
         if !rates.raw_ratio.is_finite() {
             return Err(Error::NonFinite {
                 what: "raw ratio of the rate rule".into(),
@@ -154,6 +164,7 @@ impl TempoScheme {
             c.observe(rates.raw_ratio);
         }
         self.v_prev = Some(v_t);
+        self.u_ref = cx.u + cx.n_t;
         let signals = Signals {
             v_prev,
             v_t,
@@ -199,6 +210,7 @@ impl ExecutionScheme for TempoScheme {
         task.validate()?;
         self.t_bar = task.t_bar;
         self.v_prev = None;
+        self.u_ref = 0;
         self.monitor.reset();
         for c in &mut self.calibrators {
             c.on_episode_start(task)?;
@@ -255,7 +267,7 @@ mod tests {
     }
 
     fn decide_with(v: f32, calibrators: Vec<Box<dyn Calibrator>>) -> Result<DecisionOutcome> {
-        let mut s = TempoScheme::new(fn_monitor(move |_| Ok(v)), AepRate::default(), calibrators)
+        let mut s = TempoScheme::new(fn_monitor(move |_| Ok(v)), AepRate::slice(), calibrators)
             .with_on_monitor_error(OnMonitorError::Fail);
         let task = TaskInfo::new("t", "", "clean", 100.0);
         s.on_episode_start(&task).unwrap();
@@ -297,6 +309,36 @@ mod tests {
     }
 
     #[test]
+    fn the_elapsed_span_counts_the_steps_between_estimates() {
+        // T_bar = 100, n_p = 10. The monitor reads v = (u + n_t) / 100, a perfect estimate.
+        let monitor = fn_monitor(|q| Ok((q.u + q.n_t) as f32 / 100.0));
+        let mut s = TempoScheme::new(monitor, AepRate::default(), vec![]);
+        let task = TaskInfo::new("t", "", "clean", 100.0);
+        s.on_episode_start(&task).unwrap();
+        let obs = Observation::new(vec![0.0], "t", "");
+        let out = ChunkOutput::new(ActionChunk::new(vec![0.0; 32], 32, 1).unwrap());
+        let at = |executed: usize, u: usize, t: usize| {
+            DecisionContext::new(&obs, &task, &out, out.actions.steps(executed, 32), 10, u, t)
+        };
+        // First decision, u = 10: v = 0.2 over the 20 steps since step 0 -> rho_cur = 0.01;
+        // rho_need = max(1 / 90, 0.002) -> r~ = 0.9 (the slice span would give 1.8).
+        let d = s.decide(&at(10, 10, 0)).unwrap().signals;
+        assert!((d.rho_cur - 0.01).abs() < 1e-6 && (d.raw_ratio - 0.9).abs() < 1e-5, "{d:?}");
+        // Its slice ran: u = 20, v = 0.3 over 10 steps -> rho_cur = 0.01; rho_need = 0.8 / 80 -> r~ = 1.
+        let d = s.decide(&at(20, 20, 1)).unwrap().signals;
+        assert!((d.rho_cur - 0.01).abs() < 1e-6 && (d.raw_ratio - 1.0).abs() < 1e-5, "{d:?}");
+        // The chunk ran out after that slice (u = 30) and a new chunk's prefix ran: u = 40,
+        // v = 0.5 describes step 50, v_prev described 30 -> rho_cur = 0.2 / 20 = 0.01;
+        // rho_need = 0.7 / 60 -> r~ = 0.857143.
+        let d = s.decide(&at(10, 40, 2)).unwrap().signals;
+        assert!((d.rho_cur - 0.01).abs() < 1e-6 && (d.raw_ratio - 0.857_143).abs() < 1e-5, "{d:?}");
+        // A new episode starts over from step 0.
+        s.on_episode_start(&task).unwrap();
+        let d = s.decide(&at(10, 10, 0)).unwrap().signals;
+        assert!((d.raw_ratio - 0.9).abs() < 1e-5, "{d:?}");
+    }
+
+    #[test]
     fn bad_monitor_values_are_typed_errors() {
         for v in [f32::NAN, -0.1, 1.5, f32::INFINITY] {
             let err = decide_with(v, vec![]).unwrap_err();
@@ -318,7 +360,7 @@ mod tests {
         });
         let mut s = TempoScheme::new(
             monitor,
-            AepRate::default(),
+            AepRate::slice(),
             vec![Box::new(EmaKappa::new(KappaTable::default(), 0.5))],
         );
         let task = TaskInfo::new("t", "", "clean", 100.0);
@@ -344,7 +386,7 @@ mod tests {
             calls += 1;
             if calls == 1 { Err(Error::backend("test", "monitor crashed")) } else { Ok(0.2) }
         });
-        let mut s = TempoScheme::new(monitor, AepRate::default(), vec![]);
+        let mut s = TempoScheme::new(monitor, AepRate::slice(), vec![]);
         s.bind(&ModelSpec::new("m", 1, 32, 24)).unwrap();
         let task = TaskInfo::new("t", "", "clean", 100.0);
         s.on_episode_start(&task).unwrap();
@@ -367,7 +409,7 @@ mod tests {
 
     #[test]
     fn n_p_must_be_below_the_horizon() {
-        let s = TempoScheme::new(fn_monitor(|_| Ok(0.0)), AepRate::default(), vec![]).with_n_p(32);
+        let s = TempoScheme::new(fn_monitor(|_| Ok(0.0)), AepRate::slice(), vec![]).with_n_p(32);
         let err = s.check(&ModelSpec::new("m", 2, 32, 24)).unwrap_err();
         assert!(err.to_string().contains("tempo.n_p"), "{err}");
         assert!(s.with_n_p(10).check(&ModelSpec::new("m", 2, 32, 24)).is_ok());
