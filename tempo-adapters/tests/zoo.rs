@@ -138,6 +138,40 @@ fn actions_are_the_seeded_noise_denormalised_and_features_the_normalised_state()
 }
 
 #[test]
+fn noise_scale_multiplies_the_flow_noise_and_is_validated() {
+    let scaled = |scale: &str| {
+        card_json("fastwam", 0).replacen(
+            r#""horizon": 4"#,
+            &format!(r#""noise_scale": {scale}, "horizon": 4"#),
+            1,
+        )
+    };
+    let mut m =
+        FastWam::with_graph(load_card(&scaled("0.25")).unwrap(), Box::new(Echo::new(false, false))).unwrap();
+    let (o, t) = obs();
+    let out = m.infer(&InferRequest::new(&o, &t, 42)).unwrap();
+    let mut noise = vec![0.0; 8];
+    standard_normal(42, &mut noise);
+    // The Echo graph returns its noise input: 0.25 z, denormalised as in the test above.
+    for (i, (g, &z)) in out.actions.as_slice().iter().zip(&noise).enumerate() {
+        let w = if i % 2 == 0 { 0.25 * z * 2.0 + 0.5 } else { 0.25 * z * 0.01 - 0.5 };
+        assert!((g - w).abs() < 1e-6, "{g} vs {w}");
+    }
+    // Zero is deterministic: the mean action whatever the seed.
+    let mut m =
+        FastWam::with_graph(load_card(&scaled("0")).unwrap(), Box::new(Echo::new(false, false))).unwrap();
+    let a = m.infer(&InferRequest::new(&o, &t, 1)).unwrap();
+    assert_eq!(a.actions.as_slice(), &[0.5, -0.5, 0.5, -0.5, 0.5, -0.5, 0.5, -0.5]);
+    for bad in ["-0.5", "1e39"] {
+        let err = load_card(&scaled(bad)).unwrap_err().to_string();
+        assert!(err.contains("noise_scale"), "{bad}: {err}");
+    }
+    let motus = card_json("motus", 0).replacen(r#""horizon": 4"#, r#""noise_scale": 0.5, "horizon": 4"#, 1);
+    let err = load_card(&motus).unwrap_err().to_string();
+    assert!(err.contains("noise_scale") && err.contains("fastwam"), "{err}");
+}
+
+#[test]
 fn sample_zero_of_a_batch_is_the_single_sample_and_the_others_differ() {
     let mut m = FastWam::with_graph(card("fastwam"), Box::new(Echo::new(false, false))).unwrap();
     let (o, t) = obs();

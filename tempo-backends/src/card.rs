@@ -152,6 +152,14 @@ pub struct FastWamArch {
     pub cnn: usize,
 }
 
+fn unit_scale() -> f32 {
+    1.0
+}
+
+fn is_unit_scale(v: &f32) -> bool {
+    *v == 1.0
+}
+
 fn default_cnn() -> usize {
     16
 }
@@ -183,6 +191,11 @@ pub struct ModelCard {
     pub horizon: usize,
     /// The family's default execution horizon.
     pub default_execution: usize,
+    /// Scale of the flow-matching head's initial noise at inference (FastWAM-style only): 1 samples
+    /// the training prior `N(0, I)`, smaller values sample closer to the mode, 0 is deterministic.
+    /// Every sample of a call uses it, AAC's included.
+    #[serde(default = "unit_scale", skip_serializing_if = "is_unit_scale")]
+    pub noise_scale: f32,
     /// State values the model reads.
     pub state_dim: usize,
     /// Action values the model writes.
@@ -367,6 +380,15 @@ impl ModelCard {
         }
         if self.state_dim == 0 || self.action_dim == 0 || self.feature_dim == 0 {
             return Err("state_dim, action_dim and feature_dim must be >= 1".into());
+        }
+        if !(self.noise_scale.is_finite() && self.noise_scale >= 0.0) {
+            return Err(format!("noise_scale is {}: must be finite and >= 0", self.noise_scale));
+        }
+        if self.noise_scale != 1.0 && self.family != Family::Fastwam {
+            return Err(format!(
+                "noise_scale is {}: only a flow-matching (fastwam) model samples noise; remove the field",
+                self.noise_scale
+            ));
         }
         if self.instructions.is_empty() {
             return Err("lists no instructions: a model needs at least one task".into());

@@ -12,7 +12,8 @@ pub const MAX_SAMPLES: usize = 16;
 
 /// A FastWAM-style model on any runtime.
 ///
-/// Each call draws the flow-matching noise from the request's seed, so a seed fixes the chunk;
+/// Each call draws the flow-matching noise from the request's seed (times the card's
+/// `noise_scale`), so a seed fixes the chunk;
 /// `num_samples = N` runs N noise draws in one batched forward, and sample 0 is the same chunk a
 /// one-sample call returns. Outputs: actions (denormalised), the observation features, and the
 /// action self-attention averaged over layers and heads at the card's `attention_step`.
@@ -66,6 +67,9 @@ impl WorldActionModel for FastWam {
         let mut inputs = io::observation_inputs(&self.card, task, req.obs, n)?;
         let mut noise = vec![0.0; n * h * a];
         noise::standard_normal(req.seed, &mut noise);
+        if self.card.noise_scale != 1.0 {
+            noise.iter_mut().for_each(|x| *x *= self.card.noise_scale);
+        }
         inputs.push(Tensor { shape: vec![n, h, a], data: noise });
         let shapes: Vec<Vec<usize>> = self.shapes.iter().map(|s| [&[n][..], s].concat()).collect();
         let mut out = io::run(self.graph.as_mut(), &self.card, &inputs, &self.card.outputs, &shapes)?;
