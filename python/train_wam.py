@@ -267,13 +267,21 @@ class Samples:
     future states s[u + 4 (j+1)] (the last state repeats).
     """
 
-    def __init__(self, dirs: list[str], seed: int, pad: str = "repeat", image: int = 0):
+    def __init__(self, dirs: list[str], seed: int, pad: str = "repeat", image: int = 0,
+                 chunk_dirs: list[str] | None = None):
         if pad not in PAD_MODES:
             raise SystemExit(f"--pad {pad}: use one of {PAD_MODES}")
         self.pad = pad
         import lerobot
 
-        self.datasets = [lerobot.LeRobotDataset(d) for d in dirs]
+        chunk_dirs = chunk_dirs or []
+        if chunk_dirs and image:
+            raise SystemExit("--chunks: labelled-chunk datasets record states only; an image model cannot train on them")
+        self.datasets = [lerobot.LeRobotDataset(d) for d in [*dirs, *chunk_dirs]]
+        # Datasets from `tempo demos --dagger`: every episode is one labelled chunk, and only its
+        # first frame (the state the model reached) is a training sample.
+        is_chunks = [False] * len(dirs) + [True] * len(chunk_dirs)
+        demos = [d for d, c in zip(self.datasets, is_chunks) if not c]
         for d in self.datasets:
             if d.state_dim != wam_models.STATE_DIM or d.action_dim != wam_models.ACTION_DIM:
                 raise SystemExit(f"{d.root}: state/action sizes {d.state_dim}/{d.action_dim}, the zoo expects "
@@ -283,24 +291,28 @@ class Samples:
             print("note: the datasets list different instructions (or orders); task indices remapped by string:")
             for d in self.datasets:
                 print(f"  {d.root}: {d.instructions}")
-        self.state_stats = lerobot.pool_stats([d.stats[lerobot.STATE] for d in self.datasets])
-        self.action_stats = lerobot.pool_stats([d.stats[lerobot.ACTION] for d in self.datasets])
+        # Normalisation comes from the demonstrations alone, so labelled chunks leave it unchanged.
+        self.state_stats = lerobot.pool_stats([d.stats[lerobot.STATE] for d in demos])
+        self.action_stats = lerobot.pool_stats([d.stats[lerobot.ACTION] for d in demos])
         s_mean = np.asarray(self.state_stats["mean"], np.float32)
         s_scale = np.maximum(np.asarray(self.state_stats["std"], np.float32), STD_FLOOR)
         a_mean = np.asarray(self.action_stats["mean"], np.float32)
         a_scale = np.maximum(np.asarray(self.action_stats["std"], np.float32), STD_FLOOR)
         self.zero_motion = torch.from_numpy(((0.0 - a_mean) / a_scale)[:MOTION_DIMS].astype(np.float32))
 
-        states, actions, tasks, ends, ep_rows = [], [], [], [], []
+        states, actions, tasks, ends, ep_rows, chunk_rows = [], [], [], [], [], []
         offset = 0
-        for d, m in zip(self.datasets, maps):
+        for d, m, chunks in zip(self.datasets, maps, is_chunks):
             states.append((d.states - s_mean) / s_scale)
             actions.append((d.actions - a_mean) / a_scale)
             tasks.append(m[d.task_index])
             end = np.empty(d.num_frames, np.int64)
             for e in d.episodes:
                 end[e.start:e.end] = offset + e.end
-                ep_rows.append((offset + e.start, offset + e.end))
+                if chunks:
+                    chunk_rows.append(offset + e.start)
+                else:
+                    ep_rows.append((offset + e.start, offset + e.end))
             ends.append(end)
             offset += d.num_frames
         self.images = None
@@ -328,7 +340,10 @@ class Samples:
         self.heldout_episodes = n_hold
         rows = lambda keep: torch.from_numpy(np.concatenate(
             [np.arange(s, e) for i, (s, e) in enumerate(ep_rows) if (i in hold) == keep]).astype(np.int64))
-        self.train_rows = rows(False)
+        # Labelled chunks only ever train: the held-out set stays the demonstrations' (the same
+        # episodes for the same seed and demonstrations, so held-out losses compare across runs).
+        self.chunk_samples = len(chunk_rows)
+        self.train_rows = torch.cat([rows(False), torch.tensor(chunk_rows, dtype=torch.int64)])
         self.heldout_rows = rows(True)
 
     def normalization(self) -> dict:
@@ -423,9 +438,29 @@ def lr_at(step: int, steps: int, lr: float) -> float:
     return lr * (MIN_LR_FRACTION + (1 - MIN_LR_FRACTION) * 0.5 * (1 + math.cos(math.pi * t)))
 
 
-def _load_init(model: nn.Module, init_dir: str, family: str) -> dict:
+def _grow_tasks(own: dict, state: dict, old: list[str], new: list[str]) -> list[str]:
+    """Widens the task one-hot inputs of `state` (a model of the `old` instructions) to `new`, which
+    must start with `old`: the columns of the new tasks keep this model's fresh init. Returns the
+    tensors widened."""
+    if new[:len(old)] != old:
+        raise SystemExit(f"--init: the model knows the instructions {old}; the datasets' instructions must start "
+                         f"with them in that order to add tasks (they are {new})")
+    extra = len(new) - len(old)
+    grown = []
+    for k, v in list(state.items()):
+        w = own.get(k)
+        if w is not None and w.ndim == 2 and v.ndim == 2 and w.shape[0] == v.shape[0] \
+                and w.shape[1] == v.shape[1] + extra:
+            # The one-hot is the last `num_tasks` inputs of every layer that reads it.
+            state[k] = torch.cat([v, w[:, v.shape[1]:].detach().clone()], dim=1)
+            grown.append(k)
+    return grown
+
+
+def _load_init(model: nn.Module, init_dir: str, family: str, instructions: list[str]) -> dict:
     """Loads the weights of the model folder `init_dir` (same family and sizes) into `model`, or
-    of a safetensors file of its state_dict (what a failed export keeps, `unexported.safetensors`)."""
+    of a safetensors file of its state_dict (what a failed export keeps, `unexported.safetensors`).
+    A model folder may know fewer tasks than the datasets, listed first: see `_grow_tasks`."""
     from safetensors.torch import load_file
 
     if Path(init_dir).is_file():
@@ -441,6 +476,10 @@ def _load_init(model: nn.Module, init_dir: str, family: str) -> dict:
         weights = Path(init_dir) / card["files"]["safetensors"]
     state = load_file(str(weights))
     own = model.state_dict()
+    grown = []
+    if not Path(init_dir).is_file() and len(card["instructions"]) < len(instructions):
+        grown = _grow_tasks(own, state, card["instructions"], instructions)
+        print(f"init: {len(instructions) - len(card['instructions'])} new tasks; widened {grown}")
     # An image model may continue a state-only one: its image branch keeps its own init (the
     # branch's last layer is zero, so the model starts out computing what the state-only one did).
     new_branch = [k for k in own if k.startswith("enc.image.") and k not in state]
@@ -466,8 +505,9 @@ def train(args) -> None:
     arch = json.loads(Path(args.arch_json).read_text()) if args.arch_json and Path(args.arch_json).is_file() \
         else json.loads(args.arch_json or "{}")
     image = int(arch.get("image", 0)) if args.family == "fastwam" else 0
-    data = Samples(args.dataset, args.seed, args.pad, image)
+    data = Samples(args.dataset, args.seed, args.pad, image, args.chunks)
     print(f"data: {data.frames} frames, {data.episodes} episodes ({len(data.train_rows)} train frames, "
+          f"{data.chunk_samples} of them labelled chunks; "
           f"{len(data.heldout_rows)} held-out frames in {data.heldout_episodes} episodes), "
           f"{data.num_tasks} tasks, loaded in {time.time() - t_load:.1f} s")
 
@@ -475,7 +515,7 @@ def train(args) -> None:
     model = wam_models.build(args.family, data.num_tasks, arch).train()
     init = None
     if args.init:
-        init = _load_init(model, args.init, args.family)
+        init = _load_init(model, args.init, args.family, data.instructions)
         print(f"init: weights of {init['model']} (sha256 {init['sha256'][:16]}...)")
     n_params = sum(p.numel() for p in model.parameters())
     execution = wam_models.FASTWAM_EXECUTION if args.family == "fastwam" else wam_models.MOTUS_EXECUTION
@@ -498,6 +538,8 @@ def train(args) -> None:
     pos = 0
     recent: list[float] = []
     ema = None
+    # An exponential moving average of the weights (--ema), exported instead of the last weights.
+    averaged = {k: v.detach().clone() for k, v in model.state_dict().items()} if args.ema > 0 else None
     t0 = time.time()
     bar = tqdm(range(steps), desc=f"train {args.name}", dynamic_ncols=True, mininterval=1.0)
     for step in bar:
@@ -513,6 +555,10 @@ def train(args) -> None:
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), GRAD_CLIP)
         opt.step()
+        if averaged is not None:
+            with torch.no_grad():
+                for k, v in model.state_dict().items():
+                    averaged[k].mul_(args.ema).add_(v, alpha=1.0 - args.ema)
         value = loss.item()
         if not math.isfinite(value):
             raise SystemExit(f"training diverged at step {step} (loss {value}); try a lower --lr")
@@ -521,6 +567,8 @@ def train(args) -> None:
         ema = value if ema is None else 0.98 * ema + 0.02 * value
         bar.set_postfix(loss=f"{ema:.4f}", lr=f"{opt.param_groups[0]['lr']:.2e}", refresh=False)
     bar.close()
+    if averaged is not None:
+        model.load_state_dict(averaged)
     seconds = time.time() - t0
     final_loss = float(np.mean(recent)) if recent else None
     t_eval = time.time()
@@ -533,6 +581,8 @@ def train(args) -> None:
 
     training = {
         "datasets": [_display_path(d) for d in args.dataset],
+        "chunk_datasets": [_display_path(d) for d in args.chunks],
+        "chunk_samples": data.chunk_samples,
         "frames": data.frames,
         "train_frames": len(data.train_rows),
         "heldout_frames": len(data.heldout_rows),
@@ -553,6 +603,7 @@ def train(args) -> None:
         "heldout_action_steps": execution,
         "torch": torch.__version__.split("+")[0],
         "pad": args.pad,
+        "weights_ema": args.ema,
     }
     if init:
         training["init"] = init
@@ -580,6 +631,9 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--family", choices=["fastwam", "motus"], required=True)
     ap.add_argument("--dataset", action="append", required=True, help="LeRobot dataset folder (repeatable)")
+    ap.add_argument("--chunks", action="append", default=[],
+                    help="a dataset of labelled chunks from `tempo demos --dagger` (repeatable): only each "
+                         "episode's first frame trains, with the expert's chunk as its target")
     ap.add_argument("--out", required=True, help="output folder (card.json and weight files)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--epochs", type=float, default=None, help="train this many passes over the training frames")
@@ -592,13 +646,18 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--pad", choices=PAD_MODES, default="repeat",
                     help="chunk targets past a demonstration's end: repeat the last action, or stay (zero motion)")
+    ap.add_argument("--ema", type=float, default=0.0,
+                    help="export an exponential moving average of the weights with this decay (e.g. 0.999; 0: off)")
     ap.add_argument("--init", default=None,
                     help="start from the weights of this model folder (same family and sizes) instead of a seeded init")
     args = ap.parse_args(argv)
     args.name = args.name or Path(args.out).resolve().name
-    for d in args.dataset:
-        if not (Path(d) / "meta" / "info.json").is_file():
-            ap.error(f"--dataset {d}: no meta/info.json there (expected a LeRobot dataset folder)")
+    if not 0.0 <= args.ema < 1.0:
+        ap.error(f"--ema {args.ema}: a decay in [0, 1) (0 turns the average off)")
+    for flag, dirs in (("--dataset", args.dataset), ("--chunks", args.chunks)):
+        for d in dirs:
+            if not (Path(d) / "meta" / "info.json").is_file():
+                ap.error(f"{flag} {d}: no meta/info.json there (expected a LeRobot dataset folder)")
     train(args)
 
 

@@ -10,6 +10,7 @@ use tempo_adapters::suite::{
 };
 use tempo_core::Image;
 
+use crate::dagger::{self, DaggerOptions};
 use crate::pool::run_jobs;
 
 /// Names of the observation state's values (see `tempo_adapters::suite::STATE_DIM`).
@@ -54,6 +55,10 @@ pub struct DemoOptions {
     /// Noise on the executed motion values (the recorded actions stay the expert's); the default
     /// records the plain expert.
     pub perturb: Perturbation,
+    /// DAgger: a model drives and every episode of the dataset is one labelled chunk (the expert's
+    /// nominal-mode actions from a state the model reached; see [`crate::dagger`]). `episodes`
+    /// then counts model rollouts per task, failed ones included.
+    pub dagger: Option<DaggerOptions>,
     /// Worker threads.
     pub threads: usize,
     /// Progress bar.
@@ -86,6 +91,10 @@ pub fn run(o: &DemoOptions) -> anyhow::Result<DemoSummary> {
         DEMO_SEEDS.end
     );
     ensure!(
+        o.dagger.is_none() || (!o.images && o.perturb.sigma == 0.0),
+        "--dagger records states only and drives with the model: it cannot be combined with --images or --perturb"
+    );
+    ensure!(
         o.overwrite || !o.out.exists(),
         "{} already exists: pass --overwrite to replace it, or pick another --out",
         o.out.display()
@@ -95,6 +104,20 @@ pub fn run(o: &DemoOptions) -> anyhow::Result<DemoSummary> {
     } else {
         o.tasks.iter().map(|t| suite::find(t)).collect::<Result<_, _>>()?
     };
+    if let Some(d) = &o.dagger {
+        let card = tempo_backends::ModelCard::load(&d.model)?;
+        let unknown: Vec<&str> = defs
+            .iter()
+            .filter(|t| !card.instructions.iter().any(|i| i == t.instruction))
+            .map(|t| t.id)
+            .collect();
+        ensure!(
+            unknown.is_empty(),
+            "the model in {} was not trained on the tasks {}: pass --task for each task it knows",
+            d.model.display(),
+            unknown.join(", ")
+        );
+    }
     let bar =
         if o.progress { ProgressBar::new((defs.len() * o.episodes) as u64) } else { ProgressBar::hidden() };
     bar.set_style(
@@ -102,6 +125,9 @@ pub fn run(o: &DemoOptions) -> anyhow::Result<DemoSummary> {
     );
     let recorded = run_jobs(&defs, o.threads, |i, def| -> anyhow::Result<(Vec<Episode>, usize)> {
         let mut env = BenchEnv::with_task(SuiteTask::load(def.id)?, setting.clone())?;
+        if let Some(d) = &o.dagger {
+            return dagger_labels(&mut env, i, d, o, &bar).with_context(|| format!("{} (--dagger)", def.id));
+        }
         let mut camera = Camera::open(&env, o.images)?;
         let (mut kept, mut failed) = (Vec::with_capacity(o.episodes), 0);
         let mut seed = o.seed;
@@ -143,6 +169,26 @@ pub fn run(o: &DemoOptions) -> anyhow::Result<DemoSummary> {
     }
     writer.finish()?;
     Ok(DemoSummary { per_task, frames })
+}
+
+/// `o.episodes` model rollouts of one task from `o.seed` on, every label an episode; the second
+/// value counts the rollouts the model failed.
+fn dagger_labels(
+    env: &mut BenchEnv,
+    task_index: usize,
+    d: &DaggerOptions,
+    o: &DemoOptions,
+    bar: &ProgressBar,
+) -> anyhow::Result<(Vec<Episode>, usize)> {
+    let (mut model, horizon) = d.open()?;
+    let (mut kept, mut failed) = (Vec::new(), 0);
+    for seed in o.seed..o.seed + o.episodes as u64 {
+        let r = dagger::rollout(env, &mut model, horizon, seed, d).with_context(|| format!("seed {seed}"))?;
+        failed += usize::from(!r.success);
+        kept.extend(r.labels.into_iter().map(|l| Episode::new(task_index, l.states, l.actions)));
+        bar.inc(1);
+    }
+    Ok((kept, failed))
 }
 
 /// The optional camera of a recording worker.

@@ -21,6 +21,8 @@ pub mod bench_env;
 pub mod bench_eval;
 pub mod bench_model;
 pub mod bench_monitor;
+#[cfg(feature = "mujoco")]
+pub mod dagger;
 pub mod demo;
 #[cfg(feature = "mujoco")]
 pub mod demos;

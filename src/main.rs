@@ -136,6 +136,20 @@ enum Command {
         /// the task's mean length, and record only what follows (recovery demonstrations).
         #[arg(long, default_value_t = 0)]
         perturb_steps: usize,
+        /// DAgger: this model folder drives (fixed-k execution) and every episode of the dataset is
+        /// one labelled chunk, the expert's nominal-mode actions from a state the model reached
+        /// (train on it with `python/train_wam.py --chunks DIR`); --episodes counts rollouts.
+        #[arg(long, value_name = "MODEL")]
+        dagger: Option<PathBuf>,
+        /// With --dagger: the model's runtime.
+        #[arg(long, default_value = "ort")]
+        dagger_runtime: String,
+        /// With --dagger: actions executed per model call.
+        #[arg(long, default_value_t = 24)]
+        dagger_k: usize,
+        /// With --dagger: a label every this many steps of a rollout.
+        #[arg(long, default_value_t = 8)]
+        dagger_stride: usize,
         /// Worker threads (default: all cores).
         #[arg(long)]
         threads: Option<usize>,
@@ -601,6 +615,10 @@ fn main() -> anyhow::Result<()> {
             images,
             perturb,
             perturb_steps,
+            dagger,
+            dagger_runtime,
+            dagger_k,
+            dagger_stride,
             threads,
         } => {
             let o = tempowam::demos::DemoOptions {
@@ -612,6 +630,12 @@ fn main() -> anyhow::Result<()> {
                 overwrite,
                 images,
                 perturb: tempo_adapters::suite::Perturbation { sigma: perturb, burst: perturb_steps },
+                dagger: dagger.map(|model| tempowam::dagger::DaggerOptions {
+                    model,
+                    runtime: dagger_runtime,
+                    k: dagger_k,
+                    stride: dagger_stride,
+                }),
                 threads: default_threads(threads),
                 progress: tty(),
             };
@@ -623,7 +647,11 @@ fn main() -> anyhow::Result<()> {
                 o.setting,
                 o.seed
             );
-            println!("| task | episodes | failed expert episodes skipped |\n|---|---:|---:|");
+            if o.dagger.is_some() {
+                println!("| task | labelled chunks | failed model rollouts |\n|---|---:|---:|");
+            } else {
+                println!("| task | episodes | failed expert episodes skipped |\n|---|---:|---:|");
+            }
             for (task, kept, failed) in &s.per_task {
                 println!("| {task} | {kept} | {failed} |");
             }
