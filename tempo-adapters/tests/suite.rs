@@ -138,9 +138,63 @@ fn stored_t_bar_matches_the_experts() {
 }
 
 #[test]
-fn short_tasks_first_and_four_of_each() {
+fn short_tasks_first_then_the_long_ones() {
     let kinds: Vec<bool> = suite::all().iter().map(|d| d.long).collect();
-    assert_eq!(kinds, [false, false, false, false, true, true, true, true]);
+    assert_eq!(kinds, [false, false, false, false, true, true, true, true, true, true, true]);
+}
+
+/// The long-horizon tasks: a policy replanning every 24 steps calls its model at least 10 times.
+const LONG_HORIZON: [&str; 3] = ["three_in_bin", "sort_three", "drawer_stow"];
+
+#[test]
+fn long_horizon_tasks_take_ten_chunks_of_24_steps_with_headroom() {
+    for id in LONG_HORIZON {
+        let def = suite::find(id).unwrap();
+        assert!(def.long && def.t_bar >= 240.0, "{id}: T_bar {}", def.t_bar);
+        let headroom = def.max_steps as f32 / def.t_bar;
+        assert!((1.6..=1.8).contains(&headroom), "{id}: max_steps {} for T_bar {}", def.max_steps, def.t_bar);
+    }
+}
+
+#[test]
+fn three_object_tasks_fill_the_object_slots_by_progress() {
+    // State layout: 5 arm values, slot A at 5..9, slot B at 9..13, goal at 13..16.
+    let d = suite::STATE_DIM;
+    for id in ["three_in_bin", "sort_three"] {
+        let mut env = BenchEnv::new(id, Setting::clean()).unwrap();
+        let ep = expert_episode(&mut env, 0, true).unwrap();
+        assert!(ep.success, "{id}");
+        let frames: Vec<&[f32]> = ep.states.chunks(d).collect();
+        let (first, last) = (frames[0], frames[frames.len() - 1]);
+        assert!(first[9..13].iter().any(|&v| v != 0.0), "{id}: slot B holds the second cube at first");
+        assert!(last[9..13].iter().all(|&v| v == 0.0), "{id}: one cube left, slot B is empty: {last:?}");
+        // Slot A moves on to the next cube twice, each time jumping to a cube lying on the table.
+        let jumps = frames.windows(2).filter(|w| (w[1][5] - w[0][5]).abs() > 0.05).count();
+        assert_eq!(jumps, 2, "{id}: slot A changed cubes {jumps} times");
+        // The goal follows slot A's cube: it changes when slot A does (three distinct goals).
+        let mut goals: Vec<[f32; 3]> = Vec::new();
+        for f in &frames {
+            let g = [f[13], f[14], f[15]];
+            if goals.last() != Some(&g) {
+                goals.push(g);
+            }
+        }
+        assert_eq!(goals.len(), 3, "{id}: goals {goals:?}");
+    }
+    let mut env = BenchEnv::new("drawer_stow", Setting::clean()).unwrap();
+    let ep = expert_episode(&mut env, 0, true).unwrap();
+    assert!(ep.success);
+    // Slot B: the handle, with the drawer's opening in its yaw value: shut, open, shut again.
+    let opening: Vec<f32> = ep.states.chunks(d).map(|f| f[12]).collect();
+    let max = opening.iter().cloned().fold(0.0, f32::max);
+    assert!(opening[0] < 0.005 && max > 0.14 && *opening.last().unwrap() < 0.03, "{opening:?}");
+    // Slot A is empty once both cubes are in the drawer.
+    let last = &ep.states[(ep.steps - 1) * d..];
+    assert!(last[5..9].iter().all(|&v| v == 0.0), "{last:?}");
+    let stages: std::collections::BTreeSet<&str> = ep.stages.iter().map(|s| s.as_str()).collect();
+    for s in ["transport", "grasp", "pull", "carry", "place", "push"] {
+        assert!(stages.contains(s), "drawer_stow: no `{s}` in {stages:?}");
+    }
 }
 
 #[test]

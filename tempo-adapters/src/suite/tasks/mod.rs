@@ -1,13 +1,16 @@
 //! The tasks of the suite, one file each.
 
 mod common;
+mod drawer_stow;
 mod open_drawer;
 mod peg_in_hole;
 mod pick_place;
 mod press_button;
 mod push;
 mod reach;
+mod sort_three;
 mod stack;
+mod three_in_bin;
 mod two_in_bin;
 
 use super::task::TaskDef;
@@ -22,4 +25,7 @@ pub static ALL: &[TaskDef] = &[
     stack::DEF,
     peg_in_hole::DEF,
     two_in_bin::DEF,
+    three_in_bin::DEF,
+    sort_three::DEF,
+    drawer_stow::DEF,
 ];
