@@ -133,6 +133,31 @@ pub fn rollout(
     Ok(out)
 }
 
+/// The expert as a fixed-`k` planner: every `k` steps it plans `k` actions in nominal mode from the
+/// true state (a perfect model of the world without its noise, gain and drift) and they run open
+/// loop. Its success bounds what any open-loop chunk planner reaches under fixed-`k` execution.
+pub fn nominal_planner_episode(env: &mut BenchEnv, seed: u64, k: usize) -> tempo_core::Result<(bool, usize)> {
+    env.reset(seed)?;
+    let max = env.spec().max_steps;
+    let mut steps = 0;
+    while steps < max {
+        let plan = label(env, k)?;
+        for a in plan.actions.chunks_exact(tempo_adapters::suite::ACTION_DIM) {
+            // The expert's memory follows the states the open-loop actions reach.
+            let _ = env.expert_action();
+            let out = env.step(a)?;
+            steps += 1;
+            if out.done {
+                return Ok((out.success, steps));
+            }
+            if steps == max {
+                break;
+            }
+        }
+    }
+    Ok((false, steps))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -178,6 +203,17 @@ mod tests {
         }
         env.restore(&snap).unwrap();
         assert_eq!(direct, l.actions);
+    }
+
+    #[test]
+    fn the_nominal_planner_solves_clean_reach_and_replans_every_k_steps() {
+        let mut env = BenchEnv::new("reach", Setting::named("clean").unwrap()).unwrap();
+        let (ok, steps) = nominal_planner_episode(&mut env, 1_000_000_001, 24).unwrap();
+        assert!(ok, "clean reach is one free-space move");
+        assert!(steps <= env.spec().max_steps);
+        // With k = 1 it plans every step from the true state, as the closed-loop expert does.
+        let (ok1, _) = nominal_planner_episode(&mut env, 1_000_000_001, 1).unwrap();
+        assert!(ok1);
     }
 
     #[test]

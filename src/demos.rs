@@ -100,7 +100,11 @@ pub fn run(o: &DemoOptions) -> anyhow::Result<DemoSummary> {
         o.out.display()
     );
     let defs: Vec<_> = if o.tasks.is_empty() {
-        suite::all().iter().collect()
+        match &o.dagger {
+            // A model drives: the tasks it was trained on.
+            Some(d) => suite::known_by(&tempo_backends::ModelCard::load(&d.model)?.instructions),
+            None => suite::all().iter().collect(),
+        }
     } else {
         o.tasks.iter().map(|t| suite::find(t)).collect::<Result<_, _>>()?
     };

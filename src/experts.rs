@@ -26,6 +26,9 @@ pub struct ExpertOptions {
     pub threads: usize,
     /// JSON output.
     pub json: Option<PathBuf>,
+    /// Run the expert as a fixed-k planner instead: its nominal-mode plan of `k` actions runs open
+    /// loop, then it plans again (see [`crate::dagger::nominal_planner_episode`]).
+    pub open_loop: Option<usize>,
     /// Show a progress bar.
     pub progress: bool,
 }
@@ -58,6 +61,9 @@ pub struct ExpertReport {
     pub seed: u64,
     /// Episodes per task.
     pub episodes: usize,
+    /// The fixed-k open-loop planner's `k`, if the expert ran as one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub open_loop: Option<usize>,
     /// Wall time (s).
     pub wall_seconds: f64,
     /// Per task.
@@ -73,6 +79,7 @@ pub fn run(o: &ExpertOptions) -> anyhow::Result<ExpertReport> {
         o.tasks.iter().map(|t| suite::find(t)).collect::<Result<_, _>>()?
     };
     anyhow::ensure!(o.episodes > 0, "--episodes must be at least 1");
+    anyhow::ensure!(o.open_loop != Some(0), "--open-loop must be at least 1 (actions per plan)");
     let tasks: Vec<_> = defs.iter().map(|d| SuiteTask::load(d.id)).collect::<Result<_, _>>()?;
     // Jobs: (task, block of seeds), so both cores work even on one task.
     let block = o.episodes.div_ceil(o.threads.max(1)).clamp(1, 25);
@@ -91,9 +98,12 @@ pub fn run(o: &ExpertOptions) -> anyhow::Result<ExpertReport> {
             let mut out = Vec::with_capacity(to - from);
             for i in from..to {
                 let seed = o.seed + i as u64;
-                let ep = expert_episode(&mut env, seed, false)
-                    .with_context(|| format!("{} seed {seed}", defs[t].id))?;
-                out.push((ep.success, ep.steps, seed));
+                let (success, steps) = match o.open_loop {
+                    Some(k) => crate::dagger::nominal_planner_episode(&mut env, seed, k),
+                    None => expert_episode(&mut env, seed, false).map(|ep| (ep.success, ep.steps)),
+                }
+                .with_context(|| format!("{} seed {seed}", defs[t].id))?;
+                out.push((success, steps, seed));
                 bar.inc(1);
             }
             Ok(out)
@@ -119,6 +129,7 @@ pub fn run(o: &ExpertOptions) -> anyhow::Result<ExpertReport> {
         setting: o.setting.clone(),
         seed: o.seed,
         episodes: o.episodes,
+        open_loop: o.open_loop,
         wall_seconds: start.elapsed().as_secs_f64(),
         rows,
     };

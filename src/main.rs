@@ -103,6 +103,10 @@ enum Command {
         /// Write the results as JSON here.
         #[arg(long)]
         json: Option<PathBuf>,
+        /// Run the expert as a fixed-K planner: its nominal-mode plan of K actions runs open loop,
+        /// then it plans again (the ceiling of an open-loop chunk planner under Fixed-K).
+        #[arg(long, value_name = "K")]
+        open_loop: Option<usize>,
     },
     /// Records expert demonstrations as a LeRobot v3 dataset.
     #[cfg(feature = "mujoco")]
@@ -581,7 +585,7 @@ fn main() -> anyhow::Result<()> {
             Ok(())
         }
         #[cfg(feature = "mujoco")]
-        Command::Experts { setting, tasks, episodes, seed, threads, json } => {
+        Command::Experts { setting, tasks, episodes, seed, threads, json, open_loop } => {
             let threads = default_threads(threads);
             let o = tempowam::experts::ExpertOptions {
                 setting,
@@ -590,11 +594,14 @@ fn main() -> anyhow::Result<()> {
                 seed,
                 threads,
                 json,
+                open_loop,
                 progress: tty(),
             };
             let r = tempowam::experts::run(&o).context("tempo experts failed")?;
             println!(
-                "tempo experts: setting {}, {} episodes per task, seeds {}..{}, {:.1} s on {threads} threads\n",
+                "tempo experts{}: setting {}, {} episodes per task, seeds {}..{}, {:.1} s on {threads} threads\n",
+                r.open_loop
+                    .map_or(String::new(), |k| format!(" (nominal plans of {k} actions run open loop)")),
                 r.setting,
                 r.episodes,
                 r.seed,
@@ -861,7 +868,11 @@ fn main() -> anyhow::Result<()> {
                             "the mock has no TempoBench chunks: pick fastwam, motus or a model folder",
                         )?;
                     let tasks = if tasks.is_empty() {
-                        tempo_adapters::suite::all().iter().map(|t| t.id.to_string()).collect()
+                        let card = tempo_backends::ModelCard::load(&dir)?;
+                        tempo_adapters::suite::known_by(&card.instructions)
+                            .iter()
+                            .map(|t| t.id.to_string())
+                            .collect()
                     } else {
                         tasks
                     };

@@ -125,7 +125,7 @@ fn env_benchmark_writes_json() {
     let json = dir.join("env.json");
     ok(&tempo(&["bench", "env", "--steps", "300", "--json", json.to_str().unwrap()]));
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    assert_eq!(v["tasks"].as_array().unwrap().len(), 8);
+    assert_eq!(v["tasks"].as_array().unwrap().len(), tempo_adapters::suite::all().len());
     assert!(v["tasks"][0]["steps_per_s_1_thread"].as_f64().unwrap() > 0.0);
     std::fs::remove_dir_all(dir).unwrap();
 }

@@ -201,7 +201,8 @@ impl EvalConfig {
 }
 
 /// For a one-off run of a model backbone without a config file: replaces the toy's defaults that
-/// flags did not override (runtime `native` becomes `ort`, the toy tasks become every TempoBench task).
+/// flags did not override (runtime `native` becomes `ort`, the toy tasks become every TempoBench task
+/// that each backbone's model card was trained on).
 pub fn default_model_lists(cfg: &mut EvalConfig) {
     let toy = EvalConfig::default();
     if cfg.runtimes == toy.runtimes {
@@ -209,7 +210,16 @@ pub fn default_model_lists(cfg: &mut EvalConfig) {
     }
     #[cfg(feature = "mujoco")]
     if cfg.tasks == toy.tasks {
-        cfg.tasks = tempo_adapters::suite::all().iter().map(|t| t.id.to_string()).collect();
+        let mut tasks: Vec<&str> = tempo_adapters::suite::all().iter().map(|t| t.id).collect();
+        for b in &cfg.backbones {
+            let card =
+                super::backbone::model_dir(cfg, b).and_then(|d| tempo_backends::ModelCard::load(d).ok());
+            if let Some(card) = card {
+                let known = tempo_adapters::suite::known_by(&card.instructions);
+                tasks.retain(|t| known.iter().any(|k| k.id == *t));
+            }
+        }
+        cfg.tasks = tasks.into_iter().map(str::to_string).collect();
     }
 }
 

@@ -17,7 +17,7 @@ mod tasks;
 pub use env::{ACTION_DIM, BenchEnv, STATE_DIM, SuiteTask};
 pub use rollout::{ExpertEpisode, Perturbation, expert_episode, expert_episode_with};
 pub use setting::{Push, Setting};
-pub use task::{DEMO_SEEDS, TaskDef, all, find};
+pub use task::{DEMO_SEEDS, TaskDef, all, find, known_by};
 
 /// A standard normal draw (Box-Muller).
 pub(crate) fn normal(rng: &mut impl rand::Rng) -> f64 {

@@ -75,6 +75,12 @@ pub fn all() -> &'static [TaskDef] {
     tasks::ALL
 }
 
+/// The tasks whose instruction is one of `instructions` (a model's), in suite order: the default
+/// task list of a command that runs a model, which cannot run a task it was not trained on.
+pub fn known_by(instructions: &[String]) -> Vec<&'static TaskDef> {
+    all().iter().filter(|t| instructions.iter().any(|i| i == t.instruction)).collect()
+}
+
 /// The task called `id`.
 pub fn find(id: &str) -> Result<&'static TaskDef> {
     all().iter().find(|t| t.id == id).ok_or_else(|| {
