@@ -5,8 +5,8 @@
 //!
 //! `cargo run --release --example cross_backbone -- [EPISODES] [TASK]`
 //!
-//! Uses the shipped `zoo/motus-s`, `monitors/rpm-fastwam-s` and its Motus-side calibration
-//! `monitors/rpm-fastwam-s/calibration-motus.json` on ONNX Runtime (the `ort` feature, on by
+//! Uses the shipped `zoo/motus-s2`, `monitors/rpm-fastwam-s2` and its Motus-side calibration
+//! `monitors/rpm-fastwam-s2/calibration-motus.json` on ONNX Runtime (the `ort` feature, on by
 //! default); `tempo eval --config configs/eval-full.toml` runs the same comparison on every task.
 
 use tempo_adapters::monitor::RpmMonitor;
@@ -24,15 +24,15 @@ fn main() -> anyhow::Result<()> {
     let mut env = BenchEnv::new(&task, Setting::randomized())?;
     let mut reports: Vec<EpisodeReport> = Vec::new();
 
-    let motus = || tempo_adapters::zoo::load("zoo/motus-s", runtime, opts);
+    let motus = || tempo_adapters::zoo::load("zoo/motus-s2", runtime, opts);
     let mut fixed = Executor::builder(motus()?).scheme(FixedScheme::new(16)).build()?;
     for seed in 0..episodes {
         reports.push(fixed.run_episode(&mut env, seed)?);
     }
 
     // The FastWAM-trained monitor, computing FastWAM-style features from each observation.
-    let monitor = RpmMonitor::open("monitors/rpm-fastwam-s", runtime, opts, Some(FeatureSource::Own))?;
-    let kappa = Calibration::load("monitors/rpm-fastwam-s/calibration-motus.json".as_ref(), monitor.card())?
+    let monitor = RpmMonitor::open("monitors/rpm-fastwam-s2", runtime, opts, Some(FeatureSource::Own))?;
+    let kappa = Calibration::load("monitors/rpm-fastwam-s2/calibration-motus.json".as_ref(), monitor.card())?
         .kappa_table()?;
     let scheme = Config::default().tempo.build(Box::new(monitor), kappa, SharedDeltaBook::in_memory())?;
     let mut tempo =

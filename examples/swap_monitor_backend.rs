@@ -4,7 +4,7 @@
 //!
 //! `cargo run --release --example swap_monitor_backend -- [MONITOR_DIR] [EPISODES]`
 //!
-//! By default it runs the shipped monitor (`monitors/rpm-fastwam-s`) over decision sequences laid
+//! By default it runs the shipped monitor (`monitors/rpm-fastwam-s2`) over decision sequences laid
 //! on TempoBench-like inputs drawn from a seed; each runtime carries its own recurrent state. It
 //! prints `v_t` per runtime, the largest difference to burn-flex, and whether every runtime makes
 //! the same continue / replan decision as burn-flex under the AEP rule.
@@ -17,7 +17,7 @@ use tempo_core::{AepRate, MonitorQuery, Observation, ProgressMonitor, RateContex
 
 fn main() -> anyhow::Result<()> {
     let mut args = std::env::args().skip(1);
-    let dir = args.next().unwrap_or_else(|| "monitors/rpm-fastwam-s".into());
+    let dir = args.next().unwrap_or_else(|| "monitors/rpm-fastwam-s2".into());
     let episodes: usize = args.next().map(|a| a.parse()).transpose()?.unwrap_or(3);
     let card = MonitorCard::load(&dir)?;
     let cfg = card.config;

@@ -242,7 +242,7 @@ enum MonitorWhat {
         #[arg(long = "dataset", required = true)]
         datasets: Vec<PathBuf>,
         /// The model whose encoder gives the features.
-        #[arg(long, default_value = "zoo/fastwam-s")]
+        #[arg(long, default_value = "zoo/fastwam-s2")]
         wam: PathBuf,
         /// Runtime of the encoder.
         #[arg(long, default_value = "burn")]
@@ -346,7 +346,7 @@ enum MonitorDiagnose {
         #[arg(long = "dataset", required = true)]
         datasets: Vec<PathBuf>,
         /// The model whose encoder gives the features.
-        #[arg(long, default_value = "zoo/fastwam-s")]
+        #[arg(long, default_value = "zoo/fastwam-s2")]
         wam: PathBuf,
         /// Network size: small or paper.
         #[arg(long, default_value = "small")]
@@ -368,7 +368,7 @@ enum MonitorDiagnose {
     /// PNG); rollouts get theirs in `tempo report`.
     Traces {
         /// Monitor folder.
-        #[arg(long, default_value = "monitors/rpm-fastwam-s")]
+        #[arg(long, default_value = "monitors/rpm-fastwam-s2")]
         monitor: PathBuf,
         /// LeRobot dataset (repeat the flag; default: the card's training datasets, in order).
         #[arg(long = "dataset")]
@@ -452,10 +452,10 @@ enum BenchWhat {
     /// encoding, against one WAM call and the weight-streaming floor of this machine.
     Monitor {
         /// Monitor folder.
-        #[arg(long, default_value = "monitors/rpm-fastwam-s")]
+        #[arg(long, default_value = "monitors/rpm-fastwam-s2")]
         monitor: PathBuf,
         /// The FastWAM-style model it is compared with.
-        #[arg(long, default_value = "zoo/fastwam-s")]
+        #[arg(long, default_value = "zoo/fastwam-s2")]
         wam: PathBuf,
         /// Decisions timed per cell.
         #[arg(long, default_value_t = 500)]

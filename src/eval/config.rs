@@ -114,15 +114,15 @@ impl Default for EvalConfig {
             backbones: vec!["mock".into()],
             runtimes: vec!["native".into()],
             models: BTreeMap::from([
-                ("fastwam".to_string(), PathBuf::from("zoo/fastwam-s")),
-                ("motus".to_string(), PathBuf::from("zoo/motus-s")),
+                ("fastwam".to_string(), PathBuf::from("zoo/fastwam-s2")),
+                ("motus".to_string(), PathBuf::from("zoo/motus-s2")),
             ]),
             monitors: BTreeMap::from([
                 (
                     "fastwam".to_string(),
                     MonitorSpec {
-                        dir: PathBuf::from("monitors/rpm-fastwam-s"),
-                        calibration: Some(PathBuf::from("monitors/rpm-fastwam-s/calibration.json")),
+                        dir: PathBuf::from("monitors/rpm-fastwam-s2"),
+                        calibration: Some(PathBuf::from("monitors/rpm-fastwam-s2/calibration.json")),
                         source: None,
                         runtime: None,
                     },
@@ -130,8 +130,8 @@ impl Default for EvalConfig {
                 (
                     "motus".to_string(),
                     MonitorSpec {
-                        dir: PathBuf::from("monitors/rpm-fastwam-s"),
-                        calibration: Some(PathBuf::from("monitors/rpm-fastwam-s/calibration-motus.json")),
+                        dir: PathBuf::from("monitors/rpm-fastwam-s2"),
+                        calibration: Some(PathBuf::from("monitors/rpm-fastwam-s2/calibration-motus.json")),
                         source: Some("own".into()),
                         runtime: None,
                     },
