@@ -1,4 +1,4 @@
-//! Pieces several tasks share: cubes and the stage labels of carrying tasks.
+//! Pieces several tasks share: cubes, bins and the stage labels of carrying tasks.
 
 use mujoco_rs::prelude::MjModel;
 use rand::RngExt;
@@ -90,4 +90,30 @@ pub fn carry_stage(sim: &Sim, cube: &Cube, goal: [f64; 3]) -> Stage {
     } else {
         Stage::easy("transport")
     }
+}
+
+/// The MJCF of an open bin (a mocap body called `bin`, the scene's first) at `xy`, of inner
+/// half-width `inner` and wall height `wall`.
+pub fn bin_xml(xy: [f64; 2], inner: f64, wall: f64) -> String {
+    format!(
+        r#"    <body name="bin" mocap="true" pos="{} {} 0">
+      <geom class="fixture" type="box" size="{o} 0.005 {h}" pos="0 {w} {h}"/>
+      <geom class="fixture" type="box" size="{o} 0.005 {h}" pos="0 -{w} {h}"/>
+      <geom class="fixture" type="box" size="0.005 {i} {h}" pos="{w} 0 {h}"/>
+      <geom class="fixture" type="box" size="0.005 {i} {h}" pos="-{w} 0 {h}"/>
+    </body>"#,
+        xy[0],
+        xy[1],
+        o = inner + 0.01,
+        h = wall / 2.0,
+        w = inner + 0.005,
+        i = inner,
+    )
+}
+
+/// Whether `cube` lies released in the bin of [`bin_xml`] centred at `bin`.
+pub fn in_bin(sim: &Sim, cube: &Cube, bin: [f64; 3], inner: f64, wall: f64) -> bool {
+    let p = cube.pos(sim);
+    let m = inner - 0.5 * cube.half(sim);
+    (p[0] - bin[0]).abs() < m && (p[1] - bin[1]).abs() < m && p[2] < wall && !cube.held(sim)
 }

@@ -10,14 +10,15 @@
 use std::f64::consts::FRAC_PI_2;
 
 use mujoco_rs::prelude::MjModel;
-use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use tempo_core::{Result, Stage};
 
+use super::cabinet::{Cabinet, PARTIAL};
 use super::common::{Cube, carry_stage, uniform};
-use crate::suite::expert::{CLOSED, Phase, PickAndPlace, PickTarget, at, grasp_yaw, toward};
+use super::sequence::{PickSequence, scatter_all};
+use crate::suite::expert::{CLOSED, Phase, at, grasp_yaw, toward};
 use crate::suite::setting::Setting;
-use crate::suite::sim::{Sim, body_id, dist, joint_qpos, site_id};
+use crate::suite::sim::Sim;
 use crate::suite::task::{TaskDef, TaskLogic};
 
 /// The task.
@@ -31,8 +32,6 @@ pub const DEF: TaskDef = TaskDef {
     bind,
 };
 
-/// Gripper command that opens the fingers 0.018 m around the handle (as in `open_drawer`).
-const PARTIAL: f32 = 2.0 * (0.018 / 0.045) - 1.0;
 /// Opening (m) the expert pulls the drawer to, and the least at which it counts as open for the
 /// stage labels.
 const PULL_TO: f64 = 0.15;
@@ -45,38 +44,13 @@ const SLOTS: [[f64; 2]; 2] = [[-0.05, -0.045], [0.05, -0.045]];
 /// Nominal positions of the cabinet and the cubes.
 const CABINET: [f64; 2] = [0.0, 0.22];
 const CUBES: [[f64; 2]; 2] = [[-0.22, -0.12], [0.22, -0.12]];
-/// Handle position in the drawer's frame.
-const HANDLE: [f64; 3] = [0.0, -0.13, 0.045];
 
 fn objects() -> String {
     format!(
-        r#"{}
-{}
-    <body name="cabinet" mocap="true" pos="{} {} 0">
-      <geom class="fixture" type="box" size="0.1 0.01 0.05" pos="0 0.1 0.05"/>
-      <geom class="fixture" type="box" size="0.01 0.1 0.05" pos="-0.1 0 0.05"/>
-      <geom class="fixture" type="box" size="0.01 0.1 0.05" pos="0.1 0 0.05"/>
-      <geom class="fixture" type="box" size="0.11 0.085 0.005" pos="0 0.025 0.105"/>
-      <body name="drawer" pos="0 0 0.005">
-        <joint name="drawer" type="slide" axis="0 -1 0" range="0 0.16" damping="8"/>
-        <geom type="box" size="0.085 0.09 0.004" pos="0 0 0.004" rgba="0.6 0.45 0.3 1" mass="0.3"/>
-        <geom type="box" size="0.088 0.004 0.035" pos="0 -0.094 0.035" rgba="0.6 0.45 0.3 1" mass="0.1"/>
-        <geom type="box" size="0.005 0.016 0.004" pos="-0.035 -0.112 0.045" rgba="0.3 0.3 0.3 1" mass="0.01"/>
-        <geom type="box" size="0.005 0.016 0.004" pos="0.035 -0.112 0.045" rgba="0.3 0.3 0.3 1" mass="0.01"/>
-        <geom name="handle" type="capsule" size="0.006 0.035" pos="{} {} {}" euler="0 1.5708 0" rgba="0.2 0.2 0.2 1" mass="0.02"/>
-        <site name="handle" pos="{} {} {}" size="0.004"/>
-      </body>
-    </body>"#,
+        "{}\n{}\n{}",
         Cube::xml("cube_a", CUBES[0], "0.8 0.25 0.2 1"),
         Cube::xml("cube_b", CUBES[1], "0.2 0.3 0.85 1"),
-        CABINET[0],
-        CABINET[1],
-        HANDLE[0],
-        HANDLE[1],
-        HANDLE[2],
-        HANDLE[0],
-        HANDLE[1],
-        HANDLE[2],
+        Cabinet::xml(CABINET, true),
     )
 }
 
@@ -84,12 +58,9 @@ fn objects() -> String {
 struct Stow {
     cubes: [Cube; 2],
     bodies: [usize; 2],
-    drawer: usize,
-    joint: usize,
-    handle: usize,
+    cabinet: Cabinet,
     phase: Phase,
-    routine: PickAndPlace,
-    current: usize,
+    picks: PickSequence,
 }
 
 fn bind(model: &MjModel) -> Result<Box<dyn TaskLogic>> {
@@ -97,12 +68,9 @@ fn bind(model: &MjModel) -> Result<Box<dyn TaskLogic>> {
     Ok(Box::new(Stow {
         bodies: cubes.map(|c| c.body),
         cubes,
-        drawer: body_id(model, "drawer")?,
-        joint: joint_qpos(model, "drawer")?,
-        handle: site_id(model, "handle")?,
+        cabinet: Cabinet::bind(model)?,
         phase: Phase::default(),
-        routine: PickAndPlace::default(),
-        current: 0,
+        picks: PickSequence::default(),
     }))
 }
 
@@ -119,21 +87,9 @@ mod step {
 }
 
 impl Stow {
-    fn opening(&self, sim: &Sim) -> f64 {
-        sim.q(self.joint)
-    }
-
-    fn handle(&self, sim: &Sim) -> [f64; 3] {
-        sim.data.site_xpos()[self.handle]
-    }
-
-    fn holds_handle(&self, sim: &Sim) -> bool {
-        dist(sim.tcp(), self.handle(sim)) < 0.02 && sim.opening() < 0.012
-    }
-
     /// Whether cube `c` lies in the drawer, released.
     fn inside(&self, sim: &Sim, c: &Cube) -> bool {
-        let (p, d) = (c.pos(sim), sim.body_pos(self.drawer));
+        let (p, d) = (c.pos(sim), sim.body_pos(self.cabinet.drawer));
         (p[0] - d[0]).abs() < 0.085 && (p[1] - d[1]).abs() < 0.09 && p[2] - d[2] < 0.06 && !c.held(sim)
     }
 
@@ -144,21 +100,21 @@ impl Stow {
 
     /// Where cube `i` is released (tool point), in world coordinates.
     fn slot(&self, sim: &Sim, i: usize) -> [f64; 3] {
-        let d = sim.body_pos(self.drawer);
+        let d = sim.body_pos(self.cabinet.drawer);
         let half = self.cubes[i].half(sim);
         [d[0] + SLOTS[i][0], d[1] + SLOTS[i][1], d[2] + 0.008 + half + 0.012]
     }
 
     /// The handle's position with the drawer shut.
     fn shut_handle(&self, sim: &Sim) -> [f64; 3] {
-        let h = self.handle(sim);
-        [h[0], h[1] + self.opening(sim), h[2]]
+        let h = self.cabinet.handle(sim);
+        [h[0], h[1] + self.cabinet.opening(sim), h[2]]
     }
 
     /// Handle phases shared by opening and closing: above it, down to it, close on it. Returns
     /// the action, moving on to `next` once the fingers are closed.
     fn reach_handle(&mut self, sim: &Sim, first: u8, next: u8) -> [f32; 5] {
-        let h = self.handle(sim);
+        let h = self.cabinet.handle(sim);
         let p = &mut self.phase;
         let stuck = p.tick(50);
         match p.n - first {
@@ -201,16 +157,12 @@ impl TaskLogic for Stow {
 
     fn reset(&mut self, sim: &mut Sim, rng: &mut ChaCha8Rng, s: &Setting) {
         let r = s.pose_range;
-        for (cube, xy) in self.cubes.iter().zip(CUBES) {
-            let yaw = rng.random_range(-1.0..=1.0) * s.yaw_range;
-            cube.place(sim, [xy[0] + uniform(rng, 0.05 * r), xy[1] + uniform(rng, 0.05 * r)], yaw);
-        }
+        scatter_all(sim, rng, s, &self.cubes, CUBES, [0.05, 0.05]);
         sim.data.mocap_pos_mut()[0] =
             [CABINET[0] + uniform(rng, 0.06 * r), CABINET[1] + uniform(rng, 0.03 * r), 0.0];
         sim.forward();
         self.phase = Phase::default();
-        self.routine.reset();
-        self.current = 0;
+        self.picks.start_at(0);
     }
 
     fn observe(&self, sim: &Sim, out: &mut [f32]) {
@@ -219,9 +171,9 @@ impl TaskLogic for Stow {
             Some(i) => self.cubes[i].observe(sim, &mut out[..4]),
             None => out[..4].fill(0.0),
         }
-        let h = self.handle(sim);
+        let h = self.cabinet.handle(sim);
         out[4..7].copy_from_slice(&h.map(|v| v as f32));
-        out[7] = self.opening(sim) as f32;
+        out[7] = self.cabinet.opening(sim) as f32;
         let goal = match left {
             Some(i) => self.slot(sim, i),
             None => self.shut_handle(sim),
@@ -230,7 +182,7 @@ impl TaskLogic for Stow {
     }
 
     fn success(&self, sim: &Sim) -> bool {
-        self.opening(sim) < SHUT && self.left(sim).is_none()
+        self.cabinet.opening(sim) < SHUT && self.left(sim).is_none()
     }
 
     fn failed(&self, sim: &Sim) -> bool {
@@ -238,31 +190,22 @@ impl TaskLogic for Stow {
     }
 
     fn stage(&self, sim: &Sim) -> Stage {
-        let handle_stage = |work: &'static str| {
-            if self.holds_handle(sim) {
-                Stage::hard(work)
-            } else if dist(sim.tcp(), self.handle(sim)) < 0.05 {
-                Stage::hard("grasp")
-            } else {
-                Stage::easy("transport")
-            }
-        };
         match self.left(sim) {
-            None => handle_stage("push"),
-            Some(_) if self.opening(sim) < OPENED => handle_stage("pull"),
+            None => self.cabinet.handle_stage(sim, "push"),
+            Some(_) if self.cabinet.opening(sim) < OPENED => self.cabinet.handle_stage(sim, "pull"),
             Some(i) => carry_stage(sim, &self.cubes[i], self.slot(sim, i)),
         }
     }
 
     fn expert(&mut self, sim: &Sim) -> [f32; 5] {
         use step::*;
-        let h = self.handle(sim);
+        let h = self.cabinet.handle(sim);
         match self.phase.n {
             REACH..PULL => self.reach_handle(sim, REACH, PULL),
             PULL => {
-                if self.opening(sim) > PULL_TO {
+                if self.cabinet.opening(sim) > PULL_TO {
                     self.phase.go(LET_GO);
-                } else if !self.holds_handle(sim) {
+                } else if !self.cabinet.holds_handle(sim) {
                     self.phase.go(REACH);
                 }
                 toward(sim, [h[0], h[1] - 0.03, h[2]], 0.0, CLOSED)
@@ -277,39 +220,24 @@ impl TaskLogic for Stow {
                 let wp = [h[0], h[1], h[2] + 0.07];
                 if at(sim, wp, 0.015) {
                     self.phase.go(STOW);
-                    self.routine.reset();
-                    self.current = self.left(sim).unwrap_or(0);
+                    self.picks.start_at(self.left(sim).unwrap_or(0));
                 }
                 toward(sim, wp, 0.0, PARTIAL)
             }
-            STOW => {
-                // Next cube only once the routine has let go and risen, as in `two_in_bin`.
-                if self.routine.done() {
-                    match self.left(sim) {
-                        Some(i) => {
-                            self.current = i;
-                            self.routine.reset();
-                        }
-                        None => {
-                            self.phase.go(REACH_AGAIN);
-                            return self.reach_handle(sim, REACH_AGAIN, PUSH);
-                        }
-                    }
+            // Next cube only once the routine has let go and risen, as in `two_in_bin`.
+            STOW => match self.picks.select(self.left(sim)) {
+                Some(i) => {
+                    let place = self.slot(sim, i);
+                    self.picks.step(sim, &self.cubes[i], across_yaw, place)
                 }
-                let c = self.cubes[self.current];
-                let target = PickTarget {
-                    obj: c.pos(sim),
-                    yaw: across_yaw(c.yaw(sim)),
-                    grasp_dz: 0.002,
-                    held: c.held(sim),
-                    place: self.slot(sim, self.current),
-                    carry_z: 0.14,
-                };
-                self.routine.step(sim, &target)
-            }
+                None => {
+                    self.phase.go(REACH_AGAIN);
+                    self.reach_handle(sim, REACH_AGAIN, PUSH)
+                }
+            },
             REACH_AGAIN..PUSH => self.reach_handle(sim, REACH_AGAIN, PUSH),
             _ => {
-                if !self.holds_handle(sim) {
+                if !self.cabinet.holds_handle(sim) {
                     self.phase.go(REACH_AGAIN);
                 }
                 toward(sim, [h[0], h[1] + 0.03, h[2]], 0.0, CLOSED)

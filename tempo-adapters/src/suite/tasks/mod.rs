@@ -1,5 +1,6 @@
 //! The tasks of the suite, one file each.
 
+mod cabinet;
 mod common;
 mod drawer_stow;
 mod open_drawer;
@@ -8,6 +9,7 @@ mod pick_place;
 mod press_button;
 mod push;
 mod reach;
+mod sequence;
 mod sort_three;
 mod stack;
 mod three_in_bin;

@@ -6,12 +6,12 @@
 //! the goal is slot A's pad.
 
 use mujoco_rs::prelude::MjModel;
-use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use tempo_core::{Result, Stage};
 
 use super::common::{Cube, carry_stage, uniform};
-use crate::suite::expert::{OPEN, PickAndPlace, PickTarget, grasp_yaw, toward};
+use super::sequence::{PickSequence, observe_two, scatter_all};
+use crate::suite::expert::{OPEN, grasp_yaw, toward};
 use crate::suite::setting::Setting;
 use crate::suite::sim::{Sim, dist_xy};
 use crate::suite::task::{TaskDef, TaskLogic};
@@ -53,8 +53,7 @@ struct Sort {
     cubes: [Cube; 3],
     bodies: [usize; 3],
     pads: [[f64; 3]; 3],
-    routine: PickAndPlace,
-    current: usize,
+    picks: PickSequence,
 }
 
 fn bind(model: &MjModel) -> Result<Box<dyn TaskLogic>> {
@@ -63,8 +62,7 @@ fn bind(model: &MjModel) -> Result<Box<dyn TaskLogic>> {
         bodies: cubes.map(|c| c.body),
         cubes,
         pads: [[0.0; 3]; 3],
-        routine: PickAndPlace::default(),
-        current: 0,
+        picks: PickSequence::default(),
     }))
 }
 
@@ -89,29 +87,19 @@ impl TaskLogic for Sort {
 
     fn reset(&mut self, sim: &mut Sim, rng: &mut ChaCha8Rng, s: &Setting) {
         let r = s.pose_range;
-        for (cube, xy) in self.cubes.iter().zip(CUBES) {
-            let yaw = rng.random_range(-1.0..=1.0) * s.yaw_range;
-            cube.place(sim, [xy[0] + uniform(rng, 0.05 * r), xy[1] + uniform(rng, 0.02 * r)], yaw);
-        }
+        scatter_all(sim, rng, s, &self.cubes, CUBES, [0.05, 0.02]);
         for (i, xy) in PADS.iter().enumerate() {
             let half = self.cubes[i].half(sim);
             self.pads[i] = [xy[0] + uniform(rng, 0.05 * r), xy[1] + uniform(rng, 0.05 * r), half];
             sim.data.mocap_pos_mut()[i] = [self.pads[i][0], self.pads[i][1], 0.0];
         }
         sim.forward();
-        self.routine.reset();
-        self.current = 0;
+        self.picks.start_at(0);
     }
 
     fn observe(&self, sim: &Sim, out: &mut [f32]) {
-        out[..8].fill(0.0);
         let a = self.left(sim, 0);
-        if let Some(a) = a {
-            self.cubes[a].observe(sim, &mut out[..4]);
-        }
-        if let Some(b) = a.and_then(|a| self.left(sim, a + 1)) {
-            self.cubes[b].observe(sim, &mut out[4..8]);
-        }
+        observe_two(sim, &self.cubes, a, a.and_then(|a| self.left(sim, a + 1)), out);
         out[8..11].copy_from_slice(&self.pads[a.unwrap_or(2)].map(|v| v as f32));
     }
 
@@ -129,30 +117,16 @@ impl TaskLogic for Sort {
     }
 
     fn expert(&mut self, sim: &Sim) -> [f32; 5] {
-        if self.routine.done() {
-            match self.left(sim, 0) {
-                Some(i) => {
-                    self.current = i;
-                    self.routine.reset();
-                }
-                None => {
-                    let p = self.pads[2];
-                    return toward(sim, [p[0], p[1], 0.16], 0.0, OPEN);
-                }
+        match self.picks.select(self.left(sim, 0)) {
+            Some(i) => {
+                let (c, p) = (self.cubes[i], self.pads[i]);
+                self.picks.step(sim, &c, grasp_yaw, [p[0], p[1], c.half(sim) + 0.008])
+            }
+            None => {
+                let p = self.pads[2];
+                toward(sim, [p[0], p[1], 0.16], 0.0, OPEN)
             }
         }
-        let i = self.current;
-        let c = self.cubes[i];
-        let p = self.pads[i];
-        let target = PickTarget {
-            obj: c.pos(sim),
-            yaw: grasp_yaw(c.yaw(sim)),
-            grasp_dz: 0.002,
-            held: c.held(sim),
-            place: [p[0], p[1], c.half(sim) + 0.008],
-            carry_z: 0.14,
-        };
-        self.routine.step(sim, &target)
     }
 
     fn pushable(&self) -> Option<usize> {

@@ -6,12 +6,12 @@
 //! once all three are in).
 
 use mujoco_rs::prelude::MjModel;
-use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use tempo_core::{Result, Stage};
 
-use super::common::{Cube, carry_stage, uniform};
-use crate::suite::expert::{OPEN, PickAndPlace, PickTarget, grasp_yaw, toward};
+use super::common::{Cube, bin_xml, carry_stage, in_bin, uniform};
+use super::sequence::{PickSequence, observe_two, scatter_all};
+use crate::suite::expert::{OPEN, grasp_yaw, toward};
 use crate::suite::setting::Setting;
 use crate::suite::sim::Sim;
 use crate::suite::task::{TaskDef, TaskLogic};
@@ -39,24 +39,11 @@ const BIN: [f64; 2] = [0.15, 0.12];
 
 fn objects() -> String {
     format!(
-        r#"{}
-{}
-{}
-    <body name="bin" mocap="true" pos="{} {} 0">
-      <geom class="fixture" type="box" size="{o} 0.005 {h}" pos="0 {w} {h}"/>
-      <geom class="fixture" type="box" size="{o} 0.005 {h}" pos="0 -{w} {h}"/>
-      <geom class="fixture" type="box" size="0.005 {i} {h}" pos="{w} 0 {h}"/>
-      <geom class="fixture" type="box" size="0.005 {i} {h}" pos="-{w} 0 {h}"/>
-    </body>"#,
+        "{}\n{}\n{}\n{}",
         Cube::xml("cube_a", CUBES[0], "0.8 0.25 0.2 1"),
         Cube::xml("cube_b", CUBES[1], "0.2 0.3 0.85 1"),
         Cube::xml("cube_c", CUBES[2], "0.9 0.8 0.15 1"),
-        BIN[0],
-        BIN[1],
-        o = INNER + 0.01,
-        h = WALL / 2.0,
-        w = INNER + 0.005,
-        i = INNER,
+        bin_xml(BIN, INNER, WALL),
     )
 }
 
@@ -65,31 +52,18 @@ struct Bin {
     cubes: [Cube; 3],
     bodies: [usize; 3],
     bin: [f64; 3],
-    routine: PickAndPlace,
-    current: usize,
+    picks: PickSequence,
 }
 
 fn bind(model: &MjModel) -> Result<Box<dyn TaskLogic>> {
     let cubes = [Cube::bind(model, "cube_a")?, Cube::bind(model, "cube_b")?, Cube::bind(model, "cube_c")?];
-    Ok(Box::new(Bin {
-        bodies: cubes.map(|c| c.body),
-        cubes,
-        bin: [0.0; 3],
-        routine: PickAndPlace::default(),
-        current: 0,
-    }))
+    Ok(Box::new(Bin { bodies: cubes.map(|c| c.body), cubes, bin: [0.0; 3], picks: PickSequence::default() }))
 }
 
 impl Bin {
-    fn inside(&self, sim: &Sim, c: &Cube) -> bool {
-        let p = c.pos(sim);
-        let m = INNER - 0.5 * c.half(sim);
-        (p[0] - self.bin[0]).abs() < m && (p[1] - self.bin[1]).abs() < m && p[2] < WALL && !c.held(sim)
-    }
-
     /// The first cube from `from` on still to be handled.
     fn left(&self, sim: &Sim, from: usize) -> Option<usize> {
-        (from..3).find(|&i| !self.inside(sim, &self.cubes[i]))
+        (from..3).find(|&i| !in_bin(sim, &self.cubes[i], self.bin, INNER, WALL))
     }
 
     /// Where cube `i` is released: its own third of the bin.
@@ -105,26 +79,16 @@ impl TaskLogic for Bin {
 
     fn reset(&mut self, sim: &mut Sim, rng: &mut ChaCha8Rng, s: &Setting) {
         let r = s.pose_range;
-        for (cube, xy) in self.cubes.iter().zip(CUBES) {
-            let yaw = rng.random_range(-1.0..=1.0) * s.yaw_range;
-            cube.place(sim, [xy[0] + uniform(rng, 0.05 * r), xy[1] + uniform(rng, 0.04 * r)], yaw);
-        }
+        scatter_all(sim, rng, s, &self.cubes, CUBES, [0.05, 0.04]);
         self.bin = [BIN[0] + uniform(rng, 0.05 * r), BIN[1] + uniform(rng, 0.05 * r), 0.0];
         sim.data.mocap_pos_mut()[0] = self.bin;
         sim.forward();
-        self.routine.reset();
-        self.current = 0;
+        self.picks.start_at(0);
     }
 
     fn observe(&self, sim: &Sim, out: &mut [f32]) {
-        out[..8].fill(0.0);
         let a = self.left(sim, 0);
-        if let Some(a) = a {
-            self.cubes[a].observe(sim, &mut out[..4]);
-        }
-        if let Some(b) = a.and_then(|a| self.left(sim, a + 1)) {
-            self.cubes[b].observe(sim, &mut out[4..8]);
-        }
+        observe_two(sim, &self.cubes, a, a.and_then(|a| self.left(sim, a + 1)), out);
         let goal = a.map_or(self.bin, |i| [self.bin[0] + SLOTS[i], self.bin[1], 0.0]);
         out[8..11].copy_from_slice(&goal.map(|v| v as f32));
     }
@@ -144,27 +108,13 @@ impl TaskLogic for Bin {
     }
 
     fn expert(&mut self, sim: &Sim) -> [f32; 5] {
-        // As in `two_in_bin`: move on to the next cube only once the routine has let go and risen.
-        if self.routine.done() {
-            match self.left(sim, 0) {
-                Some(i) => {
-                    self.current = i;
-                    self.routine.reset();
-                }
-                None => return toward(sim, [self.bin[0], self.bin[1], 0.16], 0.0, OPEN),
+        match self.picks.select(self.left(sim, 0)) {
+            Some(i) => {
+                let place = self.slot(i, self.cubes[i].half(sim));
+                self.picks.step(sim, &self.cubes[i], grasp_yaw, place)
             }
+            None => toward(sim, [self.bin[0], self.bin[1], 0.16], 0.0, OPEN),
         }
-        let c = self.cubes[self.current];
-        let half = c.half(sim);
-        let target = PickTarget {
-            obj: c.pos(sim),
-            yaw: grasp_yaw(c.yaw(sim)),
-            grasp_dz: 0.002,
-            held: c.held(sim),
-            place: self.slot(self.current, half),
-            carry_z: 0.14,
-        };
-        self.routine.step(sim, &target)
     }
 
     fn pushable(&self) -> Option<usize> {

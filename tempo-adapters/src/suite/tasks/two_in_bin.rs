@@ -1,12 +1,12 @@
 //! `two_in_bin`: put both cubes into the bin, one after the other.
 
 use mujoco_rs::prelude::MjModel;
-use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use tempo_core::{Result, Stage};
 
-use super::common::{Cube, carry_stage, uniform};
-use crate::suite::expert::{OPEN, PickAndPlace, PickTarget, grasp_yaw, toward};
+use super::common::{Cube, bin_xml, carry_stage, in_bin, uniform};
+use super::sequence::{PickSequence, scatter};
+use crate::suite::expert::{OPEN, grasp_yaw, toward};
 use crate::suite::setting::Setting;
 use crate::suite::sim::Sim;
 use crate::suite::task::{TaskDef, TaskLogic};
@@ -28,20 +28,10 @@ const WALL: f64 = 0.04;
 
 fn objects() -> String {
     format!(
-        r#"{}
-{}
-    <body name="bin" mocap="true" pos="0.12 0.1 0">
-      <geom class="fixture" type="box" size="{o} 0.005 {h}" pos="0 {w} {h}"/>
-      <geom class="fixture" type="box" size="{o} 0.005 {h}" pos="0 -{w} {h}"/>
-      <geom class="fixture" type="box" size="0.005 {i} {h}" pos="{w} 0 {h}"/>
-      <geom class="fixture" type="box" size="0.005 {i} {h}" pos="-{w} 0 {h}"/>
-    </body>"#,
+        "{}\n{}\n{}",
         Cube::xml("cube_a", [-0.12, -0.06], "0.8 0.25 0.2 1"),
         Cube::xml("cube_b", [-0.02, -0.14], "0.2 0.3 0.85 1"),
-        o = INNER + 0.01,
-        h = WALL / 2.0,
-        w = INNER + 0.005,
-        i = INNER,
+        bin_xml([0.12, 0.1], INNER, WALL),
     )
 }
 
@@ -50,8 +40,7 @@ struct Bin {
     cubes: [Cube; 2],
     bodies: [usize; 2],
     bin: [f64; 3],
-    routine: PickAndPlace,
-    current: usize,
+    picks: PickSequence,
 }
 
 fn bind(model: &MjModel) -> Result<Box<dyn TaskLogic>> {
@@ -60,16 +49,13 @@ fn bind(model: &MjModel) -> Result<Box<dyn TaskLogic>> {
         bodies: [a.body, b.body],
         cubes: [a, b],
         bin: [0.0; 3],
-        routine: PickAndPlace::default(),
-        current: 0,
+        picks: PickSequence::default(),
     }))
 }
 
 impl Bin {
     fn inside(&self, sim: &Sim, c: &Cube) -> bool {
-        let p = c.pos(sim);
-        let m = INNER - 0.5 * c.half(sim);
-        (p[0] - self.bin[0]).abs() < m && (p[1] - self.bin[1]).abs() < m && p[2] < WALL && !c.held(sim)
+        in_bin(sim, c, self.bin, INNER, WALL)
     }
 
     /// Where cube `i` is released: its own half of the bin.
@@ -86,15 +72,12 @@ impl TaskLogic for Bin {
 
     fn reset(&mut self, sim: &mut Sim, rng: &mut ChaCha8Rng, s: &Setting) {
         let r = s.pose_range;
-        let ya = rng.random_range(-1.0..=1.0) * s.yaw_range;
-        self.cubes[0].place(sim, [-0.12 + uniform(rng, 0.05 * r), -0.06 + uniform(rng, 0.05 * r)], ya);
-        let yb = rng.random_range(-1.0..=1.0) * s.yaw_range;
-        self.cubes[1].place(sim, [-0.02 + uniform(rng, 0.05 * r), -0.14 + uniform(rng, 0.04 * r)], yb);
+        scatter(sim, rng, s, &self.cubes[0], [-0.12, -0.06], [0.05, 0.05]);
+        scatter(sim, rng, s, &self.cubes[1], [-0.02, -0.14], [0.05, 0.04]);
         self.bin = [0.12 + uniform(rng, 0.06 * r), 0.1 + uniform(rng, 0.06 * r), 0.0];
         sim.data.mocap_pos_mut()[0] = self.bin;
         sim.forward();
-        self.routine.reset();
-        self.current = 0;
+        self.picks.start_at(0);
     }
 
     fn observe(&self, sim: &Sim, out: &mut [f32]) {
@@ -117,28 +100,13 @@ impl TaskLogic for Bin {
     }
 
     fn expert(&mut self, sim: &Sim) -> [f32; 5] {
-        // Switch cubes only once the routine has let go and risen: moving on while the hand is still
-        // low in the bin would sweep the fingers through the cube just placed.
-        if self.routine.done() {
-            match (0..2).find(|&i| !self.inside(sim, &self.cubes[i])) {
-                Some(i) => {
-                    self.current = i;
-                    self.routine.reset();
-                }
-                None => return toward(sim, [self.bin[0], self.bin[1], 0.16], 0.0, OPEN),
+        match self.picks.select((0..2).find(|&i| !self.inside(sim, &self.cubes[i]))) {
+            Some(i) => {
+                let place = self.slot(i, self.cubes[i].half(sim));
+                self.picks.step(sim, &self.cubes[i], grasp_yaw, place)
             }
+            None => toward(sim, [self.bin[0], self.bin[1], 0.16], 0.0, OPEN),
         }
-        let c = self.cubes[self.current];
-        let half = c.half(sim);
-        let target = PickTarget {
-            obj: c.pos(sim),
-            yaw: grasp_yaw(c.yaw(sim)),
-            grasp_dz: 0.002,
-            held: c.held(sim),
-            place: self.slot(self.current, half),
-            carry_z: 0.14,
-        };
-        self.routine.step(sim, &target)
     }
 
     fn pushable(&self) -> Option<usize> {
