@@ -136,7 +136,7 @@ fn bad_eval_configs_say_what_is_wrong() {
     let cases = [
         ("backbones = [\"no/such/model\"]\n", "neither `mock`, a key of `models`"),
         ("backbones = [\"mock\"]\nruntimes = [\"ort\"]\n", "runs on runtime `native` only"),
-        ("schemes = [\"fixed:0\"]\n", "tempowam, aac or auto-horizon"),
+        ("schemes = [\"fixed:0\"]\n", "tempowam:elapsed, aac or auto-horizon"),
         ("trails = 3\n", "trails"),
         ("seed = 1000001\n", "overlap"),
         ("schemes = [\"auto-horizon\"]\n", "attention"),
