@@ -32,11 +32,11 @@ pub struct DaggerOptions {
 }
 
 impl DaggerOptions {
-    /// Loads the model; a model that reads images is refused (labels record states only).
-    pub fn open(&self) -> anyhow::Result<(BoxModel, usize)> {
+    /// Opens the model of `card` (read from [`DaggerOptions::model`]) and returns it with its
+    /// horizon; a model that reads images is refused (labels record states only).
+    pub fn open(&self, card: tempo_backends::ModelCard) -> anyhow::Result<(BoxModel, usize)> {
         ensure!(self.k >= 1, "--dagger-k must be at least 1");
         ensure!(self.stride >= 1, "--dagger-stride must be at least 1");
-        let card = tempo_backends::ModelCard::load(&self.model)?;
         ensure!(
             card.image_side().is_none(),
             "the model in {} reads camera images; DAgger labels record states only: use a state-only model",
@@ -121,9 +121,8 @@ pub fn rollout(
         }
         // Keep the expert's memory on the states the model visits; its answer is not executed.
         let _ = env.expert_action();
-        let a = chunk.as_ref().expect("a chunk was planned").action(next).to_vec();
+        let step = env.step(chunk.as_ref().expect("a chunk was planned").action(next))?;
         next += 1;
-        let step = env.step(&a)?;
         out.steps += 1;
         if step.done {
             out.success = step.success;

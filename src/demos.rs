@@ -99,22 +99,20 @@ pub fn run(o: &DemoOptions) -> anyhow::Result<DemoSummary> {
         "{} already exists: pass --overwrite to replace it, or pick another --out",
         o.out.display()
     );
+    // With --dagger the model's card is read once: it names the tasks the model can run.
+    let card = o.dagger.as_ref().map(|d| tempo_backends::ModelCard::load(&d.model)).transpose()?;
     let defs: Vec<_> = if o.tasks.is_empty() {
-        match &o.dagger {
-            // A model drives: the tasks it was trained on.
-            Some(d) => suite::known_by(&tempo_backends::ModelCard::load(&d.model)?.instructions),
+        match &card {
+            Some(card) => suite::known_by(&card.instructions),
             None => suite::all().iter().collect(),
         }
     } else {
         o.tasks.iter().map(|t| suite::find(t)).collect::<Result<_, _>>()?
     };
-    if let Some(d) = &o.dagger {
-        let card = tempo_backends::ModelCard::load(&d.model)?;
-        let unknown: Vec<&str> = defs
-            .iter()
-            .filter(|t| !card.instructions.iter().any(|i| i == t.instruction))
-            .map(|t| t.id)
-            .collect();
+    if let (Some(d), Some(card)) = (&o.dagger, &card) {
+        let known = suite::known_by(&card.instructions);
+        let unknown: Vec<&str> =
+            defs.iter().filter(|t| !known.iter().any(|k| k.id == t.id)).map(|t| t.id).collect();
         ensure!(
             unknown.is_empty(),
             "the model in {} was not trained on the tasks {}: pass --task for each task it knows",
@@ -129,8 +127,9 @@ pub fn run(o: &DemoOptions) -> anyhow::Result<DemoSummary> {
     );
     let recorded = run_jobs(&defs, o.threads, |i, def| -> anyhow::Result<(Vec<Episode>, usize)> {
         let mut env = BenchEnv::with_task(SuiteTask::load(def.id)?, setting.clone())?;
-        if let Some(d) = &o.dagger {
-            return dagger_labels(&mut env, i, d, o, &bar).with_context(|| format!("{} (--dagger)", def.id));
+        if let (Some(d), Some(card)) = (&o.dagger, &card) {
+            return dagger_labels(&mut env, i, d, card.clone(), o, &bar)
+                .with_context(|| format!("{} (--dagger)", def.id));
         }
         let mut camera = Camera::open(&env, o.images)?;
         let (mut kept, mut failed) = (Vec::with_capacity(o.episodes), 0);
@@ -181,10 +180,11 @@ fn dagger_labels(
     env: &mut BenchEnv,
     task_index: usize,
     d: &DaggerOptions,
+    card: tempo_backends::ModelCard,
     o: &DemoOptions,
     bar: &ProgressBar,
 ) -> anyhow::Result<(Vec<Episode>, usize)> {
-    let (mut model, horizon) = d.open()?;
+    let (mut model, horizon) = d.open(card)?;
     let (mut kept, mut failed) = (Vec::new(), 0);
     for seed in o.seed..o.seed + o.episodes as u64 {
         let r = dagger::rollout(env, &mut model, horizon, seed, d).with_context(|| format!("seed {seed}"))?;
