@@ -24,7 +24,7 @@ pub struct DaggerOptions {
     /// The model folder (a state-only model card).
     pub model: PathBuf,
     /// Runtime the model runs on.
-    pub runtime: String,
+    pub runtime: tempo_backends::Runtime,
     /// Actions executed per model call during the rollout.
     pub k: usize,
     /// A label every this many steps of the rollout.
@@ -50,7 +50,7 @@ impl DaggerOptions {
             card.horizon
         );
         let horizon = card.horizon;
-        let model = tempo_adapters::zoo::open(card, self.runtime.parse()?, Default::default())
+        let model = tempo_adapters::zoo::open(card, self.runtime, Default::default())
             .with_context(|| format!("cannot load the model in {}", self.model.display()))?;
         Ok((model, horizon))
     }
@@ -176,7 +176,7 @@ mod tests {
     }
 
     fn opts(k: usize, stride: usize) -> DaggerOptions {
-        DaggerOptions { model: PathBuf::new(), runtime: "ort".into(), k, stride }
+        DaggerOptions { model: PathBuf::new(), runtime: tempo_backends::Runtime::Ort, k, stride }
     }
 
     #[test]

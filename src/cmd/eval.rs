@@ -1,0 +1,95 @@
+//! `tempo eval`: backbones x runtimes x schemes x tasks x settings x trials from a TOML config.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use tempowam::eval::{self, EvalConfig};
+
+use super::args::Threads;
+
+/// Compares execution schemes over an evaluation config; resumable.
+#[derive(clap::Args)]
+pub struct Eval {
+    /// Evaluation config (TOML); defaults: the toy with the mock WAM, fixed-24 / fixed-12 / tempowam.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Run folder (an existing one resumes, if its config is the same).
+    #[arg(long, default_value = "runs/eval")]
+    out: PathBuf,
+    /// Override the config's trials (episodes per combination).
+    #[arg(long, visible_alias = "episodes")]
+    trials: Option<usize>,
+    /// Override the config's first seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Override the config's backbones (repeat the flag): `mock`, `fastwam`, `motus` or a model folder.
+    #[arg(long = "backbone")]
+    backbones: Vec<String>,
+    /// Override the config's runtimes (repeat): native (mock), ort, tch, burn, burn-ndarray, burn-wgpu.
+    #[arg(long = "runtime")]
+    runtimes: Vec<String>,
+    /// Override the config's schemes (repeat): fixed, fixed:K, tempowam, aac, auto-horizon.
+    #[arg(long = "scheme")]
+    schemes: Vec<String>,
+    /// Override the config's tasks (repeat); with a model backbone and no config: every TempoBench task
+    #[arg(long = "task")]
+    tasks: Vec<String>,
+    /// Override the config's settings (repeat): clean, randomized.
+    #[arg(long = "setting")]
+    settings: Vec<String>,
+    #[command(flatten)]
+    threads: Threads,
+}
+
+impl Eval {
+    /// The config with the command line's overrides, validated.
+    fn config(self) -> anyhow::Result<EvalConfig> {
+        let mut cfg = match &self.config {
+            Some(p) => EvalConfig::load(p)?,
+            None => EvalConfig::default(),
+        };
+        if let Some(t) = self.trials {
+            cfg.trials = t;
+        }
+        if let Some(s) = self.seed {
+            cfg.seed = s;
+        }
+        let model_backbone = self.backbones.iter().any(|b| b != "mock");
+        for (list, over) in [
+            (&mut cfg.backbones, self.backbones),
+            (&mut cfg.runtimes, self.runtimes),
+            (&mut cfg.schemes, self.schemes),
+            (&mut cfg.tasks, self.tasks),
+            (&mut cfg.settings, self.settings),
+        ] {
+            if !over.is_empty() {
+                *list = over;
+            }
+        }
+        if self.config.is_none() && model_backbone {
+            eval::default_model_lists(&mut cfg);
+        }
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Runs (or resumes) the evaluation, writes its report and prints it.
+    pub fn run(self) -> anyhow::Result<()> {
+        let threads = self.threads.get();
+        let out = self.out.clone();
+        let cfg = self.config()?;
+        let stats = eval::run(&cfg, &out, threads, super::tty()).context("tempo eval failed")?;
+        let md = eval::write_report(&out)?;
+        println!(
+            "tempo eval: {} episodes run, {} found done (resumed), {:.1} s on {threads} threads; seeds {}..{}\n",
+            stats.ran,
+            stats.resumed,
+            stats.wall_seconds,
+            cfg.seed,
+            cfg.seed + cfg.trials as u64
+        );
+        super::print_report(&md);
+        println!("written to {}", out.display());
+        Ok(())
+    }
+}

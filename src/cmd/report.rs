@@ -1,0 +1,35 @@
+//! `tempo report`: summary, tables and plots of run folders regenerated from their results alone.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+
+/// Regenerates summary.md, summary.json and the plots of run folders.
+#[derive(clap::Args)]
+pub struct Report {
+    /// Run folders written by `tempo eval` (one or more).
+    #[arg(required = true)]
+    dirs: Vec<PathBuf>,
+    /// Also write this markdown file (e.g. docs/RESULTS.md) with the runs' commands, wall time
+    /// and figures (copied beside it into results/); several folders give one section each,
+    /// headed by its seed range.
+    #[arg(long)]
+    publish: Option<PathBuf>,
+}
+
+impl Report {
+    /// Writes the reports and prints them.
+    pub fn run(self) -> anyhow::Result<()> {
+        if let Some(target) = &self.publish {
+            let md = tempowam::eval::publish(&self.dirs, target).context("tempo report failed")?;
+            super::print_report(&md);
+            return Ok(());
+        }
+        for dir in &self.dirs {
+            let md = tempowam::eval::write_report(dir)
+                .with_context(|| format!("tempo report failed on {}", dir.display()))?;
+            super::print_report(&md);
+        }
+        Ok(())
+    }
+}
