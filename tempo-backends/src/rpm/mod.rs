@@ -22,31 +22,50 @@
 //! # let _ = v; Ok(()) }
 //! ```
 
+#[cfg(feature = "burn")]
+mod cell;
+#[cfg(feature = "burn")]
+mod checkpoint;
 mod config;
 #[cfg(feature = "burn")]
-mod network;
+mod data;
+#[cfg(feature = "burn")]
+mod loss;
+#[cfg(feature = "burn")]
+mod model;
+#[cfg(feature = "burn")]
+mod options;
 #[cfg(feature = "burn")]
 mod step;
 #[cfg(feature = "burn")]
+mod torch;
+#[cfg(feature = "burn")]
 mod train;
+#[cfg(feature = "burn")]
+mod trained;
 #[cfg(feature = "burn")]
 mod weights;
 
+#[cfg(feature = "burn")]
+pub use cell::{CellState, Mlp, RnnCell};
 pub use config::{Core, RpmConfig};
 #[cfg(feature = "burn")]
-pub use network::{
-    CellState, Mlp, Prev, RnnCell, Rpm, SeqBatch, SeqControl, SeqOutput, StateDict, torch_shapes,
-};
+pub use data::{Decision, EpisodeSeq, SeqBatch};
+#[cfg(feature = "burn")]
+pub use model::{Prev, Rpm, SeqControl, SeqOutput};
+#[cfg(feature = "burn")]
+pub use options::{EpochReport, Progress, TrainOptions};
 #[cfg(feature = "burn")]
 pub use step::BurnRpmStep;
 #[cfg(feature = "burn")]
-pub use train::{
-    Decision, EpisodeSeq, EpochReport, Progress, TrainOptions, TrainedRpm, predict, predict_batch, train,
-};
+pub use torch::{StateDict, check_state_dict, torch_shapes};
+#[cfg(feature = "burn")]
+pub use train::train;
+#[cfg(feature = "burn")]
+pub use trained::{TrainedRpm, predict, predict_batch};
 #[cfg(feature = "burn")]
 pub use weights::{
-    check_state_dict, load_burn, load_safetensors, read_safetensors, save_burn, save_safetensors,
-    write_safetensors,
+    load_burn, load_safetensors, read_safetensors, save_burn, save_safetensors, write_safetensors,
 };
 
 /// The weights in PyTorch names and layout, in a monitor folder.

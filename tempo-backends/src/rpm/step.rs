@@ -8,7 +8,7 @@ use burn::prelude::*;
 use tempo_core::{Error, Result, check_finite};
 
 use super::config::RpmConfig;
-use super::network::{Prev, Rpm};
+use super::model::{Prev, Rpm};
 use super::{SAFETENSORS_FILE, burn_device, weights};
 use crate::graph::{Graph, Tensor as HostTensor};
 use crate::runtime::{BurnDevice, Runtime};
@@ -170,7 +170,7 @@ impl Graph for BurnRpmStep {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rpm::network::tests::episodes;
+    use crate::rpm::data::tests::episodes;
     use crate::rpm::{Core, EpisodeSeq, SeqBatch, SeqControl, TrainedRpm, predict, predict_batch};
 
     /// The step graph's inputs for decision `l` of `ep`.

@@ -17,7 +17,8 @@ use burn::prelude::*;
 use tempo_core::{Error, Result};
 
 use super::config::RpmConfig;
-use super::network::{Rpm, StateDict, torch_shapes};
+use super::model::Rpm;
+use super::torch::{StateDict, check_state_dict};
 
 /// The `__metadata__` key naming the writer.
 const META_FORMAT: &str = "tempowam";
@@ -58,33 +59,6 @@ pub fn load_burn(cfg: &RpmConfig, path: &Path, device: &Device) -> Result<Rpm> {
             format!("cannot be loaded as a burn record of this monitor ({e}); the file does not match the monitor config"),
         )
     })
-}
-
-/// Fails (with the reason) unless `dict` holds exactly the keys and PyTorch shapes of `cfg`.
-pub fn check_state_dict(cfg: &RpmConfig, dict: &StateDict) -> std::result::Result<(), String> {
-    let want: BTreeMap<String, Vec<usize>> = torch_shapes(cfg).into_iter().collect();
-    let hint = format!(
-        "the file does not match the monitor config {}: re-export the monitor, or fix `config` in monitor.json",
-        serde_json::to_string(cfg).unwrap_or_default()
-    );
-    let listed = |keys: Vec<&String>, what: &str| -> Option<String> {
-        let first = keys.first()?;
-        let more = if keys.len() > 1 { format!(" (and {} more)", keys.len() - 1) } else { String::new() };
-        Some(format!("key `{first}` {what}{more}; {hint}"))
-    };
-    if let Some(e) = listed(want.keys().filter(|k| !dict.contains_key(*k)).collect(), "missing") {
-        return Err(e);
-    }
-    if let Some(e) = listed(dict.keys().filter(|k| !want.contains_key(*k)).collect(), "unexpected") {
-        return Err(e);
-    }
-    for (key, shape) in &want {
-        let got = &dict[key].shape;
-        if got != shape {
-            return Err(format!("key `{key}` has shape {got:?} where the monitor needs {shape:?}; {hint}"));
-        }
-    }
-    Ok(())
 }
 
 /// Writes `tensors` as an `F32` safetensors file with `metadata`, atomically (temp file + rename).
@@ -195,7 +169,7 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rpm::network::tests::episodes;
+    use crate::rpm::data::tests::episodes;
     use crate::rpm::{BURN_FILE, Core, SAFETENSORS_FILE, TrainedRpm, predict_batch};
     use crate::runtime::BurnDevice;
 
