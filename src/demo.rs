@@ -4,7 +4,6 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, bail};
-use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use tempo_core::testing::{DEMO_SEEDS, MockWam, ToyEnv, ToyTask};
 use tempo_core::{
@@ -12,6 +11,7 @@ use tempo_core::{
     write_atomic,
 };
 
+use crate::bar::progress_bar;
 use crate::pool::run_jobs;
 
 /// What to run.
@@ -88,12 +88,8 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoResult> {
     // One delta' book per setting, fresh for every run so the demo replays from its seed.
     let books: Vec<SharedDeltaBook> = SETTINGS.iter().map(|_| SharedDeltaBook::in_memory()).collect();
 
-    let total = (jobs.len() * opts.episodes) as u64;
-    let bar = if opts.progress { ProgressBar::new(total) } else { ProgressBar::hidden() };
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} episodes  {per_sec}  eta {eta}  {msg}")
-            .expect("the template is valid"),
-    );
+    let total = jobs.len() * opts.episodes;
+    let bar = progress_bar(total, opts.progress, "{pos}/{len} episodes  {per_sec}  eta {eta}  {msg}");
     let start = Instant::now();
     let per_job = run_jobs(&jobs, opts.threads, |_, job| -> anyhow::Result<Vec<EpisodeReport>> {
         let mut env = ToyEnv::new(job.task, job.setting);

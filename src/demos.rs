@@ -3,13 +3,15 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, ensure};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
+
 use tempo_adapters::dataset::{DatasetMeta, DatasetWriter, Episode};
 use tempo_adapters::suite::{
     self, BenchEnv, DEMO_SEEDS, Perturbation, Setting, SuiteTask, expert_episode_with,
 };
 use tempo_core::Image;
 
+use crate::bar::progress_bar;
 use crate::dagger::{self, DaggerOptions};
 use crate::pool::run_jobs;
 
@@ -120,11 +122,7 @@ pub fn run(o: &DemoOptions) -> anyhow::Result<DemoSummary> {
             unknown.join(", ")
         );
     }
-    let bar =
-        if o.progress { ProgressBar::new((defs.len() * o.episodes) as u64) } else { ProgressBar::hidden() };
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} demonstrations  eta {eta}").expect("valid"),
-    );
+    let bar = progress_bar(defs.len() * o.episodes, o.progress, "{pos}/{len} demonstrations  eta {eta}");
     let recorded = run_jobs(&defs, o.threads, |i, def| -> anyhow::Result<(Vec<Episode>, usize)> {
         let mut env = BenchEnv::with_task(SuiteTask::load(def.id)?, setting.clone())?;
         if let (Some(d), Some(card)) = (&o.dagger, &card) {

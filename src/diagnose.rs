@@ -17,11 +17,11 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use anyhow::Context;
-use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use tempo_adapters::suite::{BenchEnv, Setting, SuiteTask};
 use tempo_core::{BoxModel, Environment, InferRequest, Observation, call_seed, write_atomic};
 
+use crate::bar::progress_bar;
 use crate::plot::{Series, line_chart};
 use crate::pool::run_jobs;
 
@@ -310,10 +310,7 @@ pub fn run(o: &OpenLoopOptions) -> anyhow::Result<OpenLoopReport> {
             (0..settings.len()).flat_map(move |s| (0..o.episodes).map(move |e| (t, s, o.seed + e as u64)))
         })
         .collect();
-    let bar = if o.progress { ProgressBar::new(jobs.len() as u64) } else { ProgressBar::hidden() };
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} reference episodes  eta {eta}").expect("valid"),
-    );
+    let bar = progress_bar(jobs.len(), o.progress, "{pos}/{len} reference episodes  eta {eta}");
     let trials = run_jobs(&jobs, o.threads, |_, &(t, s, seed)| {
         let t = episode_trials(&tasks[t], &settings[s], seed, o, o.planner.open()?)
             .with_context(|| format!("{} {} seed {seed}", o.tasks[t], settings[s].name));

@@ -4,11 +4,11 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::Context;
-use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use tempo_adapters::suite::{self, BenchEnv, Setting, SuiteTask, expert_episode};
 use tempo_core::write_atomic;
 
+use crate::bar::progress_bar;
 use crate::pool::run_jobs;
 
 /// What to run.
@@ -86,11 +86,7 @@ pub fn run(o: &ExpertOptions) -> anyhow::Result<ExpertReport> {
     let jobs: Vec<(usize, usize, usize)> = (0..tasks.len())
         .flat_map(|t| (0..o.episodes).step_by(block).map(move |s| (t, s, (s + block).min(o.episodes))))
         .collect();
-    let bar =
-        if o.progress { ProgressBar::new((tasks.len() * o.episodes) as u64) } else { ProgressBar::hidden() };
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} expert episodes  eta {eta}").expect("valid"),
-    );
+    let bar = progress_bar(tasks.len() * o.episodes, o.progress, "{pos}/{len} expert episodes  eta {eta}");
     let start = Instant::now();
     let results =
         run_jobs(&jobs, o.threads, |_, &(t, from, to)| -> anyhow::Result<Vec<(bool, usize, u64)>> {

@@ -16,6 +16,7 @@ pub use tempo_core;
 
 #[cfg(feature = "mujoco")]
 pub mod aac_floor;
+pub mod bar;
 #[cfg(feature = "mujoco")]
 pub mod bench_env;
 pub mod bench_eval;

@@ -9,7 +9,6 @@ use std::sync::Mutex;
 use std::time::Instant;
 
 use anyhow::{Context, bail};
-use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use tempo_core::testing::DEMO_SEEDS;
 use tempo_core::{
@@ -19,6 +18,7 @@ use tempo_core::{
 
 use super::backbone::{check, instance};
 use super::config::{EvalConfig, SchemeSpec};
+use crate::bar::progress_bar;
 use crate::pool::run_jobs;
 
 /// One line of `results.jsonl`: an episode and where it ran.
@@ -186,10 +186,7 @@ pub fn run(cfg: &EvalConfig, out: &Path, threads: usize, progress: bool) -> anyh
     }
     let resumed = done.len();
     let total = jobs.len() * cfg.trials;
-    let bar = if progress { ProgressBar::new(total as u64) } else { ProgressBar::hidden() };
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} episodes  SR {msg}  eta {eta}").expect("valid"),
-    );
+    let bar = progress_bar(total, progress, "{pos}/{len} episodes  SR {msg}  eta {eta}");
     bar.set_position(resumed.min(total) as u64);
     let file = OpenOptions::new()
         .create(true)

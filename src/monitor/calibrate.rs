@@ -15,8 +15,8 @@ use tempo_core::{Error, KappaTable};
 #[cfg(feature = "burn")]
 use {
     super::replay::Replay,
+    crate::bar::progress_bar,
     anyhow::{Context, bail, ensure},
-    indicatif::{ProgressBar, ProgressStyle},
     tempo_adapters::dataset,
     tempo_core::{fit_kappa_episode, kappa_task, write_atomic},
 };
@@ -145,11 +145,7 @@ pub fn run(a: &CalibrateArgs) -> anyhow::Result<(Calibration, PathBuf)> {
     for dir in &a.datasets {
         let data = dataset::read(dir).with_context(|| format!("cannot read dataset {}", dir.display()))?;
         let features = replay.features(&data, dir, &a.cache, a.progress)?;
-        let bar =
-            if a.progress { ProgressBar::new(data.episodes.len() as u64) } else { ProgressBar::hidden() };
-        bar.set_style(
-            ProgressStyle::with_template("{bar:40} {pos}/{len} demonstrations  eta {eta}").expect("valid"),
-        );
+        let bar = progress_bar(data.episodes.len(), a.progress, "{pos}/{len} demonstrations  eta {eta}");
         for (e, ep) in data.episodes.iter().enumerate() {
             bar.inc(1);
             let instruction = &data.meta.tasks[ep.task_index];

@@ -4,11 +4,12 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail, ensure};
-use indicatif::{ProgressBar, ProgressStyle};
 use sha2::{Digest, Sha256};
 use tempo_adapters::dataset::Dataset;
 use tempo_adapters::zoo::FeatureEncoder;
 use tempo_core::{Observation, write_atomic};
+
+use crate::bar::progress_bar;
 
 /// Features of every frame of a dataset, one `Vec` per episode (`frames x dim`, row-major).
 pub struct FrameFeatures {
@@ -59,10 +60,7 @@ pub fn load_or_compute(
             bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
         return Ok(split(dataset, state_dim, dim, &all));
     }
-    let bar = if progress { ProgressBar::new(frames as u64) } else { ProgressBar::hidden() };
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} frames encoded  eta {eta}").expect("valid"),
-    );
+    let bar = progress_bar(frames, progress, "{pos}/{len} frames encoded  eta {eta}");
     let mut all = Vec::with_capacity(frames * dim);
     for ep in &dataset.episodes {
         let instruction = &dataset.meta.tasks[ep.task_index];

@@ -4,7 +4,6 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, bail, ensure};
-use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -18,6 +17,7 @@ use tempo_backends::{
 
 use super::features::{FrameFeatures, load_or_compute};
 use super::sequences::{Spacing, episode_sequence};
+use crate::bar::progress_bar;
 
 /// What `tempo monitor train` runs.
 #[derive(Debug, Clone, Serialize)]
@@ -160,9 +160,7 @@ pub fn run(a: &TrainArgs) -> anyhow::Result<TrainSummary> {
     options.checkpoint_dir.get_or_insert_with(|| a.out.join("checkpoints"));
 
     let batches = train_set.len().div_ceil(options.batch_size);
-    let bar =
-        if a.progress { ProgressBar::new((options.epochs * batches) as u64) } else { ProgressBar::hidden() };
-    bar.set_style(ProgressStyle::with_template("{bar:40} epoch {msg}  eta {eta}").expect("valid"));
+    let bar = progress_bar(options.epochs * batches, a.progress, "epoch {msg}  eta {eta}");
     let start = Instant::now();
     let (model, epochs) = rpm::train(&config, &train_set, &heldout, &options, &mut |p| {
         bar.set_position((p.epoch * p.batches + p.batch) as u64);
