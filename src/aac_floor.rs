@@ -15,6 +15,7 @@ use std::path::PathBuf;
 use anyhow::{Context, ensure};
 use serde::Serialize;
 use tempo_adapters::dataset;
+use tempo_core::quantile::nearest_rank;
 use tempo_core::scheme::{motion_floor, motion_magnitudes};
 use tempo_core::{AacParams, ActionChunk, write_atomic};
 
@@ -50,8 +51,7 @@ impl Quantiles {
     /// Of `v` (sorted in place; empty gives NaN), nearest rank.
     pub fn of(v: &mut [f64]) -> Self {
         v.sort_by(f64::total_cmp);
-        let q = |p: f64| if v.is_empty() { f64::NAN } else { v[((v.len() - 1) as f64 * p).round() as usize] };
-        Quantiles { p10: q(0.1), p50: q(0.5), p90: q(0.9) }
+        Quantiles { p10: nearest_rank(v, 0.1), p50: nearest_rank(v, 0.5), p90: nearest_rank(v, 0.9) }
     }
 }
 

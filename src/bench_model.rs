@@ -11,6 +11,7 @@ use std::time::Instant;
 use anyhow::Context;
 use serde::Serialize;
 use tempo_backends::{ModelCard, Runtime, RuntimeOptions};
+use tempo_core::quantile::nearest_rank;
 use tempo_core::{BoxModel, Image, InferRequest, Observation, TaskInfo, write_atomic};
 
 /// The batch sizes measured: one chunk, and AAC's five samples in one batched forward.
@@ -63,11 +64,6 @@ struct Cell {
     obs: Observation,
     task: TaskInfo,
     times: Vec<f64>,
-}
-
-fn percentile(sorted: &[f64], q: f64) -> f64 {
-    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
-    sorted[i]
 }
 
 /// Measures `calls` calls per cell (after 10 warm-up calls), in 10 interleaved rounds.
@@ -150,8 +146,8 @@ pub fn run(
                 runtime: c.runtime.to_string(),
                 batch: c.batch,
                 calls: c.times.len(),
-                p50_ms: percentile(&c.times, 0.5),
-                p99_ms: percentile(&c.times, 0.99),
+                p50_ms: nearest_rank(&c.times, 0.5),
+                p99_ms: nearest_rank(&c.times, 0.99),
                 mean_ms: c.times.iter().sum::<f64>() / c.times.len() as f64,
             }
         })

@@ -11,6 +11,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use tempo_adapters::monitor::RpmMonitor;
 use tempo_backends::{FeatureSource, MonitorCard, Runtime, RuntimeOptions};
+use tempo_core::quantile::nearest_rank;
 use tempo_core::{InferRequest, MonitorQuery, Observation, ProgressMonitor, TaskInfo, write_atomic};
 
 use crate::bench_model::compiled_runtimes;
@@ -58,10 +59,10 @@ pub struct MonitorBench {
     pub rows: Vec<MonitorRow>,
 }
 
+/// p50 and p99 (nearest rank) of `t`.
 fn quantiles(mut t: Vec<f64>) -> (f64, f64) {
     t.sort_by(f64::total_cmp);
-    let q = |q: f64| t[((t.len() - 1) as f64 * q).round() as usize];
-    (q(0.5), q(0.99))
+    (nearest_rank(&t, 0.5), nearest_rank(&t, 0.99))
 }
 
 /// Median over 200 passes of reading `params` f32 values once; the buffer is 4x the weights and

@@ -2,6 +2,8 @@
 //! bootstrap percentile interval of a mean (or of a mean of per-task means), from a fixed seed so a
 //! report is reproducible byte for byte.
 
+use crate::quantile::linear;
+
 /// The two-sided 95% normal quantile.
 pub const Z95: f64 = 1.959964;
 
@@ -67,18 +69,7 @@ pub fn bootstrap_mean_of_means(groups: &[&[f64]], resamples: usize, seed: u64) -
         means.push(total / groups.len() as f64);
     }
     means.sort_by(f64::total_cmp);
-    Some([quantile(&means, 0.025), quantile(&means, 0.975)])
-}
-
-/// The `q` quantile of sorted, non-empty `v`, interpolating linearly between order statistics
-/// (`v[(n-1)q]`).
-fn quantile(v: &[f64], q: f64) -> f64 {
-    let pos = (v.len() - 1) as f64 * q;
-    let (i, frac) = (pos.floor() as usize, pos - pos.floor());
-    match v.get(i + 1) {
-        Some(next) if frac > 0.0 => v[i] + (next - v[i]) * frac,
-        _ => v[i],
-    }
+    Some([linear(&means, 0.025), linear(&means, 0.975)])
 }
 
 /// SplitMix64 (Steele, Lea and Flood 2014): a few lines, a fixed stream for a fixed seed on every
@@ -133,17 +124,6 @@ mod tests {
         assert!(close(a, [1.0 - b[1], 1.0 - b[0]]));
         let (small, large) = (wilson(5, 10, Z95), wilson(50, 100, Z95));
         assert!(large[1] - large[0] < small[1] - small[0]);
-    }
-
-    #[test]
-    fn quantile_interpolates_between_order_statistics() {
-        let v = [1.0, 2.0, 3.0, 4.0, 5.0];
-        assert_eq!(quantile(&v, 0.0), 1.0);
-        assert_eq!(quantile(&v, 1.0), 5.0);
-        assert_eq!(quantile(&v, 0.5), 3.0);
-        // (n-1) q = 4 * 0.025 = 0.1: 1 + 0.1 * (2 - 1).
-        assert!((quantile(&v, 0.025) - 1.1).abs() < 1e-12);
-        assert_eq!(quantile(&[7.0], 0.975), 7.0);
     }
 
     #[test]

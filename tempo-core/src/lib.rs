@@ -42,6 +42,7 @@ mod metrics;
 mod model;
 mod monitor;
 mod observation;
+pub mod quantile;
 mod rate;
 mod report;
 pub mod scheme;

@@ -55,14 +55,6 @@ pub struct FeatureStats {
     pub quantiles: BTreeMap<String, Vec<f64>>,
 }
 
-/// numpy's default (`linear`) quantile of sorted values.
-fn quantile_sorted(sorted: &[f64], q: f64) -> f64 {
-    let h = (sorted.len() - 1) as f64 * q;
-    let lo = h.floor() as usize;
-    let hi = (lo + 1).min(sorted.len() - 1);
-    sorted[lo] + (h - lo as f64) * (sorted[hi] - sorted[lo])
-}
-
 /// Collects the values of a vector feature, frame by frame, and computes its statistics exactly.
 #[derive(Debug, Clone)]
 pub struct VectorStats {
@@ -116,7 +108,7 @@ impl VectorStats {
             s.mean.push(mean);
             s.std.push(var.sqrt());
             for (out, (_, q)) in quantiles.iter_mut().zip(QUANTILES) {
-                out.push(quantile_sorted(&sorted, q));
+                out.push(tempo_core::quantile::linear(&sorted, q));
             }
         }
         s.quantiles = QUANTILES.iter().map(|(k, _)| (*k).to_owned()).zip(quantiles).collect();
@@ -411,16 +403,6 @@ impl Stats {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn quantiles_interpolate_like_numpy() {
-        let v = [1.0, 2.0, 3.0, 4.0];
-        // numpy.quantile([1,2,3,4], [0.01, 0.5, 0.99]) = [1.03, 2.5, 3.97]
-        assert!((quantile_sorted(&v, 0.01) - 1.03).abs() < 1e-12);
-        assert!((quantile_sorted(&v, 0.5) - 2.5).abs() < 1e-12);
-        assert!((quantile_sorted(&v, 0.99) - 3.97).abs() < 1e-12);
-        assert_eq!(quantile_sorted(&[5.0], 0.9), 5.0);
-    }
 
     #[test]
     fn image_stats_match_the_pixel_values() {
