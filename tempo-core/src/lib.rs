@@ -41,6 +41,7 @@ pub mod interval;
 mod metrics;
 mod model;
 mod monitor;
+pub mod normal;
 mod observation;
 pub mod quantile;
 mod rate;

@@ -23,6 +23,5 @@ pub use task::{DEMO_SEEDS, TaskDef, all, find, known_by};
 pub(crate) fn normal(rng: &mut impl rand::Rng) -> f64 {
     use rand::RngExt;
     let u1: f64 = rng.random_range(f64::EPSILON..1.0);
-    let u2: f64 = rng.random();
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    tempo_core::normal::box_muller(u1, rng.random()).0
 }

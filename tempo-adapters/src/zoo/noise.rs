@@ -12,12 +12,10 @@ pub fn standard_normal(seed: u64, out: &mut [f32]) {
     for pair in out.chunks_mut(2) {
         // 1 - u lies in (0, 1], so the logarithm is finite.
         let u1 = 1.0 - rng.random::<f64>();
-        let u2 = rng.random::<f64>();
-        let r = (-2.0 * u1.ln()).sqrt();
-        let theta = std::f64::consts::TAU * u2;
-        pair[0] = (r * theta.cos()) as f32;
+        let (a, b) = tempo_core::normal::box_muller(u1, rng.random());
+        pair[0] = a as f32;
         if let Some(second) = pair.get_mut(1) {
-            *second = (r * theta.sin()) as f32;
+            *second = b as f32;
         }
     }
 }

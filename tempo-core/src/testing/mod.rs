@@ -25,7 +25,8 @@ pub use toy_env::{DEMO_SEEDS, ToyEnv};
 
 use rand::RngExt;
 
-/// A standard normal draw (Box-Muller), so the toy needs no distribution crate.
+/// A standard normal draw (Box-Muller), so the toy needs no distribution crate. In `f32`, unlike
+/// [`crate::normal::box_muller`]: the golden trace is recorded with this arithmetic.
 pub(crate) fn normal(rng: &mut impl rand::Rng) -> f32 {
     let u1: f32 = rng.random_range(f32::EPSILON..1.0);
     let u2: f32 = rng.random();
