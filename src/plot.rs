@@ -5,6 +5,7 @@ use std::sync::Once;
 
 use anyhow::Context;
 use plotters::prelude::*;
+use tempo_core::write_atomic_with;
 
 static FONT: Once = Once::new();
 
@@ -46,9 +47,8 @@ pub fn line_chart(
     anyhow::ensure!(x0.is_finite(), "nothing to plot for {title}");
     // Points at one x only (one task and setting, say) still plot, on an axis around them.
     let (x0, x1) = if x1 > x0 { (x0, x1) } else { (x0 - 0.5, x1 + 0.5) };
-    let tmp = path.with_extension("png.tmp.png");
-    {
-        let root = BitMapBackend::new(&tmp, (900, 560)).into_drawing_area();
+    write_atomic_with(path, |tmp: &Path| -> anyhow::Result<()> {
+        let root = BitMapBackend::new(tmp, (900, 560)).into_drawing_area();
         root.fill(&WHITE)?;
         let mut chart = ChartBuilder::on(&root)
             .caption(title, ("sans-serif", 22))
@@ -73,9 +73,8 @@ pub fn line_chart(
             .label_font(("sans-serif", 15))
             .draw()?;
         root.present().context("cannot render the chart")?;
-    }
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(())
+        Ok(())
+    })
 }
 
 /// One episode's calibrated ratio `r_t` against the continue threshold, with replans marked and the
@@ -95,9 +94,8 @@ pub fn trace_chart(
     let finite: Vec<f64> = points.iter().map(|p| p.1).filter(|v| v.is_finite()).collect();
     let (lo, hi) = finite.iter().fold((0.0f64, 2.0f64), |(a, b), &v| (a.min(v), b.max(v)));
     let (y0, y1) = (lo.max(-3.0) - 0.1, hi.min(6.0) + 0.1);
-    let tmp = path.with_extension("png.tmp.png");
-    {
-        let root = BitMapBackend::new(&tmp, (900, 420)).into_drawing_area();
+    write_atomic_with(path, |tmp: &Path| -> anyhow::Result<()> {
+        let root = BitMapBackend::new(tmp, (900, 420)).into_drawing_area();
         root.fill(&WHITE)?;
         let mut chart = ChartBuilder::on(&root)
             .caption(title, ("sans-serif", 20))
@@ -139,9 +137,8 @@ pub fn trace_chart(
             .label_font(("sans-serif", 14))
             .draw()?;
         root.present().context("cannot render the chart")?;
-    }
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(())
+        Ok(())
+    })
 }
 
 /// A bar per label (for example `kappa_task` per task), with a dashed reference line at `reference`.
@@ -156,9 +153,8 @@ pub fn bar_chart(
     anyhow::ensure!(!bars.is_empty(), "nothing to plot for {title}");
     let top = bars.iter().map(|b| b.1).fold(reference, f64::max) * 1.15;
     let n = bars.len();
-    let tmp = path.with_extension("png.tmp.png");
-    {
-        let root = BitMapBackend::new(&tmp, (900, 480)).into_drawing_area();
+    write_atomic_with(path, |tmp: &Path| -> anyhow::Result<()> {
+        let root = BitMapBackend::new(tmp, (900, 480)).into_drawing_area();
         root.fill(&WHITE)?;
         let mut chart = ChartBuilder::on(&root)
             .caption(title, ("sans-serif", 22))
@@ -191,9 +187,8 @@ pub fn bar_chart(
             ShapeStyle { color: BLACK.to_rgba(), filled: false, stroke_width: 1 },
         ))?;
         root.present().context("cannot render the chart")?;
-    }
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(())
+        Ok(())
+    })
 }
 
 /// Progress traces: each series is `(label, v_t)` pairs of one episode, drawn against the diagonal

@@ -2,29 +2,52 @@
 
 use std::fs;
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
 
 /// Writes `bytes` to `path` so that readers see either the old file or the new one, never a mix.
 /// Creates missing parent folders.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_atomic_with(path, |tmp| {
+        (|| {
+            let mut f = fs::File::create(tmp)?;
+            f.write_all(bytes)?;
+            f.sync_all()
+        })()
+        .map_err(|e| Error::io("cannot write", path, e))
+    })
+}
+
+/// [`write_atomic`] for writers that take a path (a plotting backend, an encoder): `write` fills
+/// the temp file it is given, which is then renamed over `path`; on any error the temp file is
+/// removed and `path` is left as it was. The temp file is `<name>.<pid>.tmp.<extension>` beside
+/// `path`, so a writer that picks its format from the extension still sees the right one.
+pub fn write_atomic_with<E: From<Error>>(
+    path: &Path,
+    write: impl FnOnce(&Path) -> std::result::Result<(), E>,
+) -> std::result::Result<(), E> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         fs::create_dir_all(dir).map_err(|e| Error::io("cannot create folder", dir, e))?;
     }
-    let mut tmp_name = path.file_name().unwrap_or_default().to_os_string();
-    tmp_name.push(format!(".{}.tmp", std::process::id()));
-    let tmp = path.with_file_name(tmp_name);
-    let result = (|| {
-        let mut f = fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        fs::rename(&tmp, path)
-    })();
-    result.map_err(|e| {
+    let tmp = temp_path(path);
+    let result = write(&tmp)
+        .and_then(|()| fs::rename(&tmp, path).map_err(|e| Error::io("cannot write", path, e).into()));
+    if result.is_err() {
         let _ = fs::remove_file(&tmp);
-        Error::io("cannot write", path, e)
-    })
+    }
+    result
+}
+
+/// `<name>.<pid>.tmp.<extension>` (or `<name>.<pid>.tmp`) beside `path`.
+fn temp_path(path: &Path) -> PathBuf {
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(format!(".{}.tmp", std::process::id()));
+    if let Some(ext) = path.extension() {
+        name.push(".");
+        name.push(ext);
+    }
+    path.with_file_name(name)
 }
 
 #[cfg(test)]
@@ -50,6 +73,27 @@ mod tests {
         fs::create_dir_all(dir.join("target-is-a-dir")).unwrap();
         let err = write_atomic(&dir.join("target-is-a-dir"), b"x").unwrap_err();
         assert!(err.to_string().contains("target-is-a-dir"), "{err}");
+        fs::remove_dir_all(dir).unwrap();
+    }
+
+    #[test]
+    fn the_temp_file_keeps_the_extension_and_a_failed_writer_leaves_the_old_file() {
+        let dir = std::env::temp_dir().join(format!("tempo-atomic-with-{}", std::process::id()));
+        let path = dir.join("plot.png");
+        let want = format!("plot.png.{}.tmp.png", std::process::id());
+        write_atomic_with(&path, |tmp| {
+            assert_eq!(tmp.file_name().unwrap().to_str().unwrap(), want);
+            fs::write(tmp, b"one").map_err(|e| Error::io("cannot write", tmp, e))
+        })
+        .unwrap();
+        let err = write_atomic_with(&path, |tmp| {
+            fs::write(tmp, b"half").unwrap();
+            Err(Error::config("plot", "failed on purpose"))
+        })
+        .unwrap_err();
+        assert!(err.to_string().contains("failed on purpose"), "{err}");
+        assert_eq!(fs::read_to_string(&path).unwrap(), "one");
+        assert_eq!(fs::read_dir(&dir).unwrap().count(), 1, "the temp file is removed");
         fs::remove_dir_all(dir).unwrap();
     }
 }

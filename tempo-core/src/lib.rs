@@ -52,7 +52,7 @@ mod spec;
 pub mod testing;
 
 pub use async_model::{AsyncWorldActionModel, BlockingModel, ThreadedModel, block_on};
-pub use atomic::write_atomic;
+pub use atomic::{write_atomic, write_atomic_with};
 pub use calibrate::{
     Calibrator, CalibratorRole, DeltaBook, DeltaCalibrator, DeltaEntry, DeltaParams, EmaKappa, KappaTable,
     OfflineKappa, SharedDeltaBook, fit_kappa_episode, kappa_task, median,

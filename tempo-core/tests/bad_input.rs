@@ -257,8 +257,8 @@ fn a_failed_delta_save_fails_the_episode_and_keeps_the_old_file() {
     let saved = DeltaBook::load(&path).expect("the saved book loads");
     assert_eq!(saved.tasks["traverse"].episodes, 1);
 
-    // The atomic write goes through `<file>.<pid>.tmp`; a folder there makes it fail.
-    let blocker = path.with_file_name(format!("delta.json.{}.tmp", std::process::id()));
+    // The atomic write goes through `<file>.<pid>.tmp.json`; a folder there makes it fail.
+    let blocker = path.with_file_name(format!("delta.json.{}.tmp.json", std::process::id()));
     std::fs::create_dir_all(&blocker).expect("create the blocker");
     let err = exec.run_episode(&mut env, 2).expect_err("the save fails");
     assert!(matches!(err, Error::Io { action: "cannot write", path: ref p, .. } if *p == path), "{err:?}");

@@ -313,7 +313,7 @@ mod tests {
         c.on_episode_end(true).unwrap();
         let before = std::fs::read_to_string(&path).unwrap();
         // Make the temp-file route impossible: replace the folder's write target by a directory.
-        let blocker = path.with_file_name(format!("delta.json.{}.tmp", std::process::id()));
+        let blocker = path.with_file_name(format!("delta.json.{}.tmp.json", std::process::id()));
         std::fs::create_dir_all(&blocker).unwrap();
         c.on_episode_start(&task).unwrap();
         assert!(c.on_episode_end(false).is_err());
