@@ -17,7 +17,9 @@ use serde::Serialize;
 use tempo_adapters::dataset;
 use tempo_core::quantile::nearest_rank;
 use tempo_core::scheme::{motion_floor, motion_magnitudes};
-use tempo_core::{AacParams, ActionChunk, write_atomic};
+use tempo_core::{AacParams, ActionChunk};
+
+use crate::output::{Table, write_json};
 
 /// What the command takes.
 #[derive(Debug, Clone, Serialize)]
@@ -137,7 +139,7 @@ pub fn run(a: &FloorArgs, out: &std::path::Path) -> anyhow::Result<FloorReport> 
         })
         .collect();
     let report = FloorReport { args: a.clone(), k, windows: windows.len(), magnitude, move_th, floors };
-    write_atomic(out, serde_json::to_string_pretty(&report)?.as_bytes())?;
+    write_json(out, &report)?;
     Ok(report)
 }
 
@@ -155,25 +157,20 @@ impl FloorReport {
             self.magnitude.p50,
             self.magnitude.p90
         );
-        s.push_str("| task |");
-        for f in &self.floors {
-            s.push_str(&format!(" median xi at {:.3} |", f.move_th));
-        }
-        s.push_str("\n|---|");
-        s.push_str(&"---:|".repeat(self.floors.len()));
-        s.push('\n');
+        let thresholds: Vec<String> =
+            self.floors.iter().map(|f| format!("median xi at {:.3}", f.move_th)).collect();
+        let mut t = Table::left_right(&["task"], &thresholds);
         for task in self.floors[0].xi_median_per_task.keys() {
-            s.push_str(&format!("| {task} |"));
-            for f in &self.floors {
-                s.push_str(&format!(" {} |", f.xi_median_per_task[task]));
-            }
-            s.push('\n');
+            t.row(
+                std::iter::once(task.clone())
+                    .chain(self.floors.iter().map(|f| f.xi_median_per_task[task].to_string())),
+            );
         }
-        s.push_str("| all (10 / 50 / 90 %) |");
-        for f in &self.floors {
-            s.push_str(&format!(" {} / {} / {} |", f.xi.p10, f.xi.p50, f.xi.p90));
-        }
-        s.push('\n');
+        t.row(
+            std::iter::once("all (10 / 50 / 90 %)".to_string())
+                .chain(self.floors.iter().map(|f| format!("{} / {} / {}", f.xi.p10, f.xi.p50, f.xi.p90))),
+        );
+        s.push_str(&t.finish());
         s
     }
 }

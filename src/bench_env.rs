@@ -5,7 +5,9 @@ use std::time::Instant;
 
 use serde::Serialize;
 use tempo_adapters::suite::{self, ACTION_DIM, BenchEnv, Setting, SuiteTask, expert_episode};
-use tempo_core::{Environment, write_atomic};
+use tempo_core::Environment;
+
+use crate::output::{Table, write_json};
 
 /// One task's throughput.
 #[derive(Debug, Clone, Serialize)]
@@ -118,7 +120,7 @@ pub fn run(setting: &str, steps: usize, json: Option<&PathBuf>) -> anyhow::Resul
     let render_fps = render_fps(&setting, (steps / 10).max(100))?;
     let bench = EnvBench { setting: setting.name.clone(), steps, tasks, render_fps };
     if let Some(p) = json {
-        write_atomic(p, serde_json::to_string_pretty(&bench)?.as_bytes())?;
+        write_json(p, &bench)?;
     }
     Ok(bench)
 }
@@ -126,15 +128,16 @@ pub fn run(setting: &str, steps: usize, json: Option<&PathBuf>) -> anyhow::Resul
 impl EnvBench {
     /// A markdown table.
     pub fn to_markdown(&self) -> String {
-        let mut s = String::from(
-            "| task | steps/s, 1 thread | steps/s, 2 threads | scaling |\n|---|---:|---:|---:|\n",
-        );
+        let mut table = Table::left_right(&["task"], &["steps/s, 1 thread", "steps/s, 2 threads", "scaling"]);
         for t in &self.tasks {
-            s.push_str(&format!(
-                "| {} | {:.0} | {:.0} | {:.2} |\n",
-                t.task, t.steps_per_s_1_thread, t.steps_per_s_2_threads, t.scaling
-            ));
+            table.row([
+                t.task.clone(),
+                format!("{:.0}", t.steps_per_s_1_thread),
+                format!("{:.0}", t.steps_per_s_2_threads),
+                format!("{:.2}", t.scaling),
+            ]);
         }
+        let mut s = table.finish();
         match self.render_fps {
             Some(f) => s.push_str(&format!(
                 "\n64x64 RGB rendering (pick_place, one step per frame): {f:.0} frames/s\n"

@@ -5,9 +5,10 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
-use tempo_core::{EnvSpec, Environment, Executor, Observation, Result, StepOutcome, write_atomic};
+use tempo_core::{EnvSpec, Environment, Executor, Observation, Result, StepOutcome};
 
 use crate::eval::{EvalConfig, SchemeSpec, instance};
+use crate::output::{Table, write_json};
 use anyhow::Context;
 
 /// Times the environment it wraps.
@@ -153,7 +154,7 @@ pub fn run(n: usize, json: Option<&Path>) -> anyhow::Result<EvalBench> {
         schemes: out,
     };
     if let Some(p) = json {
-        write_atomic(p, serde_json::to_string_pretty(&bench)?.as_bytes())?;
+        write_json(p, &bench)?;
     }
     Ok(bench)
 }
@@ -161,22 +162,31 @@ pub fn run(n: usize, json: Option<&Path>) -> anyhow::Result<EvalBench> {
 impl EvalBench {
     /// A markdown table.
     pub fn to_markdown(&self) -> String {
-        let mut s = String::from(
-            "| scheme | episodes/s, 1 worker | episodes/s, 2 workers | scaling | model | env | scheme + monitor | executor |\n|---|---:|---:|---:|---:|---:|---:|---:|\n",
+        let mut t = Table::left_right(
+            &["scheme"],
+            &[
+                "episodes/s, 1 worker",
+                "episodes/s, 2 workers",
+                "scaling",
+                "model",
+                "env",
+                "scheme + monitor",
+                "executor",
+            ],
         );
+        let pct = |share: f64| format!("{:.1} %", 100.0 * share);
         for r in &self.schemes {
-            s.push_str(&format!(
-                "| {} | {:.0} | {:.0} | {:.2} | {:.1} % | {:.1} % | {:.1} % | {:.1} % |\n",
-                r.scheme,
-                r.episodes_per_s_1_worker,
-                r.episodes_per_s_2_workers,
-                r.scaling,
-                100.0 * r.model_share,
-                100.0 * r.env_share,
-                100.0 * r.scheme_share,
-                100.0 * r.executor_share
-            ));
+            t.row([
+                r.scheme.clone(),
+                format!("{:.0}", r.episodes_per_s_1_worker),
+                format!("{:.0}", r.episodes_per_s_2_workers),
+                format!("{:.2}", r.scaling),
+                pct(r.model_share),
+                pct(r.env_share),
+                pct(r.scheme_share),
+                pct(r.executor_share),
+            ]);
         }
-        s
+        t.finish()
     }
 }

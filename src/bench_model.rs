@@ -12,7 +12,9 @@ use anyhow::Context;
 use serde::Serialize;
 use tempo_backends::{ModelCard, Runtime, RuntimeOptions};
 use tempo_core::quantile::nearest_rank;
-use tempo_core::{BoxModel, Image, InferRequest, Observation, TaskInfo, write_atomic};
+use tempo_core::{BoxModel, Image, InferRequest, Observation, TaskInfo};
+
+use crate::output::{Table, write_json};
 
 /// The batch sizes measured: one chunk, and AAC's five samples in one batched forward.
 pub const BATCHES: [usize; 2] = [1, 5];
@@ -159,7 +161,7 @@ pub fn run(
         rows,
     };
     if let Some(path) = json {
-        write_atomic(path, serde_json::to_string_pretty(&bench)?.as_bytes())?;
+        write_json(path, &bench)?;
     }
     Ok(bench)
 }
@@ -168,8 +170,9 @@ impl ModelBench {
     /// A markdown table, one row per cell, with each cell's p50 relative to the fastest runtime's
     /// p50 for the same model and batch.
     pub fn to_markdown(&self) -> String {
-        let mut s = String::from(
-            "| model | runtime | batch | p50 (ms) | p99 (ms) | mean (ms) | p50 / best p50 |\n|---|---|---:|---:|---:|---:|---:|\n",
+        let mut t = Table::left_right(
+            &["model", "runtime"],
+            &["batch", "p50 (ms)", "p99 (ms)", "mean (ms)", "p50 / best p50"],
         );
         for r in &self.rows {
             let best = self
@@ -178,17 +181,16 @@ impl ModelBench {
                 .filter(|x| x.model == r.model && x.batch == r.batch)
                 .map(|x| x.p50_ms)
                 .fold(f64::INFINITY, f64::min);
-            s.push_str(&format!(
-                "| {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.2} |\n",
-                r.model,
-                r.runtime,
-                r.batch,
-                r.p50_ms,
-                r.p99_ms,
-                r.mean_ms,
-                r.p50_ms / best
-            ));
+            t.row([
+                r.model.clone(),
+                r.runtime.clone(),
+                r.batch.to_string(),
+                format!("{:.3}", r.p50_ms),
+                format!("{:.3}", r.p99_ms),
+                format!("{:.3}", r.mean_ms),
+                format!("{:.2}", r.p50_ms / best),
+            ]);
         }
-        s
+        t.finish()
     }
 }

@@ -12,9 +12,10 @@ use serde::Serialize;
 use tempo_adapters::monitor::RpmMonitor;
 use tempo_backends::{FeatureSource, MonitorCard, Runtime, RuntimeOptions};
 use tempo_core::quantile::nearest_rank;
-use tempo_core::{InferRequest, MonitorQuery, Observation, ProgressMonitor, TaskInfo, write_atomic};
+use tempo_core::{InferRequest, MonitorQuery, Observation, ProgressMonitor, TaskInfo};
 
 use crate::bench_model::compiled_runtimes;
+use crate::output::{Table, write_json};
 
 /// One (runtime, feature source) cell.
 #[derive(Debug, Clone, Serialize)]
@@ -177,7 +178,7 @@ pub fn run(dir: &Path, wam: &Path, decisions: usize, json: Option<&Path>) -> any
         rows,
     };
     if let Some(path) = json {
-        write_atomic(path, serde_json::to_string_pretty(&bench)?.as_bytes())?;
+        write_json(path, &bench)?;
     }
     Ok(bench)
 }
@@ -185,24 +186,39 @@ pub fn run(dir: &Path, wam: &Path, decisions: usize, json: Option<&Path>) -> any
 impl MonitorBench {
     /// A markdown table.
     pub fn to_markdown(&self) -> String {
-        let mut s = format!(
-            "monitor {} ({} parameters), {} decisions per cell, n_t = n_p; weight-streaming floor {:.3} ms ({:.1} GB/s)\n\n| runtime | features | p50 (ms) | p99 (ms) | % of a WAM call | p50 / floor | p99 / floor | p50 at n_t = 1 (ms) | per extra action (ms) |\n|---|---|---:|---:|---:|---:|---:|---:|---:|\n",
-            self.monitor, self.parameters, self.decisions, self.floor_ms, self.floor_gb_per_s
+        let mut t = Table::left_right(
+            &["runtime", "features"],
+            &[
+                "p50 (ms)",
+                "p99 (ms)",
+                "% of a WAM call",
+                "p50 / floor",
+                "p99 / floor",
+                "p50 at n_t = 1 (ms)",
+                "per extra action (ms)",
+            ],
         );
         for r in &self.rows {
-            s.push_str(&format!(
-                "| {} | {} | {:.3} | {:.3} | {:.2} | {:.2} | {:.2} | {:.3} | {:.4} |\n",
-                r.runtime,
-                r.source,
-                r.p50_ms,
-                r.p99_ms,
-                r.pct_of_wam_call,
-                r.p50_over_floor,
-                r.p99_over_floor,
-                r.p50_n1_ms,
-                r.act_step_ms
-            ));
+            t.row([
+                r.runtime.clone(),
+                r.source.clone(),
+                format!("{:.3}", r.p50_ms),
+                format!("{:.3}", r.p99_ms),
+                format!("{:.2}", r.pct_of_wam_call),
+                format!("{:.2}", r.p50_over_floor),
+                format!("{:.2}", r.p99_over_floor),
+                format!("{:.3}", r.p50_n1_ms),
+                format!("{:.4}", r.act_step_ms),
+            ]);
         }
-        s
+        format!(
+            "monitor {} ({} parameters), {} decisions per cell, n_t = n_p; weight-streaming floor {:.3} ms ({:.1} GB/s)\n\n{}",
+            self.monitor,
+            self.parameters,
+            self.decisions,
+            self.floor_ms,
+            self.floor_gb_per_s,
+            t.finish()
+        )
     }
 }

@@ -19,9 +19,10 @@ use std::path::PathBuf;
 use anyhow::Context;
 use serde::Serialize;
 use tempo_adapters::suite::{BenchEnv, Setting, SuiteTask};
-use tempo_core::{BoxModel, Environment, InferRequest, Observation, call_seed, write_atomic};
+use tempo_core::{BoxModel, Environment, InferRequest, Observation, call_seed};
 
 use crate::bar::progress_bar;
+use crate::output::{Table, write_json};
 use crate::plot::{Series, line_chart};
 use crate::pool::run_jobs;
 
@@ -371,7 +372,7 @@ pub fn run(o: &OpenLoopOptions) -> anyhow::Result<OpenLoopReport> {
     };
     std::fs::create_dir_all(&o.out).with_context(|| format!("cannot create {}", o.out.display()))?;
     let json = o.out.join(format!("{stem}.json"));
-    write_atomic(&json, serde_json::to_string_pretty(&report)?.as_bytes())?;
+    write_json(&json, &report)?;
     let success = curves(&report.by_segment, |c| c.sr);
     line_chart(
         &o.out.join(format!("{stem}.png")),
@@ -396,23 +397,15 @@ pub fn run(o: &OpenLoopOptions) -> anyhow::Result<OpenLoopReport> {
 
 /// A markdown table of `table`: rows (setting, easy|hard), columns k, cells by `cell`.
 fn markdown_table<T>(ks: &[usize], table: &ByK<T>, cell: impl Fn(&T) -> String) -> String {
-    let mut s = String::from("| setting | stages |");
-    for k in ks {
-        s.push_str(&format!(" k={k} |"));
-    }
-    s.push_str("\n|---|---|");
-    s.push_str(&"---:|".repeat(ks.len()));
-    s.push('\n');
+    let columns: Vec<String> = ks.iter().map(|k| format!("k={k}")).collect();
+    let mut t = Table::left_right(&["setting", "stages"], &columns);
     for (setting, diffs) in table {
         for (diff, cells) in diffs {
-            s.push_str(&format!("| {setting} | {diff} |"));
-            for k in ks {
-                s.push_str(&format!(" {} |", cells.get(k).map_or("–".to_string(), &cell)));
-            }
-            s.push('\n');
+            let values = ks.iter().map(|k| cells.get(k).map_or("–".to_string(), &cell));
+            t.row([setting.to_string(), diff.to_string()].into_iter().chain(values));
         }
     }
-    s
+    t.finish()
 }
 
 impl OpenLoopReport {

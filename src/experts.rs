@@ -6,9 +6,9 @@ use std::time::Instant;
 use anyhow::Context;
 use serde::Serialize;
 use tempo_adapters::suite::{self, BenchEnv, Setting, SuiteTask, expert_episode};
-use tempo_core::write_atomic;
 
 use crate::bar::progress_bar;
+use crate::output::{Table, write_json};
 use crate::pool::run_jobs;
 
 /// What to run.
@@ -130,7 +130,7 @@ pub fn run(o: &ExpertOptions) -> anyhow::Result<ExpertReport> {
         rows,
     };
     if let Some(p) = &o.json {
-        write_atomic(p, serde_json::to_string_pretty(&report)?.as_bytes())?;
+        write_json(p, &report)?;
     }
     Ok(report)
 }
@@ -138,14 +138,19 @@ pub fn run(o: &ExpertOptions) -> anyhow::Result<ExpertReport> {
 impl ExpertReport {
     /// A markdown table.
     pub fn to_markdown(&self) -> String {
-        let mut s = String::from(
-            "| task | kind | SR (%) | mean steps (successes) | stored T_bar |\n|---|---|---:|---:|---:|\n",
-        );
+        let mut t =
+            Table::left_right(&["task", "kind"], &["SR (%)", "mean steps (successes)", "stored T_bar"]);
         for r in &self.rows {
             let steps = r.mean_steps.map_or("–".into(), |m| format!("{m:.1}"));
             let kind = if r.long { "long" } else { "short" };
-            s.push_str(&format!("| {} | {kind} | {:.1} | {steps} | {:.1} |\n", r.task, r.sr, r.stored_t_bar));
+            t.row([
+                r.task.clone(),
+                kind.into(),
+                format!("{:.1}", r.sr),
+                steps,
+                format!("{:.1}", r.stored_t_bar),
+            ]);
         }
-        s
+        t.finish()
     }
 }

@@ -33,5 +33,6 @@ pub mod eval;
 #[cfg(feature = "mujoco")]
 pub mod experts;
 pub mod monitor;
+pub mod output;
 pub mod plot;
 mod pool;

@@ -9,9 +9,9 @@ use std::path::PathBuf;
 
 use serde::Serialize;
 use tempo_backends::rpm::EpochReport;
-use tempo_core::write_atomic;
 
 use super::train::{TrainArgs, run as train};
+use crate::output::write_json;
 use crate::plot::{Series, line_chart};
 
 /// The result.
@@ -32,7 +32,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<PalindromeReport> {
     let normal = train(&TrainArgs { out: out.join("normal"), palindrome: false, ..args.clone() })?;
     let pal = train(&TrainArgs { out: out.join("palindrome"), palindrome: true, ..args.clone() })?;
     let report = PalindromeReport { args: args.clone(), normal: normal.epochs, palindrome: pal.epochs };
-    write_atomic(&out.join("palindrome.json"), serde_json::to_string_pretty(&report)?.as_bytes())?;
+    write_json(&out.join("palindrome.json"), &report)?;
     let curve = |label: &str, e: &[EpochReport]| Series {
         label: label.into(),
         points: e.iter().map(|r| (r.epoch as f64, r.heldout_corr)).collect(),

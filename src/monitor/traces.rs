@@ -9,11 +9,12 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, ensure};
 use serde::Serialize;
 use tempo_adapters::dataset;
-use tempo_core::{pearson, write_atomic};
+use tempo_core::pearson;
 
 use super::calibrate::task_id;
 use super::replay::Replay;
 use super::train::HELDOUT_EVERY;
+use crate::output::write_json;
 use crate::plot::{Series, progress_chart};
 
 /// One held-out demonstration's trace.
@@ -119,7 +120,7 @@ pub fn run(
         .collect();
     let report = TracesReport { monitor: replay.card.name.clone(), datasets, corr, tasks };
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    write_atomic(&out.join("traces.json"), serde_json::to_string_pretty(&report)?.as_bytes())?;
+    write_json(&out.join("traces.json"), &report)?;
     let series = report
         .tasks
         .iter()
