@@ -6,6 +6,7 @@ use anyhow::Context;
 use tempo_adapters::suite::Perturbation;
 use tempowam::dagger::DaggerOptions;
 use tempowam::demos::{self, DemoOptions};
+use tempowam::output::Table;
 
 use super::args::{RuntimeName, SettingName, Tasks, Threads};
 
@@ -87,14 +88,16 @@ impl Demos {
             o.setting,
             o.seed
         );
-        if o.dagger.is_some() {
-            println!("| task | labelled chunks | failed model rollouts |\n|---|---:|---:|");
+        let counts = if o.dagger.is_some() {
+            ["labelled chunks", "failed model rollouts"]
         } else {
-            println!("| task | episodes | failed expert episodes skipped |\n|---|---:|---:|");
-        }
+            ["episodes", "failed expert episodes skipped"]
+        };
+        let mut t = Table::left_right(&["task"], &counts);
         for (task, kept, failed) in &s.per_task {
-            println!("| {task} | {kept} | {failed} |");
+            t.row([task.clone(), kept.to_string(), failed.to_string()]);
         }
+        print!("{}", t.finish());
         Ok(())
     }
 }

@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use tempowam::monitor::CalibrateArgs;
+use tempowam::output::{Align, Table};
 
 use crate::cmd::args::{Cache, Datasets, RuntimeName, SourceName, Tasks};
 
@@ -54,14 +55,23 @@ impl Calibrate {
             "tempo monitor calibrate: monitor {}, chunk size {}, n_p {}, {:?} features\n",
             cal.monitor, cal.horizon, cal.n_p, cal.source
         );
-        println!("| task | T_bar | demonstrations | kappa_task | kappa_ep range |\n|---|---:|---:|---:|---|");
+        let mut t = Table::new(&[
+            ("task", Align::Left),
+            ("T_bar", Align::Right),
+            ("demonstrations", Align::Right),
+            ("kappa_task", Align::Right),
+            ("kappa_ep range", Align::Left),
+        ]);
         for (task, c) in &cal.tasks {
-            println!(
-                "| {task} | {:.1} | {} | {:.3} | {:.3} .. {:.3} |",
-                c.t_bar, c.episodes, c.kappa, c.kappa_ep_range.0, c.kappa_ep_range.1
-            );
+            t.row([
+                task.clone(),
+                format!("{:.1}", c.t_bar),
+                c.episodes.to_string(),
+                format!("{:.3}", c.kappa),
+                format!("{:.3} .. {:.3}", c.kappa_ep_range.0, c.kappa_ep_range.1),
+            ]);
         }
-        println!("\nwritten to {}", path.display());
+        println!("{}\nwritten to {}", t.finish(), path.display());
         Ok(())
     }
 }

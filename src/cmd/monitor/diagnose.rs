@@ -6,6 +6,7 @@ use anyhow::Context;
 use tempo_backends::FeatureSource;
 use tempo_backends::rpm::{Core, TrainOptions};
 use tempowam::monitor::TrainArgs;
+use tempowam::output::Table;
 
 use crate::cmd::args::{Cache, Datasets, RuntimeName, SizeName};
 
@@ -81,13 +82,14 @@ impl Palindrome {
         println!(
             "tempo monitor diagnose palindrome: {epochs} epochs each, seed {seed}, own-encoding features\n"
         );
-        println!(
-            "| epoch | held-out corr (demonstrations) | held-out corr (palindromes) |\n|---:|---:|---:|"
+        let mut t = Table::left_right::<&str, _>(
+            &[],
+            &["epoch", "held-out corr (demonstrations)", "held-out corr (palindromes)"],
         );
         for (a, b) in r.normal.iter().zip(&r.palindrome) {
-            println!("| {} | {:.3} | {:.3} |", a.epoch, a.heldout_corr, b.heldout_corr);
+            t.row([a.epoch.to_string(), format!("{:.3}", a.heldout_corr), format!("{:.3}", b.heldout_corr)]);
         }
-        println!("\nwritten to {}", self.out.display());
+        println!("{}\nwritten to {}", t.finish(), self.out.display());
         Ok(())
     }
 }
@@ -124,12 +126,19 @@ impl Traces {
         )
         .context("tempo monitor diagnose traces failed")?;
         println!("tempo monitor diagnose traces: {} on its held-out demonstrations\n", r.monitor);
-        println!("| task | demonstrations | corr(v_t, u / T_ep) | mean abs error |\n|---|---:|---:|---:|");
+        let mut table =
+            Table::left_right(&["task"], &["demonstrations", "corr(v_t, u / T_ep)", "mean abs error"]);
         for (id, t) in &r.tasks {
-            println!("| {id} | {} | {:.3} | {:.3} |", t.traces.len(), t.corr, t.mean_abs_error);
+            table.row([
+                id.clone(),
+                t.traces.len().to_string(),
+                format!("{:.3}", t.corr),
+                format!("{:.3}", t.mean_abs_error),
+            ]);
         }
-        println!("| all | {} | {:.3} | |", r.tasks.values().map(|t| t.traces.len()).sum::<usize>(), r.corr);
-        println!("\nwritten to {}", self.out.display());
+        let all: usize = r.tasks.values().map(|t| t.traces.len()).sum();
+        table.row(["all".to_string(), all.to_string(), format!("{:.3}", r.corr), String::new()]);
+        println!("{}\nwritten to {}", table.finish(), self.out.display());
         Ok(())
     }
 }

@@ -7,6 +7,7 @@ use clap::ValueEnum;
 use tempo_backends::BurnDevice;
 use tempo_backends::rpm::{Core, TrainOptions};
 use tempowam::monitor::TrainArgs;
+use tempowam::output::Table;
 
 use crate::cmd::args::{Cache, Datasets, RuntimeName, SizeName, SourceName};
 
@@ -162,14 +163,20 @@ impl Train {
             s.epochs.len(),
             s.seconds
         );
-        println!("| epoch | train loss | held-out loss | held-out corr | s |\n|---:|---:|---:|---:|---:|");
+        let mut t = Table::left_right::<&str, _>(
+            &[],
+            &["epoch", "train loss", "held-out loss", "held-out corr", "s"],
+        );
         for e in &s.epochs {
-            println!(
-                "| {} | {:.4} | {:.4} | {:.3} | {:.1} |",
-                e.epoch, e.train_loss, e.heldout_loss, e.heldout_corr, e.seconds
-            );
+            t.row([
+                e.epoch.to_string(),
+                format!("{:.4}", e.train_loss),
+                format!("{:.4}", e.heldout_loss),
+                format!("{:.3}", e.heldout_corr),
+                format!("{:.1}", e.seconds),
+            ]);
         }
-        println!("\nwritten to {}", s.card.dir().display());
+        println!("{}\nwritten to {}", t.finish(), s.card.dir().display());
         Ok(())
     }
 }
