@@ -236,10 +236,7 @@ impl ModelCard {
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
         let (file, bytes) = read_card_file(path.as_ref(), CARD_FILE, "cannot read model card")?;
         let mut card: ModelCard = serde_json::from_slice(&bytes).map_err(|e| {
-            Error::model_file(
-                &file,
-                format!("is not a valid model card ({e}); see docs/ZOO.md for the format"),
-            )
+            Error::model_file_caused_by(&file, "is not a valid model card; see docs/ZOO.md for the format", e)
         })?;
         card.dir = file.parent().map(Path::to_path_buf).unwrap_or_default();
         card.hash = hex(&Sha256::digest(&bytes));
@@ -275,9 +272,10 @@ impl ModelCard {
             ));
         }
         serde_json::from_value(self.arch.clone()).map_err(|e| {
-            Error::model_file(
+            Error::model_file_caused_by(
                 self.dir.join(CARD_FILE),
-                format!("`arch` does not describe a {family} model: {e}"),
+                format!("`arch` does not describe a {family} model; see docs/ZOO.md for its keys"),
+                e,
             )
         })
     }

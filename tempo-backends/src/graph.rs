@@ -3,7 +3,7 @@
 use tempo_core::{Error, Result};
 
 use crate::card::ModelCard;
-use crate::runtime::{Runtime, RuntimeOptions};
+use crate::runtime::{self, Exported, Runtime, RuntimeOptions};
 
 /// A row-major `f32` tensor.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -70,17 +70,34 @@ pub fn open_graph(
     runtime: Runtime,
     opts: RuntimeOptions,
 ) -> Result<Box<dyn Graph>> {
-    runtime.ensure_compiled_in()?;
-    let path = card.weights(part, runtime)?;
-    let _ = (&path, opts);
-    match runtime {
-        #[cfg(feature = "tch")]
-        Runtime::Tch => Ok(Box::new(crate::tch::TchGraph::open(card, part, &path, opts)?)),
-        #[cfg(feature = "ort")]
-        Runtime::Ort => Ok(Box::new(crate::ort::OrtGraph::open(card, part, &path, opts)?)),
-        #[cfg(feature = "burn")]
-        Runtime::Burn(device) => crate::burn::open(card, part, device, &path, opts),
-        #[allow(unreachable_patterns)]
-        other => Err(Error::FeatureDisabled { backend: other.name(), feature: other.feature() }),
+    runtime::open(&ModelPart(card, part), runtime, opts)
+}
+
+/// A part of a model card, as [`runtime::open`] opens it.
+struct ModelPart<'a>(&'a ModelCard, Part);
+
+impl Exported for ModelPart<'_> {
+    fn weights(&self, runtime: Runtime) -> Result<std::path::PathBuf> {
+        self.0.weights(self.1, runtime)
+    }
+
+    #[cfg(feature = "tch")]
+    fn open_tch(&self, path: &std::path::Path, opts: RuntimeOptions) -> Result<Box<dyn Graph>> {
+        Ok(Box::new(crate::tch::TchGraph::open(self.0, self.1, path, opts)?))
+    }
+
+    #[cfg(feature = "ort")]
+    fn open_ort(&self, path: &std::path::Path, opts: RuntimeOptions) -> Result<Box<dyn Graph>> {
+        Ok(Box::new(crate::ort::OrtGraph::open(self.0, self.1, path, opts)?))
+    }
+
+    #[cfg(feature = "burn")]
+    fn open_burn(
+        &self,
+        device: crate::BurnDevice,
+        path: &std::path::Path,
+        opts: RuntimeOptions,
+    ) -> Result<Box<dyn Graph>> {
+        crate::burn::open(self.0, self.1, device, path, opts)
     }
 }

@@ -9,7 +9,7 @@ use tempo_core::{Error, Result, write_atomic};
 use crate::card::{file_sha256, hex_sha256, read_card_file, verified_file};
 use crate::graph::{Graph, Tensor};
 use crate::rpm::RpmConfig;
-use crate::runtime::{Runtime, RuntimeOptions};
+use crate::runtime::{self, Exported, Runtime, RuntimeOptions};
 
 /// The `format` every monitor card carries.
 pub const MONITOR_FORMAT: &str = "tempowam-monitor-card/1";
@@ -124,14 +124,15 @@ impl MonitorCard {
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
         let (file, bytes) = read_card_file(path.as_ref(), MONITOR_FILE, "cannot read monitor card")?;
         let mut card: MonitorCard = serde_json::from_slice(&bytes).map_err(|e| {
-            Error::model_file(
+            Error::model_file_caused_by(
                 &file,
-                format!("is not a valid monitor card ({e}); see docs/MONITOR.md for the format"),
+                "is not a valid monitor card; see docs/MONITOR.md for the format",
+                e,
             )
         })?;
         card.dir = file.parent().map(Path::to_path_buf).unwrap_or_default();
         card.hash = card.sha256.get(&card.files.safetensors).cloned().unwrap_or_else(|| hex_sha256(&bytes));
-        card.validate().map_err(|reason| Error::model_file(&file, reason))?;
+        card.validate(&file)?;
         Ok(card)
     }
 
@@ -206,20 +207,27 @@ impl MonitorCard {
         verified_file(self.dir.join(name), self.sha256.get(name), &missing, how)
     }
 
-    fn validate(&self) -> std::result::Result<(), String> {
+    fn validate(&self, file: &Path) -> Result<()> {
+        let bad = |reason: String| Err(Error::model_file(file, reason));
         if self.format != MONITOR_FORMAT {
-            return Err(format!("has format {:?}; this version reads {MONITOR_FORMAT:?}", self.format));
+            return bad(format!("has format {:?}; this version reads {MONITOR_FORMAT:?}", self.format));
         }
-        self.config.validate().map_err(|e| e.to_string())?;
+        self.config.validate().map_err(|e| {
+            Error::model_file_caused_by(
+                file,
+                "has a `config` no monitor can have: fix it to the sizes the weights were trained with (docs/MONITOR.md)",
+                e,
+            )
+        })?;
         if self.instructions.len() != self.config.tasks {
-            return Err(format!(
+            return bad(format!(
                 "lists {} instructions but config.tasks is {}",
                 self.instructions.len(),
                 self.config.tasks
             ));
         }
         if self.n_p == 0 || self.n_p > self.config.n_max {
-            return Err(format!("n_p {} must be in 1..={}", self.n_p, self.config.n_max));
+            return bad(format!("n_p {} must be in 1..={}", self.n_p, self.config.n_max));
         }
         Ok(())
     }
@@ -259,19 +267,34 @@ pub fn open_monitor_step(
     runtime: Runtime,
     opts: RuntimeOptions,
 ) -> Result<Box<dyn Graph>> {
-    runtime.ensure_compiled_in()?;
-    let path = card.weights(runtime)?;
-    let _ = (&path, opts);
-    let (inputs, outputs) = (STEP_INPUTS.map(String::from), STEP_OUTPUTS.map(String::from));
-    let _ = (&inputs, &outputs);
-    match runtime {
-        #[cfg(feature = "tch")]
-        Runtime::Tch => Ok(Box::new(crate::tch::TchGraph::open_file(&path, &outputs, opts)?)),
-        #[cfg(feature = "ort")]
-        Runtime::Ort => Ok(Box::new(crate::ort::OrtGraph::open_file(&path, &inputs, &outputs, opts)?)),
-        #[cfg(feature = "burn")]
-        Runtime::Burn(device) => Ok(Box::new(crate::rpm::BurnRpmStep::open(&card.config, &path, device)?)),
-        #[allow(unreachable_patterns)]
-        other => Err(Error::FeatureDisabled { backend: other.name(), feature: other.feature() }),
+    runtime::open(card, runtime, opts)
+}
+
+/// The step graph, as [`runtime::open`] opens it.
+impl Exported for MonitorCard {
+    fn weights(&self, runtime: Runtime) -> Result<PathBuf> {
+        MonitorCard::weights(self, runtime)
+    }
+
+    #[cfg(feature = "tch")]
+    fn open_tch(&self, path: &Path, opts: RuntimeOptions) -> Result<Box<dyn Graph>> {
+        let outputs = STEP_OUTPUTS.map(String::from);
+        Ok(Box::new(crate::tch::TchGraph::open_file(path, &outputs, opts)?))
+    }
+
+    #[cfg(feature = "ort")]
+    fn open_ort(&self, path: &Path, opts: RuntimeOptions) -> Result<Box<dyn Graph>> {
+        let (inputs, outputs) = (STEP_INPUTS.map(String::from), STEP_OUTPUTS.map(String::from));
+        Ok(Box::new(crate::ort::OrtGraph::open_file(path, &inputs, &outputs, opts)?))
+    }
+
+    #[cfg(feature = "burn")]
+    fn open_burn(
+        &self,
+        device: crate::BurnDevice,
+        path: &Path,
+        _opts: RuntimeOptions,
+    ) -> Result<Box<dyn Graph>> {
+        Ok(Box::new(crate::rpm::BurnRpmStep::open(&self.config, path, device)?))
     }
 }

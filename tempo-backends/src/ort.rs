@@ -105,9 +105,10 @@ impl OrtGraph {
             .and_then(|b| b.with_intra_threads(opts.threads.max(1)).map_err(ort::Error::from))
             .and_then(|mut b| b.commit_from_file(path))
             .map_err(|e| {
-                Error::model_file(
+                Error::model_file_caused_by(
                     path,
-                    format!("cannot be loaded by ONNX Runtime: {e}; re-export with python/train_wam.py"),
+                    "cannot be loaded by ONNX Runtime; re-export with python/train_wam.py",
+                    e,
                 )
             })?;
         let got_in: Vec<&str> = session.inputs().iter().map(|o| o.name()).collect();

@@ -48,10 +48,12 @@ impl TchGraph {
     pub fn open_file(path: &Path, outputs: &[String], opts: RuntimeOptions) -> Result<Self> {
         let threads = i32::try_from(opts.threads.max(1)).unwrap_or(i32::MAX);
         tch::set_num_threads(threads);
+        // libtorch's own message carries a C++ stack trace: the source is its first lines.
         let mut module = CModule::load_on_device(path, Device::Cpu).map_err(|e| {
-            Error::model_file(
+            Error::model_file_caused_by(
                 path,
-                format!("cannot be loaded by libtorch: {}; re-export with python/train_wam.py", short(&e)),
+                "cannot be loaded by libtorch; re-export with python/train_wam.py",
+                short(&e),
             )
         })?;
         module.set_eval();

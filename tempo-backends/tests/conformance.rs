@@ -9,7 +9,11 @@
 //! (c) running the same inputs twice gives identical outputs.
 //!
 //! The runtimes are those of the features this test is built with (`tch`, `ort`, `burn`,
-//! `burn-wgpu`); with none, it checks nothing and passes.
+//! `burn-wgpu`); the tests that run a graph are compiled only with at least one of them (a build
+//! without a runtime has nothing to compare, and lists no such test rather than passing it).
+
+// Without a runtime the comparison tests are not compiled, and the helpers they use go unused.
+#![cfg_attr(not(any(feature = "tch", feature = "ort", feature = "burn")), allow(dead_code, unused_imports))]
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -192,13 +196,11 @@ fn check(runtime: Runtime, family: &str, card: &ModelCard, part: Part, case: &Ca
     report.failures
 }
 
+#[cfg(any(feature = "tch", feature = "ort", feature = "burn"))]
 #[test]
 fn every_runtime_matches_pytorch_on_every_family() {
     let runtimes = runtimes_compiled_in();
-    if runtimes.is_empty() {
-        println!("no runtime compiled in (features tch, ort, burn, burn-wgpu): nothing to check");
-        return;
-    }
+    assert!(!runtimes.is_empty(), "built with a runtime feature, yet Runtime::compiled() lists none");
     let mut failures = Vec::new();
     for (family, card_family) in FIXTURES {
         let dir = fixture_dir(family);
@@ -251,11 +253,14 @@ fn runtimes_compiled_in_follow_the_features() {
     assert_eq!(names.contains(&"burn-wgpu"), cfg!(feature = "burn-wgpu"));
 }
 
+#[cfg(any(feature = "tch", feature = "ort", feature = "burn"))]
 #[test]
 fn wrong_inputs_are_errors_not_panics() {
     let dir = fixture_dir("motus");
     let card = ModelCard::load(&dir).unwrap();
-    for runtime in runtimes_compiled_in() {
+    let runtimes = runtimes_compiled_in();
+    assert!(!runtimes.is_empty(), "built with a runtime feature, yet Runtime::compiled() lists none");
+    for runtime in runtimes {
         let mut graph = open_graph(&card, Part::Model, runtime, RuntimeOptions::default()).unwrap();
         let state = Tensor::new(vec![1, 16], vec![0.0; 16]).unwrap();
         let task = Tensor::new(vec![1, 3], vec![1.0, 0.0, 0.0]).unwrap();

@@ -2,7 +2,11 @@
 //! (`tests/fixtures/rpm`, GRU core, and `tests/fixtures/rpm-lstm`, made by
 //! `python/make_monitor_fixtures.py`) hold decision sequences and the `v_t` PyTorch computed for
 //! them autoregressively. Each runtime runs them one decision per call, carrying only the state
-//! the graph returns, and must match within 1e-4.
+//! the graph returns, and must match within 1e-4. That test is compiled only with a runtime
+//! feature (`tch`, `ort`, `burn`, `burn-wgpu`): a build without one has nothing to compare.
+
+// Without a runtime the comparison tests are not compiled, and the helpers they use go unused.
+#![cfg_attr(not(any(feature = "tch", feature = "ort", feature = "burn")), allow(dead_code, unused_imports))]
 
 use std::path::PathBuf;
 
@@ -35,9 +39,11 @@ fn fixture(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)
 }
 
+#[cfg(any(feature = "tch", feature = "ort", feature = "burn"))]
 #[test]
 fn every_runtime_reproduces_pytorch_decision_by_decision() {
     let runtimes = Runtime::compiled();
+    assert!(!runtimes.is_empty(), "built with a runtime feature, yet Runtime::compiled() lists none");
     for name in ["rpm", "rpm-lstm"] {
         let card = MonitorCard::load(fixture(name)).unwrap();
         let io: Io =

@@ -128,12 +128,16 @@ pub enum Error {
         feature: &'static str,
     },
     /// A model or monitor file (weights, model card, fixture) is missing, truncated or inconsistent.
-    #[error("model file {}: {reason}", path.display())]
+    #[error("model file {}: {reason}{}", path.display(), in_parentheses(source.as_deref()))]
     ModelFile {
         /// The file.
         path: PathBuf,
         /// What is wrong and what to do.
         reason: String,
+        /// The error of the parser or runtime that refused the file, where one did (a missing key
+        /// or a hash mismatch has none).
+        #[source]
+        source: Option<BoxError>,
     },
     /// A worker thread or remote peer that served a model went away.
     #[error("{what} disconnected; restart it (the episode in progress cannot continue)")]
@@ -154,15 +158,30 @@ impl Error {
         Error::Backend { backend, source: source.into() }
     }
 
-    /// A [`Error::ModelFile`] for `path`.
+    /// A [`Error::ModelFile`] for `path`, found wrong by tempowam itself (no underlying error).
     pub fn model_file(path: impl Into<PathBuf>, reason: impl Into<String>) -> Self {
-        Error::ModelFile { path: path.into(), reason: reason.into() }
+        Error::ModelFile { path: path.into(), reason: reason.into(), source: None }
+    }
+
+    /// A [`Error::ModelFile`] for `path` that a parser or runtime refused with `source`, kept as
+    /// `source()`; the message is `reason` followed by the source's in parentheses.
+    pub fn model_file_caused_by(
+        path: impl Into<PathBuf>,
+        reason: impl Into<String>,
+        source: impl Into<BoxError>,
+    ) -> Self {
+        Error::ModelFile { path: path.into(), reason: reason.into(), source: Some(source.into()) }
     }
 
     /// An I/O error on `path`.
     pub fn io(action: &'static str, path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         Error::Io { action, path: path.into(), source }
     }
+}
+
+/// ` (source)`, or nothing without a source.
+fn in_parentheses(source: Option<&(dyn std::error::Error + Send + Sync + 'static)>) -> String {
+    source.map(|e| format!(" ({e})")).unwrap_or_default()
 }
 
 /// Returns [`Error::NonFinite`] for the first NaN or infinity in `values`.
@@ -183,6 +202,21 @@ mod tests {
         let err = check_finite("chunk", &[0.0, f32::INFINITY, f32::NAN]).unwrap_err();
         assert!(matches!(err, Error::NonFinite { index: 1, .. }));
         assert!(err.to_string().contains("chunk holds a non-finite value (inf) at index 1"));
+    }
+
+    #[test]
+    fn a_model_file_error_keeps_its_cause_as_source() {
+        use std::error::Error as _;
+        let bare = Error::model_file("m/card.json", "lists no weight file for tch: export it");
+        assert_eq!(bare.to_string(), "model file m/card.json: lists no weight file for tch: export it");
+        assert!(bare.source().is_none());
+        let cause = std::io::Error::other("unexpected end of file");
+        let err = Error::model_file_caused_by("m/rpm.bpk", "cannot be loaded; re-export the monitor", cause);
+        assert_eq!(
+            err.to_string(),
+            "model file m/rpm.bpk: cannot be loaded; re-export the monitor (unexpected end of file)"
+        );
+        assert_eq!(err.source().unwrap().to_string(), "unexpected end of file");
     }
 
     #[test]

@@ -32,13 +32,12 @@ pub fn load<M: ModuleSnapshot>(module: &mut M, path: &Path) -> Result<()> {
     let tensors = SafetensorsStore::from_file(path)
         .get_all_tensors()
         .map_err(|e| {
-            Error::model_file(path, format!("is not a readable safetensors file ({e}); re-export the model"))
+            Error::model_file_caused_by(path, "is not a readable safetensors file; re-export the model", e)
         })?
         .values()
         .cloned()
-        .map(prepare)
-        .collect::<std::result::Result<Vec<_>, String>>()
-        .map_err(|reason| Error::model_file(path, reason))?
+        .map(|t| prepare(t, path))
+        .collect::<Result<Vec<_>>>()?
         .into_iter()
         .flatten()
         .collect();
@@ -48,11 +47,14 @@ pub fn load<M: ModuleSnapshot>(module: &mut M, path: &Path) -> Result<()> {
 
 /// Refuses a tensor that is not f32 (burn would keep its dtype and fail at the first op); returns
 /// a fused PyTorch GRU tensor as its three burn gate tensors and any other tensor as it is.
-fn prepare(t: PackTensor) -> std::result::Result<Vec<PackTensor>, String> {
+fn prepare(t: PackTensor, path: &Path) -> Result<Vec<PackTensor>> {
     if t.dtype != DType::F32 {
-        return Err(format!(
-            "key `{}` is {:?}; every tensor must be f32 (docs/ZOO.md): re-export the model",
-            t.name, t.dtype
+        return Err(Error::model_file(
+            path,
+            format!(
+                "key `{}` is {:?}; every tensor must be f32 (docs/ZOO.md): re-export the model",
+                t.name, t.dtype
+            ),
         ));
     }
     let Some((prefix, part)) = GRU_PARTS.iter().find_map(|(fused, part)| {
@@ -60,14 +62,23 @@ fn prepare(t: PackTensor) -> std::result::Result<Vec<PackTensor>, String> {
     }) else {
         return Ok(vec![t]);
     };
-    let data = bridge::to_data(&t).map_err(|e| format!("key `{}` cannot be read ({e})", t.name))?;
-    let values =
-        data.as_slice::<f32>().map_err(|e| format!("key `{}` cannot be read as f32 ({e:?})", t.name))?;
+    let data = bridge::to_data(&t).map_err(|e| {
+        Error::model_file_caused_by(path, format!("key `{}` cannot be read; re-export the model", t.name), e)
+    })?;
+    let values = data.as_slice::<f32>().map_err(|e| {
+        Error::model_file(
+            path,
+            format!("key `{}` cannot be read as f32 ({e:?}); re-export the model", t.name),
+        )
+    })?;
     let dims = t.shape.as_slice();
     if dims.is_empty() || !dims[0].is_multiple_of(3) {
-        return Err(format!(
-            "key `{}` has shape {dims:?}: a fused GRU tensor has 3 x hidden rows; the file does not match the card's arch",
-            t.name
+        return Err(Error::model_file(
+            path,
+            format!(
+                "key `{}` has shape {dims:?}: a fused GRU tensor has 3 x hidden rows; the file does not match the card's arch",
+                t.name
+            ),
         ));
     }
     let mut gate_dims = dims.to_vec();
@@ -132,20 +143,20 @@ pub(crate) mod tests {
 
     /// Writes `(name, shape, values)` triples as a little-endian f32 safetensors file.
     pub(crate) fn write_safetensors(path: &Path, tensors: &[(&str, Vec<usize>, Vec<f32>)]) {
-        let (mut header, mut body) = (serde_json::Map::new(), Vec::new());
-        for (name, shape, values) in tensors {
-            let start = body.len();
-            body.extend(values.iter().flat_map(|v| v.to_le_bytes()));
-            header.insert(
-                name.to_string(),
-                serde_json::json!({"dtype": "F32", "shape": shape, "data_offsets": [start, body.len()]}),
-            );
-        }
-        let header = serde_json::to_vec(&header).unwrap();
-        let mut file = (header.len() as u64).to_le_bytes().to_vec();
-        file.extend(header);
-        file.extend(body);
-        std::fs::write(path, file).unwrap();
+        use safetensors::tensor::TensorView;
+        let bytes: Vec<Vec<u8>> = tensors
+            .iter()
+            .map(|(_, _, values)| values.iter().flat_map(|v| v.to_le_bytes()).collect())
+            .collect();
+        let views: Vec<(&str, TensorView<'_>)> = tensors
+            .iter()
+            .zip(&bytes)
+            .map(|((name, shape, _), b)| {
+                (*name, TensorView::new(safetensors::Dtype::F32, shape.clone(), b).unwrap())
+            })
+            .collect();
+        std::fs::write(path, safetensors::serialize(views.iter().map(|(k, v)| (*k, v)), None).unwrap())
+            .unwrap();
     }
 
     #[derive(Module, Debug)]

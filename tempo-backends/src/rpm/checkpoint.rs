@@ -44,9 +44,10 @@ impl Checkpoint {
             Err(e) => return Err(Error::io("cannot read", path, e)),
         };
         let ck: Checkpoint = serde_json::from_slice(&bytes).map_err(|e| {
-            Error::model_file(
+            Error::model_file_caused_by(
                 &path,
-                format!("is not an RPM checkpoint ({e}); delete the directory to start afresh"),
+                "is not an RPM checkpoint; delete the directory to start afresh",
+                e,
             )
         })?;
         if ck.format != CHECKPOINT_FORMAT || ck.reports.len() != ck.epoch {
@@ -80,17 +81,17 @@ impl Checkpoint {
     ) -> Result<(Rpm, ModuleOptimizer)> {
         let (mp, op) = (dir.join(&self.model), dir.join(&self.optimizer));
         let model = model.try_load_file(&mp).map_err(|e| {
-            Error::model_file(
+            Error::model_file_caused_by(
                 &mp,
-                format!(
-                    "cannot be loaded as this monitor's weights ({e}); delete the directory to start afresh"
-                ),
+                "cannot be loaded as this monitor's weights; delete the directory to start afresh",
+                e,
             )
         })?;
         let optim = optim.load(&op).map_err(|e| {
-            Error::model_file(
+            Error::model_file_caused_by(
                 &op,
-                format!("cannot be loaded as Adam state ({e}); delete the directory to start afresh"),
+                "cannot be loaded as Adam state; delete the directory to start afresh",
+                e,
             )
         })?;
         Ok((model, optim))
@@ -112,12 +113,9 @@ impl Checkpoint {
         let (model_file, optim_file) =
             (format!("epoch-{epoch:04}.bpk"), format!("epoch-{epoch:04}.adam.bpk"));
         let mp = dir.join(&model_file);
-        model
-            .clone()
-            .save_file(&mp)
-            .map_err(|e| Error::model_file(&mp, format!("cannot be written ({e})")))?;
+        model.clone().save_file(&mp).map_err(|e| Error::model_file_caused_by(&mp, "cannot be written", e))?;
         let op = dir.join(&optim_file);
-        optim.save(&op).map_err(|e| Error::model_file(&op, format!("cannot be written ({e})")))?;
+        optim.save(&op).map_err(|e| Error::model_file_caused_by(&op, "cannot be written", e))?;
         let ck = Checkpoint {
             format: CHECKPOINT_FORMAT.into(),
             config: *cfg,

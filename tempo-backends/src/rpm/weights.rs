@@ -1,10 +1,10 @@
 //! The monitor's weight files: `rpm.safetensors` in PyTorch's names and layout (what a PyTorch
 //! rebuild of the network loads with `load_state_dict`), and `rpm.bpk`, the burn record.
 //!
-//! The safetensors file is written and read here directly (little-endian `F32` tensors, keys in
-//! sorted order, contiguous data, the header padded to 8 bytes), so the layout is exactly
-//! `torch.nn`'s: `Linear.weight [out, in]`, `GRU.weight_ih_l0 [3d, A]` with rows r, z, n,
-//! `GRUCell.weight_ih [3d, d]`, `LSTMCell.weight_ih [4d, d]` with rows i, f, g, o. A file that
+//! The safetensors file is read through the `safetensors` crate and written here (little-endian
+//! `F32` tensors, keys in sorted order, contiguous data, the header padded to 8 bytes: see
+//! [`write_safetensors`] for why); the layout is exactly `torch.nn`'s: `Linear.weight [out, in]`,
+//! `GRU.weight_ih_l0 [3d, A]` with rows r, z, n, `GRUCell.weight_ih [3d, d]`, `LSTMCell.weight_ih [4d, d]` with rows i, f, g, o. A file that
 //! misses a key, holds one the network does not have, or has a tensor of another shape or dtype
 //! is refused with [`Error::ModelFile`]: a partial load would run with random weights.
 
@@ -14,6 +14,7 @@ use std::path::Path;
 
 use burn::module::Module;
 use burn::prelude::*;
+use safetensors::{Dtype, SafeTensorError, SafeTensors};
 use tempo_core::{Error, Result};
 
 use super::config::RpmConfig;
@@ -45,7 +46,7 @@ pub fn load_safetensors(cfg: &RpmConfig, path: &Path, device: &Device) -> Result
 
 /// Writes the burn record of `model` to `path` (burn writes it atomically).
 pub fn save_burn(model: &Rpm, path: &Path) -> Result<()> {
-    model.clone().save_file(path).map_err(|e| Error::model_file(path, format!("cannot be written ({e})")))
+    model.clone().save_file(path).map_err(|e| Error::model_file_caused_by(path, "cannot be written", e))
 }
 
 /// Reads a burn record written by [`save_burn`] into a monitor of `cfg` on `device`.
@@ -54,14 +55,23 @@ pub fn load_burn(cfg: &RpmConfig, path: &Path, device: &Device) -> Result<Rpm> {
         return Err(Error::model_file(path, "does not exist; save the monitor first (`rpm.bpk`)"));
     }
     Rpm::new(cfg, 0, device)?.try_load_file(path).map_err(|e| {
-        Error::model_file(
+        Error::model_file_caused_by(
             path,
-            format!("cannot be loaded as a burn record of this monitor ({e}); the file does not match the monitor config"),
+            "cannot be loaded as a burn record of this monitor; the file does not match the monitor config",
+            e,
         )
     })
 }
 
 /// Writes `tensors` as an `F32` safetensors file with `metadata`, atomically (temp file + rename).
+///
+/// The file is laid out here rather than by `safetensors::serialize`, on purpose: monitor cards and
+/// calibration files name a monitor by the SHA-256 of its `rpm.safetensors`, and the crate's bytes
+/// differ from the ones every committed monitor was written with. It writes `__metadata__` from a
+/// `HashMap`, so the order of its keys (and the file's hash) changes from run to run, and it orders
+/// each entry's fields `dtype`, `shape`, `data_offsets` where these files have `data_offsets`,
+/// `dtype`, `shape`. Both layouts are valid safetensors and read alike ([`read_safetensors`] reads
+/// them through the crate); this writer keeps the bytes of a retrained monitor reproducible.
 pub fn write_safetensors(
     path: &Path,
     tensors: &StateDict,
@@ -94,58 +104,29 @@ pub fn write_safetensors(
     write_atomically(path, &bytes)
 }
 
-/// Reads an `F32` safetensors file: its tensors and its `__metadata__`.
+/// Reads an `F32` safetensors file (through the `safetensors` crate): its tensors and its
+/// `__metadata__`.
 pub fn read_safetensors(path: &Path) -> Result<(StateDict, BTreeMap<String, String>)> {
     let bytes = std::fs::read(path).map_err(|e| Error::io("cannot read", path, e))?;
-    let bad = |reason: String| {
-        Error::model_file(path, format!("is not a valid safetensors file ({reason}); re-export the monitor"))
+    let bad = |e: SafeTensorError| {
+        Error::model_file_caused_by(path, "is not a valid safetensors file; re-export the monitor", e)
     };
-    if bytes.len() < 8 {
-        return Err(bad(format!("{} bytes, shorter than the 8-byte header length", bytes.len())));
-    }
-    let n = u64::from_le_bytes(bytes[..8].try_into().expect("8 bytes")) as usize;
-    if n > bytes.len() - 8 {
-        return Err(bad(format!("the header claims {n} bytes but the file holds {}", bytes.len() - 8)));
-    }
-    let header: serde_json::Map<String, serde_json::Value> =
-        serde_json::from_slice(&bytes[8..8 + n]).map_err(|e| bad(format!("header: {e}")))?;
-    let data = &bytes[8 + n..];
-    let (mut dict, mut meta) = (StateDict::new(), BTreeMap::new());
-    #[derive(serde::Deserialize)]
-    struct Entry {
-        dtype: String,
-        shape: Vec<usize>,
-        data_offsets: [usize; 2],
-    }
-    for (name, value) in header {
-        if name == "__metadata__" {
-            meta = serde_json::from_value(value).map_err(|e| bad(format!("__metadata__: {e}")))?;
-            continue;
-        }
-        let e: Entry = serde_json::from_value(value).map_err(|e| bad(format!("entry `{name}`: {e}")))?;
-        if e.dtype != "F32" {
+    let (_, header) = SafeTensors::read_metadata(&bytes).map_err(bad)?;
+    let meta = header.metadata().iter().flatten().map(|(k, v)| (k.clone(), v.clone())).collect();
+    let mut dict = StateDict::new();
+    for (name, view) in SafeTensors::deserialize(&bytes).map_err(bad)?.tensors() {
+        if view.dtype() != Dtype::F32 {
             return Err(Error::model_file(
                 path,
                 format!(
-                    "key `{name}` is {}; every tensor must be F32 (save the state dict with .float())",
-                    e.dtype
+                    "key `{name}` is {:?}; every tensor must be F32 (save the state dict with .float())",
+                    view.dtype()
                 ),
             ));
         }
-        let [start, end] = e.data_offsets;
-        let len = 4 * e.shape.iter().product::<usize>();
-        if start > end || end > data.len() || end - start != len {
-            return Err(bad(format!(
-                "key `{name}` of shape {:?} has data_offsets [{start}, {end}] in {} data bytes",
-                e.shape,
-                data.len()
-            )));
-        }
-        let values = data[start..end]
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
-            .collect();
-        dict.insert(name, crate::Tensor { shape: e.shape, data: values });
+        let values =
+            view.data().chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))).collect();
+        dict.insert(name, crate::Tensor { shape: view.shape().to_vec(), data: values });
     }
     Ok((dict, meta))
 }
@@ -265,13 +246,6 @@ mod tests {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
         for name in ["rpm", "rpm-lstm"] {
             let dir = root.join(name);
-            if !dir.join("io.json").is_file() {
-                eprintln!(
-                    "skipping: no fixture {} (python/make_monitor_fixtures.py writes it)",
-                    dir.display()
-                );
-                continue;
-            }
             let card: serde_json::Value =
                 serde_json::from_slice(&std::fs::read(dir.join("monitor.json")).unwrap()).unwrap();
             let cfg: RpmConfig = serde_json::from_value(card["config"].clone()).unwrap();
@@ -319,6 +293,51 @@ mod tests {
             }
             eprintln!("{name}: max |burn - pytorch| = {worst:e}");
             assert!(worst <= 1e-5, "{name}: {worst:e}");
+        }
+    }
+
+    /// The committed monitors, loaded and saved again, give their files byte for byte: the
+    /// SHA-256 that monitor cards and calibration files name a monitor by depends on its weights
+    /// and config alone.
+    #[test]
+    fn committed_monitors_save_byte_for_byte() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        for name in ["rpm-fastwam-s2", "rpm-fastwam-s"] {
+            let dir = root.join("monitors").join(name);
+            let card = crate::MonitorCard::load(&dir).unwrap();
+            let want = std::fs::read(dir.join(SAFETENSORS_FILE)).unwrap();
+            assert_eq!(crate::card::hex_sha256(&want), card.hash(), "{name}");
+            let out = tmp(&format!("committed-{name}"));
+            let model = TrainedRpm::load(&card.config, &dir, BurnDevice::Flex).unwrap();
+            model.save(&out).unwrap();
+            let got = std::fs::read(out.join(SAFETENSORS_FILE)).unwrap();
+            assert!(got == want, "{name}: saving the loaded monitor changed rpm.safetensors");
+            // The same bytes through the reader and writer alone, metadata included.
+            let (dict, meta) = read_safetensors(&dir.join(SAFETENSORS_FILE)).unwrap();
+            assert_eq!(meta["tempowam"], FORMAT);
+            write_safetensors(&out.join("again.safetensors"), &dict, &meta).unwrap();
+            assert!(std::fs::read(out.join("again.safetensors")).unwrap() == want, "{name}");
+            // Why the writer is kept: the crate lays out the same tensors with other bytes.
+            // Same tensors, same header length, other bytes (the fields of each entry in another
+            // order): written through it, a retrained monitor would hash differently.
+            let raw: Vec<(&String, &Vec<usize>, Vec<u8>)> = dict
+                .iter()
+                .map(|(k, t)| (k, &t.shape, t.data.iter().flat_map(|v| v.to_le_bytes()).collect()))
+                .collect();
+            let views: Vec<(&str, safetensors::tensor::TensorView<'_>)> = raw
+                .iter()
+                .map(|(k, shape, b)| {
+                    (k.as_str(), safetensors::tensor::TensorView::new(Dtype::F32, shape.to_vec(), b).unwrap())
+                })
+                .collect();
+            let by_crate = safetensors::serialize(
+                views.iter().map(|(k, v)| (*k, v)),
+                Some(meta.clone().into_iter().collect()),
+            )
+            .unwrap();
+            assert_eq!(by_crate.len(), want.len());
+            assert!(by_crate != want, "{name}: the crate now writes these bytes; write_safetensors can go");
+            std::fs::remove_dir_all(&out).unwrap();
         }
     }
 
