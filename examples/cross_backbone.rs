@@ -11,9 +11,8 @@
 
 use tempo_adapters::monitor::RpmMonitor;
 use tempo_adapters::suite::{BenchEnv, Setting};
-use tempo_backends::{FeatureSource, Runtime, RuntimeOptions};
+use tempo_backends::{Calibration, FeatureSource, Runtime, RuntimeOptions};
 use tempo_core::{Config, EpisodeReport, Executor, FixedScheme, SharedDeltaBook, Summary};
-use tempowam::monitor::Calibration;
 
 fn main() -> anyhow::Result<()> {
     let mut args = std::env::args().skip(1);

@@ -1,101 +1,24 @@
 //! `tempo monitor calibrate`: the offline `kappa_task` of every task (DESIGN.md section 3, step 7),
-//! and the calibration file the TempoWAM scheme loads.
+//! written as the calibration file the TempoWAM scheme loads ([`Calibration`], which lives in
+//! `tempo-backends` beside the monitor card and is re-exported here).
 //!
 //! The monitor runs autoregressively over each demonstration at the decision points a deployment
 //! visits with every slice accepted; each episode gives `kappa_ep` (least squares of the estimates
 //! on `x_u = u / T_bar`), and the task's factor is their median. The file names the monitor it
 //! belongs to by its card's hash, so a calibration is never applied to another monitor.
 
-use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
-
-use serde::{Deserialize, Serialize};
-use tempo_backends::{FeatureSource, MonitorCard};
-use tempo_core::{Error, KappaTable};
+pub use tempo_backends::{CALIBRATION_FORMAT, Calibration, TaskCalibration};
 #[cfg(feature = "burn")]
 use {
     super::replay::Replay,
     crate::bar::progress_bar,
     anyhow::{Context, bail, ensure},
+    std::collections::BTreeMap,
+    std::path::PathBuf,
     tempo_adapters::dataset,
-    tempo_core::{fit_kappa_episode, kappa_task, write_atomic},
+    tempo_backends::FeatureSource,
+    tempo_core::{fit_kappa_episode, kappa_task},
 };
-
-/// The calibration file's `format`.
-pub const CALIBRATION_FORMAT: &str = "tempowam-calibration/1";
-
-/// One task's calibration.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TaskCalibration {
-    /// Instruction.
-    pub instruction: String,
-    /// `T_bar` the fit used.
-    pub t_bar: f32,
-    /// Demonstrations fitted.
-    pub episodes: usize,
-    /// `kappa_task = median(kappa_ep)`.
-    pub kappa: f32,
-    /// Smallest and largest `kappa_ep`.
-    pub kappa_ep_range: (f32, f32),
-}
-
-/// A calibration file (`calibration.json` by default, in the monitor's folder).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Calibration {
-    /// Always [`CALIBRATION_FORMAT`].
-    pub format: String,
-    /// The monitor's name.
-    pub monitor: String,
-    /// The monitor's weights identity ([`MonitorCard::hash`]: SHA-256 of its `rpm.safetensors`).
-    pub monitor_sha256: String,
-    /// Chunk size of the deployment the decision points follow.
-    pub horizon: usize,
-    /// Unconditional prefix.
-    pub n_p: usize,
-    /// Feature source.
-    pub source: FeatureSource,
-    /// Datasets.
-    pub datasets: Vec<PathBuf>,
-    /// Per task id.
-    pub tasks: BTreeMap<String, TaskCalibration>,
-}
-
-impl Calibration {
-    /// Reads `path` and checks that it belongs to `card`.
-    pub fn load(path: &Path, card: &MonitorCard) -> tempo_core::Result<Self> {
-        let bad = |reason: String| Error::CalibrationFile { path: path.to_path_buf(), source: reason.into() };
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
-            action: "cannot read calibration file",
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let c: Calibration =
-            serde_json::from_str(&text).map_err(|e| bad(format!("not a calibration file ({e})")))?;
-        if c.format != CALIBRATION_FORMAT {
-            return Err(bad(format!("format {:?}, expected {CALIBRATION_FORMAT:?}", c.format)));
-        }
-        if c.monitor_sha256 != card.hash() {
-            return Err(bad(format!(
-                "it calibrates monitor `{}` (weights sha256 {}), not `{}` ({}): run `tempo monitor calibrate --monitor {}`",
-                c.monitor,
-                c.monitor_sha256,
-                card.name,
-                card.hash(),
-                card.dir().display()
-            )));
-        }
-        Ok(c)
-    }
-
-    /// The per-task factors, as the TempoWAM scheme takes them.
-    pub fn kappa_table(&self) -> tempo_core::Result<KappaTable> {
-        let mut t = KappaTable::default();
-        for (task, c) in &self.tasks {
-            t.insert(task.clone(), c.kappa)?;
-        }
-        Ok(t)
-    }
-}
 
 /// What `tempo monitor calibrate` runs.
 #[cfg(feature = "burn")]
@@ -197,7 +120,7 @@ pub fn run(a: &CalibrateArgs) -> anyhow::Result<(Calibration, PathBuf)> {
         tasks,
     };
     let path = a.out.clone().unwrap_or_else(|| a.monitor.join("calibration.json"));
-    write_atomic(&path, serde_json::to_string_pretty(&cal)?.as_bytes())?;
+    cal.save(&path)?;
     let bars: Vec<(String, f64)> = cal.tasks.iter().map(|(t, c)| (t.clone(), c.kappa as f64)).collect();
     crate::plot::bar_chart(
         &path.with_extension("png"),

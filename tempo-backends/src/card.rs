@@ -52,6 +52,7 @@ impl fmt::Display for Family {
 
 /// Mean and standard deviation per dimension.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Stats {
     /// Mean per dimension.
     pub mean: Vec<f32>,
@@ -61,6 +62,7 @@ pub struct Stats {
 
 /// How states and actions are scaled around the graph.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Normalization {
     /// Lower bound of the scale (dimensions that never vary would divide by zero).
     pub std_floor: f32,
@@ -90,6 +92,7 @@ impl Normalization {
 
 /// Weight files of one part, relative to the card.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct CardFiles {
     /// TorchScript module (tch).
     pub torchscript: String,
@@ -112,6 +115,7 @@ impl CardFiles {
 
 /// The separately exported observation encoder (FastWAM-style only).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct EncoderCard {
     /// Input tensor names (`state`, `task`).
     pub inputs: Vec<String>,
@@ -178,8 +182,9 @@ pub struct MotusArch {
     pub gru_hidden: usize,
 }
 
-/// A model card (see `docs/ZOO.md`).
+/// A model card (see `docs/ZOO.md`). A field it does not know is an error, at every level.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ModelCard {
     /// Always [`CARD_FORMAT`].
     pub format: String,

@@ -8,12 +8,14 @@
 //!   by default, `ndarray` selectable, `wgpu` with feature `burn-wgpu` (feature `burn`).
 //!
 //! The recurrent progress monitor ([`rpm`]) is trained and run in burn (its step graph also runs on
-//! tch and ort, exported from the same weights); [`MonitorCard`] describes a trained monitor.
+//! tch and ort, exported from the same weights); [`MonitorCard`] describes a trained monitor and
+//! [`Calibration`] its per-task calibration file.
 //!
 //! A runtime that was not compiled in gives [`tempo_core::Error::FeatureDisabled`], which says which
 //! feature to rebuild with. The family conventions (normalisation, noise, chunk sizes) live in
 //! `tempo-adapters`; the tensor contract of each family is in `docs/ZOO.md`.
 
+pub mod calibration;
 pub mod card;
 pub mod graph;
 pub mod runtime;
@@ -27,6 +29,7 @@ pub mod rpm;
 #[cfg(feature = "tch")]
 pub mod tch;
 
+pub use calibration::{CALIBRATION_FORMAT, Calibration, TaskCalibration};
 pub use card::{CardFiles, Family, ModelCard, Normalization, Stats};
 pub use graph::{Graph, Part, Tensor, open_graph};
 pub use monitor_card::{

@@ -32,6 +32,7 @@ pub enum FeatureSource {
 
 /// The features a monitor was trained on.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct FeatureInfo {
     /// The default source.
     pub source: FeatureSource,
@@ -45,6 +46,7 @@ pub struct FeatureInfo {
 
 /// A monitor's weight files, relative to the card.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct MonitorFiles {
     /// Weights in PyTorch names and layout (burn loads them; the export script reads them).
     pub safetensors: String,
@@ -59,8 +61,9 @@ pub struct MonitorFiles {
     pub onnx: Option<String>,
 }
 
-/// A monitor card.
+/// A monitor card. A field it does not know is an error, at every level.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct MonitorCard {
     /// Always [`MONITOR_FORMAT`].
     pub format: String,

@@ -2,14 +2,15 @@
 //!
 //! Each test copies a committed fixture (`tests/fixtures/{fastwam,motus}/`) into its own folder
 //! under the system temp dir, breaks it, and checks the error: a missing or truncated weight file,
-//! a card whose tensor names are wrong, an ONNX graph whose names differ from its card, a runtime
-//! that this build does not contain, and (feature `ort`) an ONNX Runtime library that is not there.
+//! a card whose tensor names are wrong, a model or monitor card with a field no card has, an ONNX
+//! graph whose names differ from its card, a runtime that this build does not contain, and (feature
+//! `ort`) an ONNX Runtime library that is not there.
 
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use tempo_backends::{BurnDevice, ModelCard, Part, Runtime, RuntimeOptions, open_graph};
+use tempo_backends::{BurnDevice, ModelCard, MonitorCard, Part, Runtime, RuntimeOptions, open_graph};
 use tempo_core::Error;
 
 /// Every runtime, compiled in or not.
@@ -188,6 +189,56 @@ fn a_card_with_wrong_tensor_names_is_rejected_when_loaded() {
     let dir = Scratch::copy_of("fastwam", "names");
     dir.edit_card(|card| card["encoder"]["outputs"] = serde_json::json!(["feature"]));
     assert_model_file(ModelCard::load(&dir.0), &dir.path("card.json"), &["encoder lists inputs", "feature"]);
+}
+
+/// A misspelt or invented field is an error that names it, at the top of a card and inside it: a
+/// card the loader half understood would run with defaults its author did not mean. The serde
+/// error is kept as the source.
+#[test]
+fn a_card_with_an_unknown_field_is_rejected_with_its_name() {
+    let dir = Scratch::copy_of("motus", "unknown");
+    dir.edit_card(|card| card["noise_scal"] = serde_json::json!(0.5));
+    let result = ModelCard::load(&dir.0);
+    let source = result.as_ref().err().and_then(std::error::Error::source).map(|s| s.to_string());
+    assert!(source.is_some_and(|s| s.contains("unknown field `noise_scal`")), "no serde source");
+    assert_model_file(
+        result,
+        &dir.path("card.json"),
+        &["is not a valid model card", "unknown field `noise_scal`", "see docs/ZOO.md"],
+    );
+
+    type Edit = dyn Fn(&mut serde_json::Value);
+    let inner: [(&Edit, &str); 3] = [
+        (&|c| c["normalization"]["state"]["median"] = 0.into(), "median"),
+        (&|c| c["files"]["tflite"] = "model.tflite".into(), "tflite"),
+        (&|c| c["encoder"]["hidden"] = 32.into(), "hidden"),
+    ];
+    for (edit, field) in inner {
+        let dir = Scratch::copy_of("fastwam", field);
+        dir.edit_card(edit);
+        let needle = format!("unknown field `{field}`");
+        assert_model_file(ModelCard::load(&dir.0), &dir.path("card.json"), &[&needle]);
+    }
+
+    let dir = Scratch::copy_of("rpm", "unknown");
+    let path = dir.path("monitor.json");
+    let monitor: [(&Edit, &str); 3] = [
+        (&|c| c["n_q"] = 10.into(), "n_q"),
+        (&|c| c["features"]["sorce"] = "own".into(), "sorce"),
+        (&|c| c["files"]["tflite"] = "rpm.tflite".into(), "tflite"),
+    ];
+    for (edit, field) in monitor {
+        let mut card: serde_json::Value =
+            serde_json::from_slice(&fs::read(fixture_dir("rpm").join("monitor.json")).unwrap()).unwrap();
+        edit(&mut card);
+        fs::write(&path, serde_json::to_vec_pretty(&card).unwrap()).unwrap();
+        let needle = format!("unknown field `{field}`");
+        assert_model_file(
+            MonitorCard::load(&dir.0),
+            &path,
+            &["is not a valid monitor card", &needle, "see docs/MONITOR.md"],
+        );
+    }
 }
 
 /// An ONNX graph whose output `latent` was renamed `latenz` (a same-length rename of every string
