@@ -95,10 +95,9 @@ mod tests {
 
     #[test]
     fn json_is_written_pretty_and_atomically() {
-        let dir = std::env::temp_dir().join(format!("tempo-output-{}", std::process::id()));
-        let path = dir.join("r.json");
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.json");
         write_json(&path, &serde_json::json!({"a": 1})).unwrap();
         assert_eq!(std::fs::read_to_string(&path).unwrap(), "{\n  \"a\": 1\n}");
-        std::fs::remove_dir_all(dir).unwrap();
     }
 }

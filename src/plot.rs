@@ -215,14 +215,11 @@ mod tests {
     use super::*;
 
     fn chart(points: Vec<(f64, f64)>) -> anyhow::Result<Vec<u8>> {
-        let dir =
-            std::env::temp_dir().join(format!("tempo-plot-test-{}-{}", std::process::id(), points.len()));
-        std::fs::create_dir_all(&dir)?;
-        let path = dir.join("chart.png");
+        let dir = tempfile::tempdir()?;
+        let path = dir.path().join("chart.png");
         let series = [Series { label: "a".into(), points, dashed: true }];
         let drawn =
             line_chart(&path, "title", "x", "y", (0.0, 1.0), &series).and_then(|_| Ok(std::fs::read(&path)?));
-        std::fs::remove_dir_all(&dir)?;
         drawn
     }
 

@@ -5,10 +5,8 @@ use std::process::Command;
 use tempo_core::Config;
 use tempowam::demo::{DemoOptions, run};
 
-fn scratch(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("tempo-demo-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
+fn scratch(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new().prefix(&format!("tempo-demo-{name}-")).tempdir().expect("a scratch folder")
 }
 
 fn opts(episodes: usize, out: Option<std::path::PathBuf>) -> DemoOptions {
@@ -17,8 +15,9 @@ fn opts(episodes: usize, out: Option<std::path::PathBuf>) -> DemoOptions {
 
 #[test]
 fn demo_writes_results_and_replays_from_its_seed() {
-    let dir = scratch("run");
-    let a = run(&opts(12, Some(dir.clone()))).expect("demo runs");
+    let tmp = scratch("run");
+    let dir = tmp.path();
+    let a = run(&opts(12, Some(dir.to_path_buf()))).expect("demo runs");
     // 2 settings x 2 tasks x 3 schemes (fixed-24, fixed-12, tempowam).
     assert_eq!(a.summary.rows.len(), 12);
     assert_eq!(a.reports.len(), 12 * 12);
@@ -48,7 +47,6 @@ fn demo_writes_results_and_replays_from_its_seed() {
     // Compare a digest, not the whole reports: a failure should not print megabytes.
     let same = untimed(&a.reports) == untimed(&b.reports);
     assert!(same, "same seeds, same episodes, whatever the thread timing");
-    std::fs::remove_dir_all(dir).unwrap();
 }
 
 #[test]
@@ -73,7 +71,8 @@ fn binary_prints_the_table() {
 
 #[test]
 fn binary_reports_a_bad_config_clearly() {
-    let dir = scratch("badcfg");
+    let tmp = scratch("badcfg");
+    let dir = tmp.path();
     std::fs::create_dir_all(&dir).unwrap();
     let cfg = dir.join("bad.toml");
     std::fs::write(&cfg, "[tempo]\nn_p = 4\nlamda = 0.5\n").unwrap();
@@ -85,5 +84,4 @@ fn binary_reports_a_bad_config_clearly() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("lamda") && err.contains("bad.toml"), "{err}");
-    std::fs::remove_dir_all(dir).unwrap();
 }

@@ -4,11 +4,12 @@
 
 mod common;
 
-use common::{ok, scratch, tempo};
+use common::{ok, scratch_dir, tempo};
 
 #[test]
 fn the_image_model_runs_closed_loop_on_rendered_frames() {
-    let dir = scratch("eval-images", "run");
+    let tmp = scratch_dir("eval-images", "run");
+    let dir = tmp.path();
     let run = |out: &std::path::Path| {
         ok(&tempo(&[
             "eval",
@@ -49,5 +50,4 @@ fn the_image_model_runs_closed_loop_on_rendered_frames() {
     assert!(a.iter().all(|e| e["model"] == "fastwam-img" && e["calls"].as_u64().unwrap() >= 1), "{a:?}");
     // The same seeds give the same episodes: rendering and the CNN are deterministic.
     assert_eq!(a, b);
-    std::fs::remove_dir_all(&dir).unwrap();
 }

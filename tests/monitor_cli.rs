@@ -8,13 +8,14 @@ mod common;
 
 use common::{err, ok, tempo};
 
-fn scratch(name: &str) -> PathBuf {
-    common::scratch("monitor-cli", name)
+fn scratch(name: &str) -> tempfile::TempDir {
+    common::scratch_dir("monitor-cli", name)
 }
 
 #[test]
 fn train_calibrate_and_trace_a_small_monitor() {
-    let dir = scratch("all");
+    let tmp = scratch("all");
+    let dir = tmp.path();
     let (ds, monitor, cache, traces) = (dir.join("ds"), dir.join("m"), dir.join("cache"), dir.join("traces"));
     let s = |p: &PathBuf| p.to_str().unwrap().to_string();
     ok(&tempo(&["demos", "--out", &s(&ds), "--episodes", "20", "--task", "push", "--threads", "1"]));
@@ -104,5 +105,4 @@ fn train_calibrate_and_trace_a_small_monitor() {
     ]));
     assert!(e.contains("has no camera images") && e.contains("tempo demos --images"), "{e}");
     assert!(!dir.join("img-monitor").exists(), "nothing written");
-    std::fs::remove_dir_all(dir).unwrap();
 }

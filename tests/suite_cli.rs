@@ -2,8 +2,6 @@
 //! diagnostic, AAC's motion-floor calibration and the environment benchmark, plus their bad input.
 #![cfg(feature = "mujoco")]
 
-use std::path::PathBuf;
-
 use tempo_adapters::dataset;
 use tempo_adapters::suite::{BenchEnv, DEMO_SEEDS, Setting, expert_episode};
 
@@ -11,13 +9,14 @@ mod common;
 
 use common::{err, ok, tempo};
 
-fn scratch(name: &str) -> PathBuf {
-    common::scratch("suite-cli", name)
+fn scratch(name: &str) -> tempfile::TempDir {
+    common::scratch_dir("suite-cli", name)
 }
 
 #[test]
 fn experts_prints_a_table_and_writes_json() {
-    let dir = scratch("experts");
+    let tmp = scratch("experts");
+    let dir = tmp.path();
     std::fs::create_dir_all(&dir).unwrap();
     let json = dir.join("experts.json");
     let text = ok(&tempo(&[
@@ -38,12 +37,12 @@ fn experts_prints_a_table_and_writes_json() {
     assert!(e.contains("valid tasks: reach, push"), "{e}");
     let e = err(&tempo(&["experts", "--setting", "foggy"]));
     assert!(e.contains("clean, randomized"), "{e}");
-    std::fs::remove_dir_all(dir).unwrap();
 }
 
 #[test]
 fn demos_round_trip_through_the_lerobot_reader() {
-    let dir = scratch("demos");
+    let tmp = scratch("demos");
+    let dir = tmp.path();
     let out = dir.join("ds");
     let seed = DEMO_SEEDS.start.to_string();
     let args = [
@@ -88,12 +87,12 @@ fn demos_round_trip_through_the_lerobot_reader() {
     std::fs::write(&data, &bytes[..bytes.len() / 2]).unwrap();
     let e = dataset::read(&out).unwrap_err().to_string();
     assert!(e.contains("file-000.parquet"), "{e}");
-    std::fs::remove_dir_all(dir).unwrap();
 }
 
 #[test]
 fn open_loop_diagnostic_writes_json_and_plots() {
-    let dir = scratch("diagnose");
+    let tmp = scratch("diagnose");
+    let dir = tmp.path();
     let text = ok(&tempo(&[
         "diagnose",
         "open-loop",
@@ -115,24 +114,24 @@ fn open_loop_diagnostic_writes_json_and_plots() {
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("open_loop_reach.json")).unwrap()).unwrap();
     assert!(v["action_error"]["randomized"]["easy"]["8"]["n"].as_u64().unwrap() > 0, "{v}");
-    std::fs::remove_dir_all(dir).unwrap();
 }
 
 #[test]
 fn env_benchmark_writes_json() {
-    let dir = scratch("bench");
+    let tmp = scratch("bench");
+    let dir = tmp.path();
     std::fs::create_dir_all(&dir).unwrap();
     let json = dir.join("env.json");
     ok(&tempo(&["bench", "env", "--steps", "300", "--json", json.to_str().unwrap()]));
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(v["tasks"].as_array().unwrap().len(), tempo_adapters::suite::all().len());
     assert!(v["tasks"][0]["steps_per_s_1_thread"].as_f64().unwrap() > 0.0);
-    std::fs::remove_dir_all(dir).unwrap();
 }
 
 #[test]
 fn aac_floor_is_the_median_expert_motion_over_a_quarter_chunk() {
-    let dir = scratch("aac-floor");
+    let tmp = scratch("aac-floor");
+    let dir = tmp.path();
     let ds = dir.join("ds");
     ok(&tempo(&["demos", "--out", ds.to_str().unwrap(), "--episodes", "3", "--task", "push"]));
     let json = dir.join("floor.json");
@@ -187,5 +186,4 @@ fn aac_floor_is_the_median_expert_motion_over_a_quarter_chunk() {
     assert!(e.contains("tempo demos"), "{e}");
     let e = err(&tempo(&["diagnose", "aac-floor", "--dataset", ds.to_str().unwrap(), "--horizon", "5000"]));
     assert!(e.contains("lower --horizon"), "{e}");
-    std::fs::remove_dir_all(dir).unwrap();
 }

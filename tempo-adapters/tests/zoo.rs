@@ -1,8 +1,6 @@
 //! The family adapters over a scripted graph: normalisation, seeded noise, samples, attention, and
 //! the errors a bad model output or a mismatched environment gives.
 
-use std::path::PathBuf;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 
 use tempo_adapters::zoo::{FastWam, Motus, standard_normal};
@@ -92,14 +90,9 @@ fn card_json(family: &str, image: usize) -> String {
 
 /// Loads `json` as a card from a scratch folder, which it then removes; the error if it is refused.
 fn load_card(json: &str) -> tempo_core::Result<ModelCard> {
-    static NEXT: AtomicUsize = AtomicUsize::new(0);
-    let n = NEXT.fetch_add(1, Ordering::Relaxed);
-    let dir: PathBuf = std::env::temp_dir().join(format!("tempo-zoo-test-{}-{n}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    std::fs::write(dir.join("card.json"), json).unwrap();
-    let card = ModelCard::load(&dir);
-    std::fs::remove_dir_all(&dir).unwrap();
-    card
+    let dir = tempfile::Builder::new().prefix("tempo-zoo-test-").tempdir().unwrap();
+    std::fs::write(dir.path().join("card.json"), json).unwrap();
+    ModelCard::load(dir.path())
 }
 
 fn card(family: &str) -> ModelCard {

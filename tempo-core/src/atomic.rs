@@ -56,30 +56,28 @@ mod tests {
 
     #[test]
     fn replaces_the_file_and_leaves_no_temp() {
-        let dir = std::env::temp_dir().join(format!("tempo-atomic-{}", std::process::id()));
-        let path = dir.join("sub").join("f.json");
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("sub").join("f.json");
         write_atomic(&path, b"one").unwrap();
         write_atomic(&path, b"two").unwrap();
         assert_eq!(fs::read_to_string(&path).unwrap(), "two");
         let names: Vec<_> =
             fs::read_dir(path.parent().unwrap()).unwrap().map(|e| e.unwrap().file_name()).collect();
         assert_eq!(names.len(), 1, "{names:?}");
-        fs::remove_dir_all(dir).unwrap();
     }
 
     #[test]
     fn a_failed_write_reports_the_path() {
-        let dir = std::env::temp_dir().join(format!("tempo-atomic-dir-{}", std::process::id()));
-        fs::create_dir_all(dir.join("target-is-a-dir")).unwrap();
-        let err = write_atomic(&dir.join("target-is-a-dir"), b"x").unwrap_err();
+        let dir = tempfile::tempdir().unwrap();
+        fs::create_dir_all(dir.path().join("target-is-a-dir")).unwrap();
+        let err = write_atomic(&dir.path().join("target-is-a-dir"), b"x").unwrap_err();
         assert!(err.to_string().contains("target-is-a-dir"), "{err}");
-        fs::remove_dir_all(dir).unwrap();
     }
 
     #[test]
     fn the_temp_file_keeps_the_extension_and_a_failed_writer_leaves_the_old_file() {
-        let dir = std::env::temp_dir().join(format!("tempo-atomic-with-{}", std::process::id()));
-        let path = dir.join("plot.png");
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("plot.png");
         let want = format!("plot.png.{}.tmp.png", std::process::id());
         write_atomic_with(&path, |tmp| {
             assert_eq!(tmp.file_name().unwrap().to_str().unwrap(), want);
@@ -93,7 +91,6 @@ mod tests {
         .unwrap_err();
         assert!(err.to_string().contains("failed on purpose"), "{err}");
         assert_eq!(fs::read_to_string(&path).unwrap(), "one");
-        assert_eq!(fs::read_dir(&dir).unwrap().count(), 1, "the temp file is removed");
-        fs::remove_dir_all(dir).unwrap();
+        assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 1, "the temp file is removed");
     }
 }

@@ -66,25 +66,21 @@ fn episode_error<M: WorldActionModel, S: ExecutionScheme>(model: M, scheme: S, e
     exec.run_episode(env, 11).expect_err("the episode fails")
 }
 
-/// A folder under the system temp dir, unique to this process and test, removed on drop.
-struct Scratch(PathBuf);
+/// A folder under the system temp dir, removed on drop.
+struct Scratch(tempfile::TempDir);
 
 impl Scratch {
     fn new(test: &str) -> Self {
-        let dir = std::env::temp_dir().join(format!("tempowam-bad-input-{}-{test}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).expect("create a scratch folder");
-        Scratch(dir)
+        Scratch(
+            tempfile::Builder::new()
+                .prefix(&format!("tempowam-bad-input-{test}-"))
+                .tempdir()
+                .expect("a scratch folder"),
+        )
     }
 
     fn path(&self, name: &str) -> PathBuf {
-        self.0.join(name)
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
+        self.0.path().join(name)
     }
 }
 

@@ -84,14 +84,12 @@ fn trace_is_deterministic_and_well_formed() {
 
 #[test]
 fn executor_trace_file_matches_golden() {
-    let dir = std::env::temp_dir().join(format!("tempo-golden-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    let path = dir.join("trace.jsonl");
+    let dir = tempfile::Builder::new().prefix("tempo-golden-").tempdir().expect("temp dir");
+    let path = dir.path().join("trace.jsonl");
     let (mut env, mut exec) = executor(Some(tempo_core::TraceWriter::create(&path).expect("create trace")));
     for seed in [3, 4] {
         exec.run_episode(&mut env, seed).expect("episode runs");
     }
     drop(exec);
     assert_eq!(std::fs::read(&path).expect("trace written"), trace());
-    std::fs::remove_dir_all(dir).expect("clean up");
 }

@@ -11,6 +11,12 @@ pub fn scratch(suite: &str, name: &str) -> PathBuf {
     dir
 }
 
+/// A fresh scratch folder for test `name` of `suite`, removed when the guard drops (also when
+/// the test fails).
+pub fn scratch_dir(suite: &str, name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new().prefix(&format!("tempo-{suite}-{name}-")).tempdir().expect("a scratch folder")
+}
+
 /// Runs the `tempo` binary with `args` from the repository root.
 pub fn tempo(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_tempo"))

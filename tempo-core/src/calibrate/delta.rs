@@ -258,16 +258,16 @@ mod tests {
         assert!(err.to_string().contains("tempo.delta.target"), "{err}");
     }
 
-    fn scratch(name: &str) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!("tempo-delta-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        dir.join("delta.json")
+    /// A scratch folder (removed when the guard drops) and the book's path in it.
+    fn scratch() -> (tempfile::TempDir, PathBuf) {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("delta.json");
+        (dir, path)
     }
 
     #[test]
     fn persisted_per_task_and_reloaded() {
-        let path = scratch("persist");
+        let (_dir, path) = scratch();
         let task = TaskInfo::new("reach", "", "clean", 50.0);
         let mut c = DeltaCalibrator::new(DeltaParams::default(), SharedDeltaBook::open(&path).unwrap());
         c.on_episode_start(&task).unwrap();
@@ -283,12 +283,11 @@ mod tests {
         assert_eq!(c2.factor(), after);
         c2.on_episode_start(&TaskInfo::new("other", "", "clean", 50.0)).unwrap();
         assert_eq!(c2.factor(), 0.8);
-        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
     }
 
     #[test]
     fn corrupt_file_is_reported_and_kept() {
-        let path = scratch("corrupt");
+        let (_dir, path) = scratch();
         std::fs::write(&path, "{\"tasks\": {\"reach\": {\"delta\": ").unwrap();
         let err = SharedDeltaBook::open(&path).unwrap_err();
         assert!(matches!(err, Error::CalibrationFile { .. }));
@@ -300,12 +299,11 @@ mod tests {
         let dir_path = path.with_file_name("as-dir");
         std::fs::create_dir_all(&dir_path).unwrap();
         assert!(matches!(SharedDeltaBook::open(&dir_path), Err(Error::CalibrationFile { .. })));
-        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
     }
 
     #[test]
     fn a_failed_save_keeps_the_old_file() {
-        let path = scratch("readonly");
+        let (_dir, path) = scratch();
         let book = SharedDeltaBook::open(&path).unwrap();
         let mut c = DeltaCalibrator::new(DeltaParams::default(), book.clone());
         let task = TaskInfo::new("reach", "", "clean", 50.0);
@@ -318,6 +316,5 @@ mod tests {
         c.on_episode_start(&task).unwrap();
         assert!(c.on_episode_end(false).is_err());
         assert_eq!(std::fs::read_to_string(&path).unwrap(), before);
-        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
     }
 }

@@ -182,13 +182,12 @@ mod tests {
         assert!(t.insert("bad", 0.0).is_err());
         assert_eq!(t.get("reach"), 1.25);
         assert_eq!(t.get("unknown"), 1.0);
-        let dir = std::env::temp_dir().join(format!("tempo-kappa-{}", std::process::id()));
-        let p = dir.join("kappa.json");
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("kappa.json");
         t.save(&p).unwrap();
         assert_eq!(KappaTable::load(&p).unwrap(), t);
         std::fs::write(&p, r#"{"tasks": {"reach": -2}}"#).unwrap();
         assert!(matches!(KappaTable::load(&p), Err(Error::CalibrationFile { .. })));
-        std::fs::remove_dir_all(dir).unwrap();
     }
 
     #[test]
