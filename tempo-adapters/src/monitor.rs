@@ -12,7 +12,7 @@
 use std::path::Path;
 
 use tempo_backends::{
-    FeatureSource, Graph, MonitorCard, Runtime, RuntimeOptions, open_monitor_step, step_inputs,
+    FeatureSource, Graph, MonitorCard, Runtime, RuntimeOptions, StepInput, open_monitor_step,
 };
 use tempo_core::{Error, MonitorQuery, ProgressMonitor, Result, check_finite};
 
@@ -129,17 +129,16 @@ impl ProgressMonitor for RpmMonitor {
             });
         }
         let task = self.card.task_index(&q.task.instruction)?;
-        let inputs = step_inputs(
-            cfg,
+        let inputs = StepInput {
             features,
-            q.slice().to_vec(),
-            q.n_t,
-            q.v_prev.is_none(),
-            q.v_prev.unwrap_or(0.0),
-            q.t,
+            slice: q.slice().to_vec(),
+            n_t: q.n_t,
+            v_prev: q.v_prev,
+            t: q.t,
             task,
-            self.state.clone(),
-        );
+            state: self.state.clone(),
+        }
+        .tensors(cfg);
         let mut out = self.step.run(&inputs)?;
         if out.len() != 2 {
             return Err(Error::Shape {

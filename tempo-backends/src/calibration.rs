@@ -105,13 +105,6 @@ mod tests {
         Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
     }
 
-    fn tmp(name: &str) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!("tempowam-calibration-{}-{name}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        dir
-    }
-
     /// A calibration of the GRU fixture monitor with two tasks.
     fn calibration(card: &MonitorCard) -> Calibration {
         let task = |instruction: &str, kappa: f32| TaskCalibration {
@@ -165,20 +158,21 @@ mod tests {
     fn save_then_load_round_trips_and_writes_what_the_cli_wrote() {
         let card = fixture_card();
         let cal = calibration(&card);
-        let dir = tmp("round-trip");
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path();
         let path = dir.join("calibration.json");
         cal.save(&path).unwrap();
         assert_eq!(std::fs::read_to_string(&path).unwrap(), serde_json::to_string_pretty(&cal).unwrap());
         assert_eq!(Calibration::load(&path, &card).unwrap(), cal);
         let kappa = cal.kappa_table().unwrap();
         assert_eq!(kappa.tasks, [("push".to_owned(), 1.2), ("reach".to_owned(), 0.9)].into());
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
     fn a_calibration_of_another_monitor_says_how_to_recalibrate() {
         let card = fixture_card();
-        let dir = tmp("other-monitor");
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path();
         let path = dir.join("calibration.json");
         Calibration { monitor_sha256: "0".repeat(64), ..calibration(&card) }.save(&path).unwrap();
         let e = Calibration::load(&path, &card).unwrap_err();
@@ -186,13 +180,13 @@ mod tests {
         let msg = e.to_string();
         assert!(msg.contains("run `tempo monitor calibrate --monitor"), "{msg}");
         assert!(msg.contains("the file was left as it is"), "{msg}");
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
     fn unknown_fields_and_other_formats_are_refused() {
         let card = fixture_card();
-        let dir = tmp("unknown");
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path();
         let path = dir.join("calibration.json");
         let mut json = serde_json::to_value(calibration(&card)).unwrap();
         json["tasks"]["reach"]["kappa_task"] = 0.5.into();
@@ -213,6 +207,5 @@ mod tests {
             msg.contains("format \"tempowam-calibration/0\", expected \"tempowam-calibration/1\""),
             "{msg}"
         );
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -32,7 +32,5 @@ pub mod tch;
 pub use calibration::{CALIBRATION_FORMAT, Calibration, TaskCalibration};
 pub use card::{CardFiles, Family, ModelCard, Normalization, Stats};
 pub use graph::{Graph, Part, Tensor, open_graph};
-pub use monitor_card::{
-    FeatureInfo, FeatureSource, MonitorCard, MonitorFiles, open_monitor_step, step_inputs,
-};
+pub use monitor_card::{FeatureInfo, FeatureSource, MonitorCard, MonitorFiles, StepInput, open_monitor_step};
 pub use runtime::{BurnDevice, Runtime, RuntimeOptions};

@@ -236,32 +236,41 @@ impl MonitorCard {
     }
 }
 
-/// One decision's inputs to the step graph, in [`STEP_INPUTS`] order, batch 1 (`docs/MONITOR.md`):
-/// the slice holds `n_t` actions, `first` marks the episode's first decision (`v_prev` is then
-/// ignored), `task` is the index of the one-hot task input, `state` the core's carried state.
-#[allow(clippy::too_many_arguments)]
-pub fn step_inputs(
-    cfg: &RpmConfig,
-    features: Vec<f32>,
-    slice: Vec<f32>,
-    n_t: usize,
-    first: bool,
-    v_prev: f32,
-    t: usize,
-    task: usize,
-    state: Vec<f32>,
-) -> Vec<Tensor> {
-    let mut one_hot = vec![0.0; cfg.tasks];
-    one_hot[task] = 1.0;
-    vec![
-        Tensor { shape: vec![1, cfg.feature_dim], data: features },
-        Tensor { shape: vec![1, n_t, cfg.action_dim], data: slice },
-        Tensor { shape: vec![1, 1], data: vec![if first { 1.0 } else { 0.0 }] },
-        Tensor { shape: vec![1, 1], data: vec![v_prev] },
-        Tensor { shape: vec![1], data: vec![t as f32] },
-        Tensor { shape: vec![1, cfg.tasks], data: one_hot },
-        Tensor { shape: vec![1, state.len()], data: state },
-    ]
+/// One decision of the step graph, batch 1 (`docs/MONITOR.md`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepInput {
+    /// The observation's features (`feature_dim` values).
+    pub features: Vec<f32>,
+    /// The candidate slice: `n_t` actions of `action_dim` values.
+    pub slice: Vec<f32>,
+    /// Actions in the slice.
+    pub n_t: usize,
+    /// The previous estimate; `None` at the episode's first decision.
+    pub v_prev: Option<f32>,
+    /// Step index of the decision.
+    pub t: usize,
+    /// Index of the one-hot task input.
+    pub task: usize,
+    /// The core's carried state.
+    pub state: Vec<f32>,
+}
+
+impl StepInput {
+    /// The step graph's input tensors, in [`STEP_INPUTS`] order.
+    pub fn tensors(self, cfg: &RpmConfig) -> Vec<Tensor> {
+        let mut one_hot = vec![0.0; cfg.tasks];
+        one_hot[self.task] = 1.0;
+        let first = if self.v_prev.is_none() { 1.0 } else { 0.0 };
+        vec![
+            Tensor { shape: vec![1, cfg.feature_dim], data: self.features },
+            Tensor { shape: vec![1, self.n_t, cfg.action_dim], data: self.slice },
+            Tensor { shape: vec![1, 1], data: vec![first] },
+            Tensor { shape: vec![1, 1], data: vec![self.v_prev.unwrap_or(0.0)] },
+            Tensor { shape: vec![1], data: vec![self.t as f32] },
+            Tensor { shape: vec![1, cfg.tasks], data: one_hot },
+            Tensor { shape: vec![1, self.state.len()], data: self.state },
+        ]
+    }
 }
 
 /// Loads the one-decision step graph of `card` on `runtime`.

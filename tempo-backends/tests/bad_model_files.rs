@@ -8,7 +8,6 @@
 
 use std::fs;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use tempo_backends::{BurnDevice, ModelCard, MonitorCard, Part, Runtime, RuntimeOptions, open_graph};
 use tempo_core::Error;
@@ -30,31 +29,29 @@ fn fixture_dir(family: &str) -> PathBuf {
 }
 
 /// A copy of a fixture folder in the temp dir, removed on drop.
-struct Scratch(PathBuf);
+struct Scratch(tempfile::TempDir);
 
 impl Scratch {
     fn copy_of(family: &str, tag: &str) -> Scratch {
-        static NEXT: AtomicUsize = AtomicUsize::new(0);
-        let n = NEXT.fetch_add(1, Ordering::Relaxed);
-        let dir = std::env::temp_dir()
-            .join(format!("tempowam-bad-model-files-{}-{n}-{family}-{tag}", std::process::id()));
-        let _ = fs::remove_dir_all(&dir);
-        fs::create_dir_all(&dir).unwrap();
+        let dir = tempfile::Builder::new()
+            .prefix(&format!("tempowam-bad-model-files-{family}-{tag}-"))
+            .tempdir()
+            .unwrap();
         for entry in fs::read_dir(fixture_dir(family)).unwrap() {
             let entry = entry.unwrap();
             if entry.file_type().unwrap().is_file() {
-                fs::copy(entry.path(), dir.join(entry.file_name())).unwrap();
+                fs::copy(entry.path(), dir.path().join(entry.file_name())).unwrap();
             }
         }
         Scratch(dir)
     }
 
     fn path(&self, name: &str) -> PathBuf {
-        self.0.join(name)
+        self.0.path().join(name)
     }
 
     fn card(&self) -> ModelCard {
-        ModelCard::load(&self.0).unwrap_or_else(|e| panic!("{e}"))
+        ModelCard::load(self.0.path()).unwrap_or_else(|e| panic!("{e}"))
     }
 
     /// Edits card.json as JSON.
@@ -69,12 +66,6 @@ impl Scratch {
         let path = self.path(name);
         let len = fs::metadata(&path).unwrap().len();
         fs::OpenOptions::new().write(true).open(&path).unwrap().set_len(len / 2).unwrap();
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = fs::remove_dir_all(&self.0);
     }
 }
 

@@ -11,7 +11,7 @@
 use std::path::PathBuf;
 
 use serde::Deserialize;
-use tempo_backends::{MonitorCard, Runtime, RuntimeOptions, open_monitor_step, step_inputs};
+use tempo_backends::{MonitorCard, Runtime, RuntimeOptions, StepInput, open_monitor_step};
 
 const TOLERANCE: f32 = 1e-4;
 
@@ -57,17 +57,16 @@ fn every_runtime_reproduces_pytorch_decision_by_decision() {
                 let mut state = vec![0.0; card.state_dim()];
                 let mut v_prev = 0.0;
                 for (i, d) in ep.decisions.iter().enumerate() {
-                    let inputs = step_inputs(
-                        &cfg,
-                        d.features.clone(),
-                        d.slice.clone(),
-                        d.n_t,
-                        i == 0,
-                        v_prev,
-                        d.t,
-                        ep.task,
-                        state.clone(),
-                    );
+                    let inputs = StepInput {
+                        features: d.features.clone(),
+                        slice: d.slice.clone(),
+                        n_t: d.n_t,
+                        v_prev: (i > 0).then_some(v_prev),
+                        t: d.t,
+                        task: ep.task,
+                        state: state.clone(),
+                    }
+                    .tensors(&cfg);
                     let out = step.run(&inputs).unwrap_or_else(|e| panic!("{name} on {runtime}: {e}"));
                     let v = out[0].data[0];
                     let diff = (v - ep.v[i]).abs();
@@ -88,13 +87,12 @@ fn every_runtime_reproduces_pytorch_decision_by_decision() {
 
 #[test]
 fn a_runtime_without_an_exported_graph_says_how_to_export_it() {
-    let dir = std::env::temp_dir().join(format!("tempo-monitor-noexport-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     for f in ["monitor.json", "rpm.safetensors"] {
         std::fs::copy(fixture("rpm").join(f), dir.join(f)).unwrap();
     }
-    let card = MonitorCard::load(&dir).unwrap();
+    let card = MonitorCard::load(dir).unwrap();
     let err = card.weights(Runtime::Ort).unwrap_err().to_string();
     assert!(err.contains("is missing") && err.contains("python/export_monitor.py"), "{err}");
-    std::fs::remove_dir_all(dir).unwrap();
 }

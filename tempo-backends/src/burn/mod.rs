@@ -175,13 +175,14 @@ pub(crate) mod tests {
         part: Part,
         name: &str,
     ) -> Vec<HostTensor> {
-        let path =
-            std::env::temp_dir().join(format!("tempowam-burn-{}-{name}.safetensors", std::process::id()));
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(format!("{name}.safetensors"));
         net.save_into(
             &mut SafetensorsStore::from_file(&path).with_to_adapter(BurnToPyTorchAdapter).overwrite(true),
         )
         .unwrap();
         let mut graph = open(card, part, BurnDevice::Flex, &path, RuntimeOptions::default()).unwrap();
+        // The graph holds its weights: the file can go.
         std::fs::remove_file(&path).unwrap();
         let ins = inputs(card, part, 2);
         let want = net.run(&Inputs::new(&ins, card, part).unwrap(), &Device::flex()).unwrap();
@@ -245,7 +246,8 @@ pub(crate) mod tests {
     #[test]
     fn bad_inputs_and_devices_are_errors_not_panics() {
         let card = test_card();
-        let path = std::env::temp_dir().join(format!("tempowam-burn-{}-bad.safetensors", std::process::id()));
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bad.safetensors");
         let net = fastwam::Encoder::new(&card, &Device::flex()).unwrap();
         net.save_into(
             &mut SafetensorsStore::from_file(&path).with_to_adapter(BurnToPyTorchAdapter).overwrite(true),
@@ -272,7 +274,6 @@ pub(crate) mod tests {
                 "{e}"
             );
         }
-        std::fs::remove_file(&path).unwrap();
     }
 
     /// Max abs difference per output of `part` of the fixture in `dir` against PyTorch's

@@ -186,13 +186,11 @@ pub(crate) mod tests {
     }
 
     fn load_dict(name: &str, dict: &[(&str, Vec<usize>, Vec<f32>)]) -> Result<Net> {
-        let path = std::env::temp_dir()
-            .join(format!("tempowam-burn-weights-{}-{name}.safetensors", std::process::id()));
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(format!("{name}.safetensors"));
         write_safetensors(&path, dict);
         let mut net = net(&Device::flex());
-        let loaded = load(&mut net, &path);
-        std::fs::remove_file(&path).unwrap();
-        loaded.map(|()| net)
+        load(&mut net, &path).map(|()| net)
     }
 
     fn values(p: &burn::module::Param<Tensor<2>>) -> crate::Tensor {
@@ -247,11 +245,10 @@ pub(crate) mod tests {
 
     #[test]
     fn an_unreadable_file_is_a_model_file_error() {
-        let path = std::env::temp_dir()
-            .join(format!("tempowam-burn-weights-{}-garbage.safetensors", std::process::id()));
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("garbage.safetensors");
         std::fs::write(&path, b"not safetensors").unwrap();
         let e = load(&mut net(&Device::flex()), &path).unwrap_err();
-        std::fs::remove_file(&path).unwrap();
         assert!(matches!(e, Error::ModelFile { .. }), "{e}");
     }
 

@@ -11,7 +11,6 @@ use tempo_core::{Error, Result};
 use super::config::RpmConfig;
 use super::model::Rpm;
 use super::options::EpochReport;
-use super::weights;
 
 /// The checkpoint file of a checkpoint directory.
 pub(super) const CHECKPOINT_FILE: &str = "checkpoint.json";
@@ -126,7 +125,7 @@ impl Checkpoint {
             reports: reports.to_vec(),
         };
         let json = serde_json::to_vec_pretty(&ck).map_err(|e| Error::backend("burn", e))?;
-        weights::write_atomically(&dir.join(CHECKPOINT_FILE), &json)?;
+        tempo_core::write_atomic(&dir.join(CHECKPOINT_FILE), &json)?;
         if let Ok(entries) = std::fs::read_dir(dir) {
             for entry in entries.flatten() {
                 let name = entry.file_name().to_string_lossy().into_owned();

@@ -219,8 +219,7 @@ pub fn check_state_dict(cfg: &RpmConfig, dict: &StateDict) -> std::result::Resul
 /// A standard normal draw (Box-Muller).
 fn normal(rng: &mut ChaCha8Rng) -> f32 {
     let u1 = 1.0 - rng.random::<f64>(); // (0, 1]
-    let u2 = rng.random::<f64>();
-    ((-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()) as f32
+    tempo_core::normal::box_muller(u1, rng.random()).0 as f32
 }
 
 #[cfg(test)]

@@ -158,7 +158,6 @@ fn evaluate(model: &Rpm, cfg: &RpmConfig, heldout: &[EpisodeSeq], opts: &TrainOp
 
 #[cfg(test)]
 mod tests {
-    use std::path::PathBuf;
 
     use burn::prelude::*;
 
@@ -200,12 +199,6 @@ mod tests {
 
     fn cfg() -> RpmConfig {
         RpmConfig::small(4, 2, 2).with_n_max(4).with_t_max(16)
-    }
-
-    fn tmp(name: &str) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!("tempowam-rpm-train-{}-{name}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        dir
     }
 
     #[test]
@@ -310,7 +303,8 @@ mod tests {
     fn a_nan_feature_stops_training_and_keeps_the_checkpoint() {
         let cfg = cfg();
         let mut data = synthetic(&cfg, 8, 4);
-        let dir = tmp("nan");
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("x");
         let opts = TrainOptions {
             epochs: 1,
             batch_size: 4,
@@ -331,14 +325,14 @@ mod tests {
         let opts = TrainOptions { checkpoint_dir: None, ..opts };
         let msg = train(&cfg, &data, &[], &opts, &mut |_| {}).unwrap_err().to_string();
         assert!(msg.contains("at epoch 1 of 2") && msg.contains("no checkpoint_dir was set"), "{msg}");
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
     fn a_resumed_run_continues_at_the_next_epoch_as_if_uninterrupted() {
         let cfg = cfg();
         let (data, heldout) = (synthetic(&cfg, 10, 5), synthetic(&cfg, 3, 6));
-        let dir = tmp("resume");
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("x");
         let opts = TrainOptions {
             epochs: 2,
             batch_size: 4,
@@ -383,7 +377,6 @@ mod tests {
         assert_eq!((calls, again.len()), (0, 3));
         let e = train(&cfg.with_hh(16), &data, &heldout, &opts3, &mut |_| {}).unwrap_err().to_string();
         assert!(e.contains("holds a checkpoint of another monitor config"), "{e}");
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -9,7 +9,6 @@
 //! is refused with [`Error::ModelFile`]: a partial load would run with random weights.
 
 use std::collections::BTreeMap;
-use std::io::Write;
 use std::path::Path;
 
 use burn::module::Module;
@@ -101,7 +100,7 @@ pub fn write_safetensors(
     for t in tensors.values() {
         bytes.extend(t.data.iter().flat_map(|v| v.to_le_bytes()));
     }
-    write_atomically(path, &bytes)
+    tempo_core::write_atomic(path, &bytes)
 }
 
 /// Reads an `F32` safetensors file (through the `safetensors` crate): its tensors and its
@@ -131,22 +130,6 @@ pub fn read_safetensors(path: &Path) -> Result<(StateDict, BTreeMap<String, Stri
     Ok((dict, meta))
 }
 
-/// Writes `bytes` to `path` through a sibling temporary file and a rename.
-pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
-    let write = || -> std::io::Result<()> {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    };
-    write().map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        Error::io("cannot write", path, e)
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -154,19 +137,13 @@ mod tests {
     use crate::rpm::{BURN_FILE, Core, SAFETENSORS_FILE, TrainedRpm, predict_batch};
     use crate::runtime::BurnDevice;
 
-    fn tmp(name: &str) -> std::path::PathBuf {
-        let dir = std::env::temp_dir().join(format!("tempowam-rpm-weights-{}-{name}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        dir
-    }
-
     #[test]
     fn save_then_load_gives_identical_outputs() {
         for core in [Core::Gru, Core::Lstm] {
             let cfg = RpmConfig::small(5, 2, 3).with_n_max(4).with_core(core);
             let model = TrainedRpm::init(&cfg, 11, BurnDevice::Flex).unwrap();
-            let dir = tmp(core.name());
+            let tmp = tempfile::tempdir().unwrap();
+            let dir = tmp.path().to_path_buf();
             let files = model.save(&dir).unwrap();
             assert_eq!(files, [dir.join(SAFETENSORS_FILE), dir.join(BURN_FILE)]);
             let eps = episodes(&cfg, &[4, 2, 5]);
@@ -182,7 +159,6 @@ mod tests {
             for (g, w) in got.iter().flatten().zip(want.iter().flatten()) {
                 assert!((g - w).abs() <= 1e-5);
             }
-            std::fs::remove_dir_all(&dir).unwrap();
         }
     }
 
@@ -190,7 +166,8 @@ mod tests {
     fn the_file_is_plain_pytorch_safetensors() {
         let cfg = RpmConfig::small(5, 2, 3).with_n_max(4);
         let model = TrainedRpm::init(&cfg, 2, BurnDevice::Flex).unwrap();
-        let dir = tmp("layout");
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().to_path_buf();
         model.save(&dir).unwrap();
         let bytes = std::fs::read(dir.join(SAFETENSORS_FILE)).unwrap();
         let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
@@ -222,7 +199,6 @@ mod tests {
         let (dict, _) = read_safetensors(&dir.join(SAFETENSORS_FILE)).unwrap();
         let burn_w = model.model().obs.fc1.weight.val().try_into_vec_as::<f32>().unwrap(); // [5, 32]
         assert_eq!(dict["obs.fc1.weight"].data[3 * 5 + 2], burn_w[2 * 32 + 3]);
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     /// PyTorch parity: `python/make_monitor_fixtures.py` writes PyTorch-initialised weights and
@@ -274,17 +250,16 @@ mod tests {
                 let got = crate::rpm::predict(&model, &seq).unwrap();
                 let (mut state, mut v_prev) = (step.initial_state(), 0.0);
                 for (l, (d, want)) in ep.decisions.iter().zip(&ep.v).enumerate() {
-                    let inputs = crate::step_inputs(
-                        &cfg,
-                        d.features.clone(),
-                        d.slice.clone(),
-                        d.n_t,
-                        l == 0,
-                        v_prev,
-                        d.t,
-                        ep.task,
-                        state.data,
-                    );
+                    let inputs = crate::StepInput {
+                        features: d.features.clone(),
+                        slice: d.slice.clone(),
+                        n_t: d.n_t,
+                        v_prev: (l > 0).then_some(v_prev),
+                        t: d.t,
+                        task: ep.task,
+                        state: state.data,
+                    }
+                    .tensors(&cfg);
                     let out = crate::Graph::run(&mut step, &inputs).unwrap();
                     v_prev = out[0].data[0];
                     state = out[1].clone();
@@ -307,7 +282,8 @@ mod tests {
             let card = crate::MonitorCard::load(&dir).unwrap();
             let want = std::fs::read(dir.join(SAFETENSORS_FILE)).unwrap();
             assert_eq!(crate::card::hex_sha256(&want), card.hash(), "{name}");
-            let out = tmp(&format!("committed-{name}"));
+            let tmp = tempfile::tempdir().unwrap();
+            let out = tmp.path().to_path_buf();
             let model = TrainedRpm::load(&card.config, &dir, BurnDevice::Flex).unwrap();
             model.save(&out).unwrap();
             let got = std::fs::read(out.join(SAFETENSORS_FILE)).unwrap();
@@ -337,14 +313,14 @@ mod tests {
             .unwrap();
             assert_eq!(by_crate.len(), want.len());
             assert!(by_crate != want, "{name}: the crate now writes these bytes; write_safetensors can go");
-            std::fs::remove_dir_all(&out).unwrap();
         }
     }
 
     #[test]
     fn files_that_do_not_fit_are_refused() {
         let cfg = RpmConfig::small(5, 2, 3).with_n_max(4);
-        let dir = tmp("bad");
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().to_path_buf();
         let model = TrainedRpm::init(&cfg, 2, BurnDevice::Flex).unwrap();
         let dict = model.model().to_torch().unwrap();
         let path = dir.join(SAFETENSORS_FILE);
@@ -386,6 +362,5 @@ mod tests {
         model.save(&dir).unwrap();
         let e = load_burn(&cfg.with_hh(16), &dir.join(BURN_FILE), &dev).map(|_| ()).unwrap_err();
         assert!(matches!(e, Error::ModelFile { .. }), "{e}");
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
