@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 use tempo_core::{EnvSpec, Environment, Executor, Observation, Result, StepOutcome};
 
-use crate::eval::{EvalConfig, SchemeSpec, instance};
+use crate::eval::{EvalConfig, EvalPlan, JobKey, SchemeSpec, instance};
 use crate::output::{Table, write_json};
 use anyhow::Context;
 
@@ -72,18 +72,28 @@ pub struct EvalBench {
     pub schemes: Vec<EvalRate>,
 }
 
-/// Runs `episodes` episodes (spread over the tasks and settings) of scheme `name`; returns wall
-/// seconds and (model, env, scheme) seconds.
-fn episodes(cfg: &EvalConfig, name: &str, seeds: std::ops::Range<u64>) -> anyhow::Result<(f64, [f64; 3])> {
-    let spec = SchemeSpec::parse(name)?;
+/// Runs `episodes` episodes (spread over the tasks and settings) of the plan's one scheme; returns
+/// wall seconds and (model, env, scheme) seconds.
+fn episodes(plan: &EvalPlan, seeds: std::ops::Range<u64>) -> anyhow::Result<(f64, [f64; 3])> {
+    let cfg = plan.config();
     let mut parts = [0.0; 3];
-    let combos: Vec<(&String, &String)> =
-        cfg.tasks.iter().flat_map(|t| cfg.settings.iter().map(move |s| (t, s))).collect();
+    let combos: Vec<JobKey> = (0..cfg.tasks.len())
+        .flat_map(|task| {
+            (0..cfg.settings.len()).map(move |setting| JobKey {
+                backbone: 0,
+                runtime: 0,
+                scheme: 0,
+                task,
+                setting,
+            })
+        })
+        .collect();
     let per = (seeds.end - seeds.start).div_ceil(combos.len() as u64);
     // Build every environment, model and scheme first: construction is not what is measured.
     let mut runs = Vec::new();
-    for (i, (task, setting)) in combos.iter().enumerate() {
-        let inst = instance(cfg, &cfg.backbones[0], &cfg.runtimes[0], task, setting, spec.is_tempo())?;
+    for (i, &key) in combos.iter().enumerate() {
+        let spec = plan.scheme(key);
+        let inst = instance(plan, key)?;
         let k = inst.model.spec().default_execution;
         let scheme: tempo_core::BoxScheme = match spec {
             SchemeSpec::Tempo(_) => Box::new(spec.tempo_config(&cfg.core.tempo).build(
@@ -119,13 +129,14 @@ pub fn run(n: usize, json: Option<&Path>) -> anyhow::Result<EvalBench> {
     anyhow::ensure!(n >= 2, "--episodes must be at least 2");
     let cfg = EvalConfig::default();
     let mut out = Vec::new();
-    for name in ["fixed:24", "tempowam"] {
-        episodes(&cfg, name, 0..(n as u64 / 10).max(1))?; // warm-up
-        let (wall, parts) = episodes(&cfg, name, 0..n as u64)?;
+    for scheme in [SchemeSpec::Fixed(Some(24)), SchemeSpec::Tempo(None)] {
+        let plan = EvalPlan::resolve(&EvalConfig { schemes: vec![scheme], ..cfg.clone() })?;
+        episodes(&plan, 0..(n as u64 / 10).max(1))?; // warm-up
+        let (wall, parts) = episodes(&plan, 0..n as u64)?;
         let half = n as u64 / 2;
         let results: Vec<anyhow::Result<(f64, [f64; 3])>> = std::thread::scope(|s| {
-            let a = s.spawn(|| episodes(&cfg, name, 0..half));
-            let b = s.spawn(|| episodes(&cfg, name, half..n as u64));
+            let a = s.spawn(|| episodes(&plan, 0..half));
+            let b = s.spawn(|| episodes(&plan, half..n as u64));
             vec![a.join().expect("worker panicked"), b.join().expect("worker panicked")]
         });
         // The two workers run side by side: the slower one's wall time is the pair's.
@@ -137,7 +148,7 @@ pub fn run(n: usize, json: Option<&Path>) -> anyhow::Result<EvalBench> {
         let one = n as f64 / wall;
         let share = |x: f64| x / wall;
         out.push(EvalRate {
-            scheme: name.into(),
+            scheme: scheme.to_string(),
             episodes_per_s_1_worker: one,
             episodes_per_s_2_workers: two,
             scaling: two / one,
@@ -149,7 +160,11 @@ pub fn run(n: usize, json: Option<&Path>) -> anyhow::Result<EvalBench> {
     }
     let bench = EvalBench {
         backbone: cfg.backbones[0].clone(),
-        tasks: cfg.tasks.iter().flat_map(|t| cfg.settings.iter().map(move |s| format!("{t}/{s}"))).collect(),
+        tasks: cfg
+            .tasks
+            .iter()
+            .flat_map(|t| cfg.settings.iter().map(move |s| format!("{t}/{}", s.name())))
+            .collect(),
         episodes: n,
         schemes: out,
     };

@@ -208,6 +208,54 @@ fn the_documented_example_config_is_valid() {
     assert_eq!(cfg.intra_threads, defaults.intra_threads);
     for name in ["eval-quick.toml", "eval-full.toml", "eval-ablation.toml"] {
         let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("configs").join(name);
-        tempowam::eval::EvalConfig::load(&path).unwrap_or_else(|e| panic!("configs/{name}: {e:#}"));
+        let cfg = tempowam::eval::EvalConfig::load(&path).unwrap_or_else(|e| panic!("configs/{name}: {e:#}"));
+        cfg.validate().unwrap_or_else(|e| panic!("configs/{name}: {e:#}"));
+    }
+}
+
+/// The default config's resolved TOML, down to the scheme constants, as `tempo eval` has always
+/// written it: a run folder's `config.toml` decides whether the folder may resume.
+const DEFAULT_RESOLVED_HEAD: &str = r#"seed = 0
+trials = 50
+backbones = ["mock"]
+runtimes = ["native"]
+intra_threads = 1
+schemes = ["fixed:24", "fixed:12", "tempowam"]
+tasks = ["traverse", "thread"]
+settings = ["clean", "randomized"]
+
+[models]
+fastwam = "zoo/fastwam-s2"
+motus = "zoo/motus-s2"
+
+[monitors.fastwam]
+dir = "monitors/rpm-fastwam-s2"
+calibration = "monitors/rpm-fastwam-s2/calibration.json"
+
+[monitors.motus]
+dir = "monitors/rpm-fastwam-s2"
+calibration = "monitors/rpm-fastwam-s2/calibration-motus.json"
+source = "own"
+
+[backbone_schemes]
+"#;
+
+#[test]
+fn resolved_configs_keep_their_bytes() {
+    use tempowam::eval::EvalConfig;
+    let default = EvalConfig::default().to_toml();
+    assert!(default.starts_with(DEFAULT_RESOLVED_HEAD), "{default}");
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let mut files: Vec<PathBuf> = std::fs::read_dir(root.join("configs"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.push(root.join("docs/ablation/rate_span.toml"));
+    for path in files {
+        let resolved =
+            EvalConfig::load(&path).unwrap_or_else(|e| panic!("{}: {e:#}", path.display())).to_toml();
+        let again: EvalConfig = toml::from_str(&resolved).unwrap();
+        assert_eq!(again.to_toml(), resolved, "{}", path.display());
     }
 }

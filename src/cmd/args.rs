@@ -53,25 +53,6 @@ pub struct Cache {
     pub cache: PathBuf,
 }
 
-/// A TempoBench setting.
-#[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
-pub enum SettingName {
-    // The nominal scene.
-    Clean,
-    // Randomised physics, poses and observation noise.
-    Randomized,
-}
-
-impl SettingName {
-    /// The name the library's `Setting::named` takes.
-    pub fn name(self) -> &'static str {
-        match self {
-            SettingName::Clean => "clean",
-            SettingName::Randomized => "randomized",
-        }
-    }
-}
-
 /// A model runtime.
 #[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RuntimeName {
@@ -151,10 +132,7 @@ mod tests {
     }
 
     #[test]
-    fn setting_and_size_names_are_the_value_names() {
-        for s in SettingName::value_variants() {
-            assert_eq!(s.to_possible_value().unwrap().get_name(), s.name());
-        }
+    fn size_names_are_the_value_names() {
         for s in SizeName::value_variants() {
             assert_eq!(s.to_possible_value().unwrap().get_name(), s.name());
         }

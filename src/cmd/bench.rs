@@ -5,9 +5,9 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use tempo_backends::Runtime;
-
 #[cfg(feature = "mujoco")]
-use super::args::SettingName;
+use tempowam::eval::SettingName;
+
 use super::args::{Json, RuntimeName};
 
 /// What to benchmark.

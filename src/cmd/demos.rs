@@ -6,9 +6,10 @@ use anyhow::Context;
 use tempo_adapters::suite::Perturbation;
 use tempowam::dagger::DaggerOptions;
 use tempowam::demos::{self, DemoOptions};
+use tempowam::eval::SettingName;
 use tempowam::output::Table;
 
-use super::args::{RuntimeName, SettingName, Tasks, Threads};
+use super::args::{RuntimeName, Tasks, Threads};
 
 /// Records expert demonstrations as a LeRobot v3 dataset.
 #[derive(clap::Args)]

@@ -157,6 +157,7 @@ pub struct AacFloor {
 impl AacFloor {
     fn run(self) -> anyhow::Result<()> {
         let cfg = EvalConfig::load(&self.config)?;
+        cfg.validate()?;
         let args = tempowam::aac_floor::FloorArgs {
             datasets: self.datasets.datasets,
             horizon: self.horizon,

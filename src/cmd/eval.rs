@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use tempowam::eval::{self, EvalConfig};
+use tempowam::eval::{self, EvalConfig, EvalPlan, EvalRuntime, SchemeSpec, SettingName};
 
 use super::args::Threads;
 
@@ -27,22 +27,22 @@ pub struct Eval {
     backbones: Vec<String>,
     /// Override the config's runtimes (repeat): native (mock), ort, tch, burn, burn-ndarray, burn-wgpu.
     #[arg(long = "runtime")]
-    runtimes: Vec<String>,
+    runtimes: Vec<EvalRuntime>,
     /// Override the config's schemes (repeat): fixed, fixed:K, tempowam, aac, auto-horizon.
     #[arg(long = "scheme")]
-    schemes: Vec<String>,
+    schemes: Vec<SchemeSpec>,
     /// Override the config's tasks (repeat); with a model backbone and no config: every TempoBench task
     #[arg(long = "task")]
     tasks: Vec<String>,
     /// Override the config's settings (repeat): clean, randomized.
-    #[arg(long = "setting")]
-    settings: Vec<String>,
+    #[arg(long = "setting", value_enum, hide_possible_values = true)]
+    settings: Vec<SettingName>,
     #[command(flatten)]
     threads: Threads,
 }
 
 impl Eval {
-    /// The config with the command line's overrides, validated.
+    /// The config with the command line's overrides (checked when it is resolved into a plan).
     fn config(self) -> anyhow::Result<EvalConfig> {
         let mut cfg = match &self.config {
             Some(p) => EvalConfig::load(p)?,
@@ -55,21 +55,14 @@ impl Eval {
             cfg.seed = s;
         }
         let model_backbone = self.backbones.iter().any(|b| b != "mock");
-        for (list, over) in [
-            (&mut cfg.backbones, self.backbones),
-            (&mut cfg.runtimes, self.runtimes),
-            (&mut cfg.schemes, self.schemes),
-            (&mut cfg.tasks, self.tasks),
-            (&mut cfg.settings, self.settings),
-        ] {
-            if !over.is_empty() {
-                *list = over;
-            }
-        }
+        replace(&mut cfg.backbones, self.backbones);
+        replace(&mut cfg.runtimes, self.runtimes);
+        replace(&mut cfg.schemes, self.schemes);
+        replace(&mut cfg.tasks, self.tasks);
+        replace(&mut cfg.settings, self.settings);
         if self.config.is_none() && model_backbone {
             eval::default_model_lists(&mut cfg);
         }
-        cfg.validate()?;
         Ok(cfg)
     }
 
@@ -78,7 +71,8 @@ impl Eval {
         let threads = self.threads.get();
         let out = self.out.clone();
         let cfg = self.config()?;
-        let stats = eval::run(&cfg, &out, threads, super::tty()).context("tempo eval failed")?;
+        let plan = EvalPlan::resolve(&cfg).context("tempo eval failed")?;
+        let stats = eval::run(&plan, &out, threads, super::tty()).context("tempo eval failed")?;
         let md = eval::write_report(&out)?;
         println!(
             "tempo eval: {} episodes run, {} found done (resumed), {:.1} s on {threads} threads; seeds {}..{}\n",
@@ -91,5 +85,12 @@ impl Eval {
         super::print_report(&md);
         println!("written to {}", out.display());
         Ok(())
+    }
+}
+
+/// A list the command line gave replaces the config's.
+fn replace<T>(list: &mut Vec<T>, over: Vec<T>) {
+    if !over.is_empty() {
+        *list = over;
     }
 }

@@ -3,9 +3,10 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
+use tempowam::eval::SettingName;
 use tempowam::experts::{self, ExpertOptions};
 
-use super::args::{Json, SettingName, Tasks, Threads};
+use super::args::{Json, Tasks, Threads};
 
 /// Runs every task's scripted expert.
 #[derive(clap::Args)]

@@ -7,10 +7,12 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, bail};
+use tempo_backends::{ModelCard, Runtime};
 use tempo_core::testing::{MockWam, ToyEnv, ToyTask};
 use tempo_core::{BoxModel, Environment, KappaTable, ProgressMonitor};
 
-use super::config::{EvalConfig, MonitorSpec};
+use super::config::{EvalConfig, EvalRuntime, MonitorSpec};
+use super::plan::{EvalPlan, JobKey};
 
 /// One worker's environment, model and (where one exists) monitor.
 pub struct Instance {
@@ -35,29 +37,87 @@ pub fn model_dir(cfg: &EvalConfig, backbone: &str) -> Option<PathBuf> {
     Some(cfg.models.get(backbone).cloned().unwrap_or_else(|| PathBuf::from(backbone)))
 }
 
-/// Checks a backbone's runtime, tasks and settings before any episode runs.
-pub fn check(cfg: &EvalConfig, backbone: &str, runtime: &str) -> anyhow::Result<()> {
-    let settings = ["clean", "randomized"];
-    if let Some(s) = cfg.settings.iter().find(|s| !settings.contains(&s.as_str())) {
-        bail!("unknown setting `{s}`: valid settings are {}", settings.join(", "));
+/// What a backbone name stands for, checked and loaded once.
+#[derive(Debug, Clone)]
+pub enum BackboneKind {
+    /// The toy's mock WAM on the toy environment.
+    Mock,
+    /// A model of the zoo on TempoBench.
+    Model {
+        /// Its folder.
+        dir: PathBuf,
+        /// Its card, loaded once.
+        card: Box<ModelCard>,
+    },
+}
+
+/// Checks backbone `name` on every runtime of `cfg` and against its tasks before any episode runs,
+/// loading its model card once; errors name the backbone and the runtime.
+pub(super) fn resolve(cfg: &EvalConfig, name: &str) -> anyhow::Result<BackboneKind> {
+    let dir = model_dir(cfg, name);
+    let mut card = None;
+    for &runtime in &cfg.runtimes {
+        let checked = match &dir {
+            None => check_mock(cfg, runtime),
+            Some(dir) => suite_check(cfg, name, dir, runtime, &mut card),
+        };
+        checked.with_context(|| format!("backbone `{name}` on runtime `{runtime}`"))?;
     }
-    match model_dir(cfg, backbone) {
-        None => {
-            if runtime != "native" {
-                bail!("backbone `mock` runs on runtime `native` only (got `{runtime}`)");
-            }
-            if let Some(t) = cfg.tasks.iter().find(|t| !["traverse", "thread"].contains(&t.as_str())) {
-                bail!("backbone `mock` has no task `{t}`: its toy tasks are traverse, thread");
-            }
-            Ok(())
-        }
-        Some(dir) => suite_check(cfg, backbone, &dir, runtime),
+    match (dir, card) {
+        (None, _) => Ok(BackboneKind::Mock),
+        (Some(dir), Some(card)) => Ok(BackboneKind::Model { dir, card: Box::new(card) }),
+        (Some(_), None) => Err(tempo_core::Error::config("runtimes", "is empty: list at least one").into()),
     }
 }
 
+fn check_mock(cfg: &EvalConfig, runtime: EvalRuntime) -> anyhow::Result<()> {
+    if runtime != EvalRuntime::Native {
+        bail!("backbone `mock` runs on runtime `native` only (got `{runtime}`)");
+    }
+    if let Some(t) = cfg.tasks.iter().find(|t| !["traverse", "thread"].contains(&t.as_str())) {
+        bail!("backbone `mock` has no task `{t}`: its toy tasks are traverse, thread");
+    }
+    Ok(())
+}
+
+/// The model runtime of a model backbone (`native` is the mock's only).
 #[cfg(feature = "mujoco")]
-fn suite_check(cfg: &EvalConfig, backbone: &str, dir: &std::path::Path, runtime: &str) -> anyhow::Result<()> {
-    let card = tempo_backends::ModelCard::load(dir).with_context(|| {
+fn model_runtime(runtime: EvalRuntime) -> tempo_core::Result<Runtime> {
+    match runtime {
+        EvalRuntime::Model(r) => Ok(r),
+        EvalRuntime::Native => Err(tempo_core::Error::config(
+            "runtime",
+            format!("is \"native\": pick one of {:?}", Runtime::NAMES),
+        )),
+    }
+}
+
+/// Checks a model backbone on `runtime`; loads its card into `card` the first time.
+#[cfg(feature = "mujoco")]
+fn suite_check(
+    cfg: &EvalConfig,
+    backbone: &str,
+    dir: &std::path::Path,
+    runtime: EvalRuntime,
+    card: &mut Option<ModelCard>,
+) -> anyhow::Result<()> {
+    let card = match card {
+        Some(c) => c,
+        None => card.insert(load_card(cfg, backbone, dir)?),
+    };
+    let runtime = model_runtime(runtime)?;
+    runtime.ensure_compiled_in()?;
+    for t in &cfg.tasks {
+        let def = tempo_adapters::suite::find(t)?;
+        card.task_index(def.instruction)?;
+    }
+    Ok(())
+}
+
+/// Loads a backbone's card and checks it against TempoBench's dimensions and camera.
+#[cfg(feature = "mujoco")]
+fn load_card(cfg: &EvalConfig, backbone: &str, dir: &std::path::Path) -> anyhow::Result<ModelCard> {
+    let card = ModelCard::load(dir).with_context(|| {
         format!(
             "backbone `{backbone}` is neither `mock`, a key of `models` ({}) nor a model folder",
             cfg.models.keys().cloned().collect::<Vec<_>>().join(", ")
@@ -80,13 +140,7 @@ fn suite_check(cfg: &EvalConfig, backbone: &str, dir: &std::path::Path, runtime:
             );
         }
     }
-    let runtime: tempo_backends::Runtime = runtime.parse()?;
-    runtime.ensure_compiled_in()?;
-    for t in &cfg.tasks {
-        let def = tempo_adapters::suite::find(t)?;
-        card.task_index(def.instruction)?;
-    }
-    Ok(())
+    Ok(card)
 }
 
 #[cfg(not(feature = "mujoco"))]
@@ -94,24 +148,21 @@ fn suite_check(
     _cfg: &EvalConfig,
     backbone: &str,
     _dir: &std::path::Path,
-    _runtime: &str,
+    _runtime: EvalRuntime,
+    _card: &mut Option<ModelCard>,
 ) -> anyhow::Result<()> {
     bail!(
         "backbone `{backbone}` runs on TempoBench, which needs the `mujoco` feature: rebuild with `--features mujoco`"
     )
 }
 
-/// Builds `backbone` on `runtime` for `task` in `setting`, with its monitor when `with_monitor`.
-pub fn instance(
-    cfg: &EvalConfig,
-    backbone: &str,
-    runtime: &str,
-    task: &str,
-    setting: &str,
-    with_monitor: bool,
-) -> anyhow::Result<Instance> {
-    match model_dir(cfg, backbone) {
-        None => {
+/// Builds the job's backbone on its runtime for its task and setting, with the backbone's monitor
+/// when the job's scheme is TempoWAM.
+pub fn instance(plan: &EvalPlan, key: JobKey) -> anyhow::Result<Instance> {
+    let task = plan.task(key);
+    let setting = plan.setting(key).name();
+    match &plan.backbone(key).kind {
+        BackboneKind::Mock => {
             let task = match task {
                 "traverse" => ToyTask::Traverse,
                 "thread" => ToyTask::Thread,
@@ -122,31 +173,29 @@ pub fn instance(
             let monitor: Box<dyn ProgressMonitor> = Box::new(env.oracle());
             Ok(Instance { env: Box::new(env), model, monitor: Some(monitor), kappa: KappaTable::default() })
         }
-        Some(dir) => suite_instance(cfg, backbone, &dir, runtime, task, setting, with_monitor),
+        BackboneKind::Model { dir, card } => suite_instance(plan, key, dir, card),
     }
 }
 
 #[cfg(feature = "mujoco")]
 fn suite_instance(
-    cfg: &EvalConfig,
-    backbone: &str,
+    plan: &EvalPlan,
+    key: JobKey,
     dir: &std::path::Path,
-    runtime: &str,
-    task: &str,
-    setting: &str,
-    with_monitor: bool,
+    card: &ModelCard,
 ) -> anyhow::Result<Instance> {
     use tempo_adapters::suite::{BenchEnv, Setting};
-    let env = BenchEnv::new(task, Setting::named(setting)?)?;
-    let opts = tempo_backends::RuntimeOptions { threads: cfg.intra_threads };
-    let card = tempo_backends::ModelCard::load(dir)?;
+    let backbone = plan.backbone(key);
+    let runtime = model_runtime(plan.runtime(key))?;
+    let env = BenchEnv::new(plan.task(key), Setting::named(plan.setting(key).name())?)?;
+    let opts = tempo_backends::RuntimeOptions { threads: plan.config().intra_threads };
     let env: Box<dyn Environment> = if card.image_side().is_some() { rendered(env)? } else { Box::new(env) };
-    let model = tempo_adapters::zoo::open(card, runtime.parse()?, opts)
+    let model = tempo_adapters::zoo::open(card.clone(), runtime, opts)
         .with_context(|| format!("cannot load the model in {}", dir.display()))?;
-    let (monitor, kappa) = match cfg.monitors.get(backbone).filter(|_| with_monitor) {
+    let (monitor, kappa) = match backbone.monitor.as_ref().filter(|_| plan.scheme(key).is_tempo()) {
         Some(m) => {
             let (monitor, kappa) = open_monitor(m, runtime, opts).with_context(|| {
-                format!("cannot load the monitor of backbone `{backbone}` ({})", m.dir.display())
+                format!("cannot load the monitor of backbone `{}` ({})", backbone.name, m.dir.display())
             })?;
             (Some(monitor), kappa)
         }
@@ -168,21 +217,14 @@ fn rendered(_env: tempo_adapters::suite::BenchEnv) -> anyhow::Result<Box<dyn Env
     bail!("this model reads camera images: rebuild with `--features renderer`")
 }
 
-/// The monitor a spec names, with its calibration.
+/// The monitor a spec names, with its calibration; it runs on `runtime` unless the spec names one.
 pub fn open_monitor(
     m: &MonitorSpec,
-    runtime: &str,
+    runtime: Runtime,
     opts: tempo_backends::RuntimeOptions,
 ) -> anyhow::Result<(Box<dyn ProgressMonitor>, KappaTable)> {
-    use tempo_backends::FeatureSource;
-    let source = match m.source.as_deref() {
-        None => None,
-        Some("shared") => Some(FeatureSource::Shared),
-        Some("own") => Some(FeatureSource::Own),
-        Some(other) => bail!("monitor source {other:?}: use shared or own"),
-    };
-    let runtime = m.runtime.as_deref().unwrap_or(runtime).parse()?;
-    let monitor = tempo_adapters::monitor::RpmMonitor::open(&m.dir, runtime, opts, source)?;
+    let runtime = m.runtime.unwrap_or(runtime);
+    let monitor = tempo_adapters::monitor::RpmMonitor::open(&m.dir, runtime, opts, m.source)?;
     let kappa = match &m.calibration {
         Some(path) => crate::monitor::Calibration::load(path, monitor.card())?.kappa_table()?,
         None => KappaTable::default(),
@@ -192,13 +234,10 @@ pub fn open_monitor(
 
 #[cfg(not(feature = "mujoco"))]
 fn suite_instance(
-    _cfg: &EvalConfig,
-    _backbone: &str,
+    _plan: &EvalPlan,
+    _key: JobKey,
     dir: &std::path::Path,
-    _runtime: &str,
-    _task: &str,
-    _setting: &str,
-    _with_monitor: bool,
+    _card: &ModelCard,
 ) -> anyhow::Result<Instance> {
     bail!(
         "model {} runs on TempoBench, which needs the `mujoco` feature: rebuild with `--features mujoco`",

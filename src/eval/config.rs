@@ -1,14 +1,17 @@
 //! The evaluation config: backbones x runtimes x schemes x tasks x settings x trials.
 
 use std::collections::BTreeMap;
+use std::fmt;
 use std::path::{Path, PathBuf};
+use std::str::FromStr;
 
-use anyhow::{Context, bail};
-use serde::{Deserialize, Serialize};
-use tempo_core::{Config, RateSpan, TempoConfig};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
+use tempo_backends::{FeatureSource, Runtime};
+use tempo_core::{Config, Error, RateSpan, Result, TempoConfig};
 
-/// An execution scheme named in the config.
-#[derive(Debug, Clone, PartialEq)]
+/// An execution scheme named in the config; it reads and writes as its canonical name
+/// (`fixed`, `fixed:24`, `tempowam`, `tempowam:slice`, `tempowam:elapsed`, `aac`, `auto-horizon`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SchemeSpec {
     /// `fixed:K`, or `fixed` for the model's default execution horizon.
     Fixed(Option<usize>),
@@ -20,10 +23,12 @@ pub enum SchemeSpec {
     AutoHorizon,
 }
 
-impl SchemeSpec {
+impl FromStr for SchemeSpec {
+    type Err = Error;
+
     /// Parses `fixed`, `fixed:24`, `tempowam` (`tempowam:slice`, `tempowam:elapsed`), `aac` or
     /// `auto-horizon`.
-    pub fn parse(s: &str) -> anyhow::Result<Self> {
+    fn from_str(s: &str) -> Result<Self> {
         Ok(match s {
             "fixed" => SchemeSpec::Fixed(None),
             "tempowam" => SchemeSpec::Tempo(None),
@@ -34,15 +39,34 @@ impl SchemeSpec {
             _ => match s.strip_prefix("fixed:").map(str::parse::<usize>) {
                 Some(Ok(k)) if k > 0 => SchemeSpec::Fixed(Some(k)),
                 _ => {
-                    bail!(
-                        "unknown scheme `{s}`: use fixed, fixed:K (K >= 1), tempowam, tempowam:slice, \
-                         tempowam:elapsed, aac or auto-horizon"
-                    )
+                    return Err(Error::config(
+                        "scheme",
+                        format!(
+                            "is `{s}`: use fixed, fixed:K (K >= 1), tempowam, tempowam:slice, \
+                             tempowam:elapsed, aac or auto-horizon"
+                        ),
+                    ));
                 }
             },
         })
     }
+}
 
+impl fmt::Display for SchemeSpec {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            SchemeSpec::Fixed(None) => f.write_str("fixed"),
+            SchemeSpec::Fixed(Some(k)) => write!(f, "fixed:{k}"),
+            SchemeSpec::Tempo(None) => f.write_str("tempowam"),
+            SchemeSpec::Tempo(Some(RateSpan::Slice)) => f.write_str("tempowam:slice"),
+            SchemeSpec::Tempo(Some(RateSpan::Elapsed)) => f.write_str("tempowam:elapsed"),
+            SchemeSpec::Aac => f.write_str("aac"),
+            SchemeSpec::AutoHorizon => f.write_str("auto-horizon"),
+        }
+    }
+}
+
+impl SchemeSpec {
     /// Whether this is TempoWAM (which needs a monitor and a delta' book).
     pub fn is_tempo(&self) -> bool {
         matches!(self, SchemeSpec::Tempo(_))
@@ -58,6 +82,82 @@ impl SchemeSpec {
     }
 }
 
+/// Where a backbone runs: `native` (the toy's mock WAM) or a model runtime (`ort`, `tch`, `burn`,
+/// `burn-ndarray`, `burn-wgpu`). It reads and writes as that name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum EvalRuntime {
+    /// The mock WAM, in process.
+    Native,
+    /// A model runtime.
+    Model(Runtime),
+}
+
+impl FromStr for EvalRuntime {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "native" => Ok(EvalRuntime::Native),
+            _ => match s.parse() {
+                Ok(r) => Ok(EvalRuntime::Model(r)),
+                Err(_) => Err(Error::config(
+                    "runtime",
+                    format!("is {s:?}: pick native (the mock's) or one of {:?}", Runtime::NAMES),
+                )),
+            },
+        }
+    }
+}
+
+impl fmt::Display for EvalRuntime {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            EvalRuntime::Native => f.write_str("native"),
+            EvalRuntime::Model(r) => f.write_str(r.name()),
+        }
+    }
+}
+
+/// A TempoBench (and toy) setting. Its variants carry plain comments, not doc comments, so that
+/// the CLI's help keeps listing the bare names.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+#[allow(missing_docs)]
+pub enum SettingName {
+    // The nominal scene.
+    Clean,
+    // Randomised physics, poses and observation noise.
+    Randomized,
+}
+
+impl SettingName {
+    /// The name the environments take (`Setting::named`, `ToyEnv::new`).
+    pub fn name(self) -> &'static str {
+        match self {
+            SettingName::Clean => "clean",
+            SettingName::Randomized => "randomized",
+        }
+    }
+}
+
+/// Serde as the `Display` / `FromStr` name.
+macro_rules! serde_as_name {
+    ($t:ty) => {
+        impl Serialize for $t {
+            fn serialize<S: Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+                s.collect_str(self)
+            }
+        }
+        impl<'de> Deserialize<'de> for $t {
+            fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+                String::deserialize(d)?.parse().map_err(serde::de::Error::custom)
+            }
+        }
+    };
+}
+serde_as_name!(SchemeSpec);
+serde_as_name!(EvalRuntime);
+
 /// The progress monitor TempoWAM uses beside a backbone.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -69,10 +169,10 @@ pub struct MonitorSpec {
     pub calibration: Option<PathBuf>,
     /// Feature source, `shared` or `own` (default: the monitor card's).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub source: Option<String>,
+    pub source: Option<FeatureSource>,
     /// Runtime of the monitor (default: the backbone's runtime).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub runtime: Option<String>,
+    pub runtime: Option<Runtime>,
 }
 
 /// What `tempo eval` runs. Unknown keys are errors.
@@ -86,7 +186,7 @@ pub struct EvalConfig {
     /// Backbones: `mock` (the toy's mock WAM), a key of `models`, or a model card's folder.
     pub backbones: Vec<String>,
     /// Runtimes: `native` for the mock; `ort`, `tch`, `burn`, `burn-ndarray`, `burn-wgpu` for models.
-    pub runtimes: Vec<String>,
+    pub runtimes: Vec<EvalRuntime>,
     /// Model folders by backbone name.
     pub models: BTreeMap<String, PathBuf>,
     /// Progress monitors by backbone name (for the `tempowam` scheme).
@@ -94,14 +194,14 @@ pub struct EvalConfig {
     /// Intra-op threads of each model instance (one instance per worker).
     pub intra_threads: usize,
     /// Schemes; the first is the baseline the tables compare against.
-    pub schemes: Vec<String>,
+    pub schemes: Vec<SchemeSpec>,
     /// Per-backbone scheme lists that replace `schemes` for that backbone (a Motus-style model has
     /// no samples or attention, so AAC and Auto-Horizon do not apply to it).
-    pub backbone_schemes: BTreeMap<String, Vec<String>>,
+    pub backbone_schemes: BTreeMap<String, Vec<SchemeSpec>>,
     /// Tasks of the backbone's environment.
     pub tasks: Vec<String>,
     /// Settings.
-    pub settings: Vec<String>,
+    pub settings: Vec<SettingName>,
     /// Scheme constants.
     pub core: Config,
 }
@@ -112,7 +212,7 @@ impl Default for EvalConfig {
             seed: 0,
             trials: 50,
             backbones: vec!["mock".into()],
-            runtimes: vec!["native".into()],
+            runtimes: vec![EvalRuntime::Native],
             models: BTreeMap::from([
                 ("fastwam".to_string(), PathBuf::from("zoo/fastwam-s2")),
                 ("motus".to_string(), PathBuf::from("zoo/motus-s2")),
@@ -132,70 +232,63 @@ impl Default for EvalConfig {
                     MonitorSpec {
                         dir: PathBuf::from("monitors/rpm-fastwam-s2"),
                         calibration: Some(PathBuf::from("monitors/rpm-fastwam-s2/calibration-motus.json")),
-                        source: Some("own".into()),
+                        source: Some(FeatureSource::Own),
                         runtime: None,
                     },
                 ),
             ]),
             intra_threads: 1,
-            schemes: vec!["fixed:24".into(), "fixed:12".into(), "tempowam".into()],
+            schemes: vec![SchemeSpec::Fixed(Some(24)), SchemeSpec::Fixed(Some(12)), SchemeSpec::Tempo(None)],
             backbone_schemes: BTreeMap::new(),
             tasks: vec!["traverse".into(), "thread".into()],
-            settings: vec!["clean".into(), "randomized".into()],
+            settings: vec![SettingName::Clean, SettingName::Randomized],
             core: Config::default(),
         }
     }
 }
 
 impl EvalConfig {
-    /// Reads and checks a TOML file.
-    pub fn load(path: &Path) -> anyhow::Result<Self> {
-        let text =
-            std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-        let cfg: EvalConfig =
-            toml::from_str(&text).with_context(|| format!("cannot parse {}", path.display()))?;
-        cfg.validate()?;
-        Ok(cfg)
+    /// Reads a TOML file (unknown keys and unknown scheme, runtime or setting names are errors).
+    /// The rest of the checks run where the config is resolved into an
+    /// [`EvalPlan`](super::EvalPlan), after any command-line overrides.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io("cannot read config", path, e))?;
+        toml::from_str(&text)
+            .map_err(|source| Error::ConfigParse { origin: path.display().to_string(), source })
     }
 
     /// Checks every field.
-    pub fn validate(&self) -> anyhow::Result<()> {
+    pub fn validate(&self) -> Result<()> {
         if self.trials == 0 {
-            bail!("invalid config: `trials` = 0: must be >= 1");
+            return Err(Error::config("trials", "= 0: must be >= 1"));
         }
-        for (field, list) in [
-            ("backbones", &self.backbones),
-            ("runtimes", &self.runtimes),
-            ("schemes", &self.schemes),
-            ("tasks", &self.tasks),
-            ("settings", &self.settings),
+        for (field, empty) in [
+            ("backbones", self.backbones.is_empty()),
+            ("runtimes", self.runtimes.is_empty()),
+            ("schemes", self.schemes.is_empty()),
+            ("tasks", self.tasks.is_empty()),
+            ("settings", self.settings.is_empty()),
         ] {
-            if list.is_empty() {
-                bail!("invalid config: `{field}` is empty: list at least one");
+            if empty {
+                return Err(Error::config(field, "is empty: list at least one"));
             }
         }
-        for s in self.schemes.iter().chain(self.backbone_schemes.values().flatten()) {
-            SchemeSpec::parse(s)?;
-        }
         if let Some((b, _)) = self.backbone_schemes.iter().find(|(_, l)| l.is_empty()) {
-            bail!("invalid config: `backbone_schemes.{b}` is empty: list at least one scheme");
+            return Err(Error::config(format!("backbone_schemes.{b}"), "is empty: list at least one scheme"));
         }
         if self.intra_threads == 0 {
-            bail!("invalid config: `intra_threads` = 0: must be >= 1");
+            return Err(Error::config("intra_threads", "= 0: must be >= 1"));
         }
-        self.core.validate()?;
-        Ok(())
+        self.core.validate()
     }
 
     /// The resolved config as TOML.
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("the eval config serialises")
     }
-}
 
-impl EvalConfig {
     /// The schemes `backbone` runs.
-    pub fn schemes_of(&self, backbone: &str) -> &[String] {
+    pub fn schemes_of(&self, backbone: &str) -> &[SchemeSpec] {
         self.backbone_schemes.get(backbone).unwrap_or(&self.schemes)
     }
 }
@@ -206,7 +299,7 @@ impl EvalConfig {
 pub fn default_model_lists(cfg: &mut EvalConfig) {
     let toy = EvalConfig::default();
     if cfg.runtimes == toy.runtimes {
-        cfg.runtimes = vec!["ort".into()];
+        cfg.runtimes = vec![EvalRuntime::Model(Runtime::Ort)];
     }
     #[cfg(feature = "mujoco")]
     if cfg.tasks == toy.tasks {
@@ -229,20 +322,62 @@ mod tests {
 
     #[test]
     fn schemes_parse_and_bad_ones_list_the_valid_names() {
-        assert_eq!(SchemeSpec::parse("fixed:24").unwrap(), SchemeSpec::Fixed(Some(24)));
-        assert_eq!(SchemeSpec::parse("fixed").unwrap(), SchemeSpec::Fixed(None));
-        assert_eq!(SchemeSpec::parse("tempowam").unwrap(), SchemeSpec::Tempo(None));
-        assert_eq!(SchemeSpec::parse("tempowam:slice").unwrap(), SchemeSpec::Tempo(Some(RateSpan::Slice)));
-        assert_eq!(
-            SchemeSpec::parse("tempowam:elapsed").unwrap(),
-            SchemeSpec::Tempo(Some(RateSpan::Elapsed))
-        );
-        let err = SchemeSpec::parse("tempowam:steps").unwrap_err().to_string();
+        let parse = |s: &str| s.parse::<SchemeSpec>();
+        assert_eq!(parse("fixed:24").unwrap(), SchemeSpec::Fixed(Some(24)));
+        assert_eq!(parse("fixed").unwrap(), SchemeSpec::Fixed(None));
+        assert_eq!(parse("tempowam").unwrap(), SchemeSpec::Tempo(None));
+        assert_eq!(parse("tempowam:slice").unwrap(), SchemeSpec::Tempo(Some(RateSpan::Slice)));
+        assert_eq!(parse("tempowam:elapsed").unwrap(), SchemeSpec::Tempo(Some(RateSpan::Elapsed)));
+        let err = parse("tempowam:steps").unwrap_err().to_string();
         assert!(err.contains("tempowam:slice"), "{err}");
-        assert_eq!(SchemeSpec::parse("auto-horizon").unwrap(), SchemeSpec::AutoHorizon);
-        let err = SchemeSpec::parse("fixed:0").unwrap_err().to_string();
+        assert_eq!(parse("auto-horizon").unwrap(), SchemeSpec::AutoHorizon);
+        let err = parse("fixed:0").unwrap_err().to_string();
         assert!(err.contains("tempowam:elapsed, aac or auto-horizon"), "{err}");
-        assert!(SchemeSpec::parse("tempo").is_err());
+        assert!(parse("tempo").is_err());
+    }
+
+    #[test]
+    fn names_print_as_they_parse() {
+        for name in
+            ["fixed", "fixed:24", "tempowam", "tempowam:slice", "tempowam:elapsed", "aac", "auto-horizon"]
+        {
+            assert_eq!(name.parse::<SchemeSpec>().unwrap().to_string(), name);
+        }
+        for name in ["native", "ort", "tch", "burn", "burn-ndarray", "burn-wgpu"] {
+            assert_eq!(name.parse::<EvalRuntime>().unwrap().to_string(), name);
+        }
+        assert_eq!("burn-flex".parse::<EvalRuntime>().unwrap().to_string(), "burn");
+        let err = "onnx".parse::<EvalRuntime>().unwrap_err().to_string();
+        assert!(err.contains("pick native (the mock's) or one of"), "{err}");
+        for s in <SettingName as clap::ValueEnum>::value_variants() {
+            let value = clap::ValueEnum::to_possible_value(s).unwrap();
+            assert_eq!(value.get_name(), s.name());
+            assert_eq!(toml::Value::try_from(s).unwrap().as_str(), Some(s.name()));
+        }
+    }
+
+    #[test]
+    fn typed_fields_read_and_write_as_their_names() {
+        let text = "runtimes = [\"native\", \"burn-ndarray\"]\nschemes = [\"fixed\", \"fixed:8\", \"tempowam:slice\", \"aac\", \"auto-horizon\"]\nsettings = [\"randomized\"]\n\n[monitors.m]\ndir = \"d\"\nsource = \"shared\"\nruntime = \"tch\"\n\n[backbone_schemes]\nm = [\"tempowam:elapsed\"]\n";
+        let cfg: EvalConfig = toml::from_str(text).unwrap();
+        assert_eq!(cfg.runtimes[1], EvalRuntime::Model(Runtime::Burn(tempo_backends::BurnDevice::Ndarray)));
+        assert_eq!(cfg.settings, [SettingName::Randomized]);
+        assert_eq!(cfg.monitors["m"].source, Some(FeatureSource::Shared));
+        assert_eq!(cfg.monitors["m"].runtime, Some(Runtime::Tch));
+        assert_eq!(cfg.schemes_of("m"), [SchemeSpec::Tempo(Some(RateSpan::Elapsed))]);
+        let out = cfg.to_toml();
+        for line in [
+            "runtimes = [\"native\", \"burn-ndarray\"]\n",
+            "schemes = [\"fixed\", \"fixed:8\", \"tempowam:slice\", \"aac\", \"auto-horizon\"]\n",
+            "settings = [\"randomized\"]\n",
+            "[monitors.m]\ndir = \"d\"\nsource = \"shared\"\nruntime = \"tch\"\n",
+            "[backbone_schemes]\nm = [\"tempowam:elapsed\"]\n",
+        ] {
+            assert!(out.contains(line), "{line} in\n{out}");
+        }
+        let err = toml::from_str::<EvalConfig>("schemes = [\"fixed:0\"]\n").unwrap_err().to_string();
+        assert!(err.contains("tempowam:elapsed, aac or auto-horizon"), "{err}");
+        assert!(toml::from_str::<EvalConfig>("settings = [\"foggy\"]\n").is_err());
     }
 
     #[test]
@@ -250,6 +385,7 @@ mod tests {
         let c = EvalConfig::default();
         let back: EvalConfig = toml::from_str(&c.to_toml()).unwrap();
         assert_eq!(back, c);
+        assert_eq!(back.to_toml(), c.to_toml());
         assert!(toml::from_str::<EvalConfig>("trails = 3\n").is_err());
         let empty = EvalConfig { schemes: vec![], ..EvalConfig::default() };
         assert!(empty.validate().unwrap_err().to_string().contains("`schemes` is empty"));

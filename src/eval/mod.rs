@@ -9,11 +9,13 @@
 
 mod backbone;
 mod config;
+mod plan;
 mod progress;
 mod report;
 mod run;
 
-pub use backbone::{BACKBONES, Instance, check, instance, model_dir, open_monitor};
-pub use config::{EvalConfig, MonitorSpec, SchemeSpec, default_model_lists};
+pub use backbone::{BACKBONES, BackboneKind, Instance, instance, model_dir, open_monitor};
+pub use config::{EvalConfig, EvalRuntime, MonitorSpec, SchemeSpec, SettingName, default_model_lists};
+pub use plan::{EvalPlan, JobKey, PlannedBackbone, check_seeds};
 pub use report::{BackboneResults, GroupRow, publish, write_report};
-pub use run::{EpisodeLine, RunStats, check_seeds, read_results, results_path, run};
+pub use run::{EpisodeLine, RunStats, read_results, results_path, run};

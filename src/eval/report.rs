@@ -394,14 +394,14 @@ pub fn write_report(dir: &Path) -> anyhow::Result<String> {
         by.entry((l.backbone, l.runtime)).or_default().push(l.report);
     }
     let config = std::fs::read_to_string(dir.join("config.toml")).unwrap_or_default();
-    // Tables follow the config's order of schemes, settings and tasks (results arrive in whatever
-    // order the workers finish), so the first scheme is each backbone's baseline.
+    // Tables follow the config's order (not the workers'): the first scheme is each backbone's baseline.
     if let Ok(cfg) = toml::from_str::<super::config::EvalConfig>(&config) {
         let pos = |list: &[String], x: &str| list.iter().position(|y| y == x).unwrap_or(usize::MAX);
+        let settings: Vec<String> = cfg.settings.iter().map(|s| s.name().to_string()).collect();
         for ((backbone, _), reports) in by.iter_mut() {
-            let schemes = cfg.schemes_of(backbone).to_vec();
+            let schemes: Vec<String> = cfg.schemes_of(backbone).iter().map(|s| s.to_string()).collect();
             reports.sort_by_key(|r| {
-                (pos(&schemes, &r.scheme), pos(&cfg.settings, &r.setting), pos(&cfg.tasks, &r.task), r.seed)
+                (pos(&schemes, &r.scheme), pos(&settings, &r.setting), pos(&cfg.tasks, &r.task), r.seed)
             });
         }
     }

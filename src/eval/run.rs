@@ -1,7 +1,7 @@
 //! Running an evaluation: a pool of workers, one environment and model each, results appended as
 //! JSONL so that an interrupted run resumes where it stopped.
 
-use std::collections::{BTreeMap, HashSet};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::fs::OpenOptions;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -10,14 +10,14 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
-use tempo_core::testing::DEMO_SEEDS;
 use tempo_core::{
-    AacScheme, AutoHorizonScheme, BoxScheme, EpisodeReport, Executor, FixedScheme, KappaTable,
-    SharedDeltaBook, write_atomic,
+    AacScheme, AutoHorizonScheme, BoxScheme, EpisodeReport, Executor, FixedScheme, SharedDeltaBook,
+    write_atomic,
 };
 
-use super::backbone::{check, instance};
-use super::config::{EvalConfig, SchemeSpec};
+use super::backbone::{Instance, instance};
+use super::config::SchemeSpec;
+use super::plan::{EvalPlan, JobKey};
 use crate::bar::progress_bar;
 use crate::pool::run_jobs;
 
@@ -66,59 +66,49 @@ pub fn read_results(dir: &Path) -> anyhow::Result<Vec<EpisodeLine>> {
     Ok(out)
 }
 
-/// Evaluation seeds must be disjoint from every demonstration seed range (the toy's and TempoBench's),
-/// so no evaluation episode repeats one the monitor or the model was trained or calibrated on.
-pub fn check_seeds(cfg: &EvalConfig) -> anyhow::Result<()> {
-    let last = cfg.seed + cfg.trials as u64;
-    let mut ranges = vec![("the toy's", DEMO_SEEDS)];
-    #[cfg(feature = "mujoco")]
-    ranges.push(("TempoBench's", tempo_adapters::suite::DEMO_SEEDS));
-    for (whose, range) in ranges {
-        if cfg.seed < range.end && last > range.start {
-            bail!(
-                "evaluation seeds {}..{last} overlap {whose} demonstration seeds {}..{}: pick another `seed`",
-                cfg.seed,
-                range.start,
-                range.end
-            );
-        }
-    }
-    Ok(())
+/// The names a job's episodes carry in `results.jsonl`: backbone, runtime, scheme, task, setting.
+type JobNames = (String, String, String, String, String);
+
+fn job_names(plan: &EvalPlan, key: JobKey) -> JobNames {
+    (
+        plan.backbone(key).name.clone(),
+        plan.runtime(key).to_string(),
+        plan.scheme(key).to_string(),
+        plan.task(key).to_string(),
+        plan.setting(key).name().to_string(),
+    )
 }
 
-/// One unit of work: every trial of one combination.
-struct Job {
-    backbone: String,
-    runtime: String,
-    scheme: String,
-    task: String,
-    setting: String,
+/// The delta' book of a job's (backbone, runtime, scheme, setting): its key is the job's with the
+/// task left out.
+fn book_key(key: JobKey) -> JobKey {
+    JobKey { task: 0, ..key }
 }
 
-#[allow(clippy::too_many_arguments)]
+/// The job's scheme, built around the instance's monitor and calibration (taken out of `inst`).
 fn build_scheme(
-    spec: &SchemeSpec,
-    name: &str,
-    cfg: &EvalConfig,
-    monitor: Option<Box<dyn tempo_core::ProgressMonitor>>,
-    kappa: KappaTable,
-    backbone: &str,
-    default_k: usize,
-    book: Option<SharedDeltaBook>,
+    plan: &EvalPlan,
+    key: JobKey,
+    inst: &mut Instance,
+    books: &HashMap<JobKey, SharedDeltaBook>,
 ) -> anyhow::Result<BoxScheme> {
+    let core = &plan.config().core;
+    let spec = plan.scheme(key);
     Ok(match spec {
-        SchemeSpec::Fixed(k) => Box::new(FixedScheme::new(k.unwrap_or(default_k))),
+        SchemeSpec::Fixed(k) => Box::new(FixedScheme::new(k.unwrap_or(inst.model.spec().default_execution))),
         SchemeSpec::Tempo(_) => {
-            let book = book.expect("tempowam jobs get a delta' book");
-            let Some(monitor) = monitor else {
+            let book = books.get(&book_key(key)).cloned().expect("tempowam jobs get a delta' book");
+            let Some(monitor) = inst.monitor.take() else {
                 bail!(
-                    "scheme `{name}` needs a progress monitor, and this build has none for backbone `{backbone}`"
+                    "scheme `{spec}` needs a progress monitor, and this build has none for backbone `{}`",
+                    plan.backbone(key).name
                 )
             };
-            Box::new(spec.tempo_config(&cfg.core.tempo).build(monitor, kappa, book)?.with_name(name))
+            let kappa = std::mem::take(&mut inst.kappa);
+            Box::new(spec.tempo_config(&core.tempo).build(monitor, kappa, book)?.with_name(spec.to_string()))
         }
-        SchemeSpec::Aac => Box::new(AacScheme::new(cfg.core.aac.clone())),
-        SchemeSpec::AutoHorizon => Box::new(AutoHorizonScheme::new(cfg.core.auto_horizon)),
+        SchemeSpec::Aac => Box::new(AacScheme::new(core.aac.clone())),
+        SchemeSpec::AutoHorizon => Box::new(AutoHorizonScheme::new(core.auto_horizon)),
     })
 }
 
@@ -132,15 +122,9 @@ pub struct RunStats {
     pub wall_seconds: f64,
 }
 
-/// Runs every episode of `cfg` not yet in `out/results.jsonl`.
-pub fn run(cfg: &EvalConfig, out: &Path, threads: usize, progress: bool) -> anyhow::Result<RunStats> {
-    cfg.validate()?;
-    check_seeds(cfg)?;
-    for b in &cfg.backbones {
-        for r in &cfg.runtimes {
-            check(cfg, b, r).with_context(|| format!("backbone `{b}` on runtime `{r}`"))?;
-        }
-    }
+/// Runs every episode of `plan` not yet in `out/results.jsonl`.
+pub fn run(plan: &EvalPlan, out: &Path, threads: usize, progress: bool) -> anyhow::Result<RunStats> {
+    let cfg = plan.config();
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let resolved = cfg.to_toml();
     let cfg_path = out.join("config.toml");
@@ -152,39 +136,35 @@ pub fn run(cfg: &EvalConfig, out: &Path, threads: usize, progress: bool) -> anyh
         Ok(_) => {}
         Err(_) => write_atomic(&cfg_path, resolved.as_bytes())?,
     }
-    let done: HashSet<(String, String, String, String, String, u64)> = read_results(out)?
-        .into_iter()
-        .map(|l| (l.backbone, l.runtime, l.report.scheme, l.report.task, l.report.setting, l.report.seed))
-        .collect();
-
-    let mut jobs = Vec::new();
-    for backbone in &cfg.backbones {
-        for runtime in &cfg.runtimes {
-            for scheme in cfg.schemes_of(backbone) {
-                for setting in &cfg.settings {
-                    for task in &cfg.tasks {
-                        jobs.push(Job {
-                            backbone: backbone.clone(),
-                            runtime: runtime.clone(),
-                            scheme: scheme.clone(),
-                            task: task.clone(),
-                            setting: setting.clone(),
-                        });
-                    }
-                }
+    // The seeds already run, by the names their lines carry.
+    let mut done: HashMap<JobNames, HashSet<u64>> = HashMap::new();
+    for l in read_results(out)? {
+        let names = (l.backbone, l.runtime, l.report.scheme, l.report.task, l.report.setting);
+        done.entry(names).or_default().insert(l.report.seed);
+    }
+    let jobs = plan.jobs();
+    // One delta' book per (backbone, runtime, scheme, setting), persisted after every episode; jobs
+    // whose names coincide share the file's book.
+    let mut by_file: BTreeMap<String, SharedDeltaBook> = BTreeMap::new();
+    let mut books: HashMap<JobKey, SharedDeltaBook> = HashMap::new();
+    for &key in jobs {
+        if !plan.scheme(key).is_tempo() || books.contains_key(&book_key(key)) {
+            continue;
+        }
+        let (b, r, s, _, setting) = job_names(plan, key);
+        let name = format!("{b}-{r}-{s}-{setting}");
+        let book = match by_file.get(&name) {
+            Some(book) => book.clone(),
+            None => {
+                let path = out.join("delta").join(format!("{}.json", name.replace([':', '/'], "_")));
+                let book = SharedDeltaBook::open(path)?;
+                by_file.insert(name, book.clone());
+                book
             }
-        }
+        };
+        books.insert(book_key(key), book);
     }
-    // One delta' book per (backbone, runtime, scheme, setting), persisted after every episode.
-    let mut books: BTreeMap<String, SharedDeltaBook> = BTreeMap::new();
-    for j in &jobs {
-        let key = format!("{}-{}-{}-{}", j.backbone, j.runtime, j.scheme, j.setting);
-        if SchemeSpec::parse(&j.scheme)?.is_tempo() && !books.contains_key(&key) {
-            let path = out.join("delta").join(format!("{}.json", key.replace([':', '/'], "_")));
-            books.insert(key, SharedDeltaBook::open(path)?);
-        }
-    }
-    let resumed = done.len();
+    let resumed = done.values().map(HashSet::len).sum::<usize>();
     let total = jobs.len() * cfg.trials;
     let bar = progress_bar(total, progress, "{pos}/{len} episodes  SR {msg}  eta {eta}");
     bar.set_position(resumed.min(total) as u64);
@@ -195,39 +175,29 @@ pub fn run(cfg: &EvalConfig, out: &Path, threads: usize, progress: bool) -> anyh
         .with_context(|| format!("cannot open {}", results_path(out).display()))?;
     let sink = Mutex::new((file, 0usize, 0usize));
     let start = Instant::now();
-    let ran = run_jobs(&jobs, threads, |_, j| -> anyhow::Result<usize> {
-        let spec = SchemeSpec::parse(&j.scheme)?;
-        let inst = instance(cfg, &j.backbone, &j.runtime, &j.task, &j.setting, spec.is_tempo())?;
-        let default_k = inst.model.spec().default_execution;
-        let book = books.get(&format!("{}-{}-{}-{}", j.backbone, j.runtime, j.scheme, j.setting)).cloned();
-        let scheme =
-            build_scheme(&spec, &j.scheme, cfg, inst.monitor, inst.kappa, &j.backbone, default_k, book)?;
-        let mut builder = Executor::builder(inst.model).scheme(scheme);
+    let ran = run_jobs(jobs, threads, |_, &key| -> anyhow::Result<usize> {
+        let names = job_names(plan, key);
+        let (backbone, runtime, scheme, task, setting) = &names;
+        let done = done.get(&names);
+        let mut inst = instance(plan, key)?;
+        let scheme_box = build_scheme(plan, key, &mut inst, &books)?;
+        let mut builder = Executor::builder(inst.model).scheme(scheme_box);
         if let Some(m) = cfg.core.executor.max_steps {
             builder = builder.max_steps(m);
         }
-        let mut exec =
-            builder.build().with_context(|| format!("{} on {} under {}", j.backbone, j.task, j.scheme))?;
+        let mut exec = builder.build().with_context(|| format!("{backbone} on {task} under {scheme}"))?;
         let mut env = inst.env;
         let mut ran = 0;
         for i in 0..cfg.trials {
             let seed = cfg.seed + i as u64;
-            let key = (
-                j.backbone.clone(),
-                j.runtime.clone(),
-                j.scheme.clone(),
-                j.task.clone(),
-                j.setting.clone(),
-                seed,
-            );
-            if done.contains(&key) {
+            if done.is_some_and(|d| d.contains(&seed)) {
                 continue;
             }
             let mut report = exec
                 .run_episode(&mut env, seed)
-                .with_context(|| format!("{} / {} / seed {seed}", j.task, j.setting))?;
-            report.scheme.clone_from(&j.scheme);
-            let line = EpisodeLine { backbone: j.backbone.clone(), runtime: j.runtime.clone(), report };
+                .with_context(|| format!("{task} / {setting} / seed {seed}"))?;
+            report.scheme.clone_from(scheme);
+            let line = EpisodeLine { backbone: backbone.clone(), runtime: runtime.clone(), report };
             let mut text = serde_json::to_string(&line)?;
             text.push('\n');
             let mut s = sink.lock().unwrap_or_else(|e| e.into_inner());
