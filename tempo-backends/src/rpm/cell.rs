@@ -168,14 +168,7 @@ pub(crate) fn transposed(data: &[f32], rows: usize, cols: usize) -> Vec<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn dev() -> Device {
-        Device::flex()
-    }
-
-    fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-        t.try_into_vec_as::<f32>().unwrap()
-    }
+    use crate::rpm::data::tests::{dev, host};
 
     fn t1(data: Vec<f32>) -> crate::Tensor {
         crate::Tensor { shape: vec![data.len()], data }

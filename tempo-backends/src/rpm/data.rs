@@ -20,6 +20,22 @@ pub struct Decision {
     pub label: f32,
 }
 
+impl Decision {
+    /// This decision as one call of the step graph: task index `task`, previous estimate `v_prev`
+    /// (`None` at the first decision), carried `state`.
+    pub fn step_input(&self, task: usize, v_prev: Option<f32>, state: Vec<f32>) -> crate::StepInput {
+        crate::StepInput {
+            features: self.features.clone(),
+            slice: self.slice.clone(),
+            n_t: self.n_t,
+            v_prev,
+            t: self.t,
+            task,
+            state,
+        }
+    }
+}
+
 /// The decisions of one episode, in order.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EpisodeSeq {
@@ -217,7 +233,19 @@ pub(crate) fn check_episode(cfg: &RpmConfig, ep: &EpisodeSeq, index: usize) -> R
 
 #[cfg(test)]
 pub(crate) mod tests {
+    use burn::prelude::{Device, Tensor};
+
     use super::*;
+
+    /// The CPU device the unit tests run on.
+    pub(crate) fn dev() -> Device {
+        Device::flex()
+    }
+
+    /// A tensor's values, on the host.
+    pub(crate) fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+        t.try_into_vec_as::<f32>().unwrap()
+    }
 
     /// Episodes of lengths `lens` with varying slice lengths, tasks and features.
     pub(crate) fn episodes(cfg: &RpmConfig, lens: &[usize]) -> Vec<EpisodeSeq> {

@@ -175,17 +175,7 @@ mod tests {
 
     /// The step graph's inputs for decision `l` of `ep`.
     fn inputs(cfg: &RpmConfig, ep: &EpisodeSeq, l: usize, v_prev: f32, state: HostTensor) -> Vec<HostTensor> {
-        let d = &ep.decisions[l];
-        crate::StepInput {
-            features: d.features.clone(),
-            slice: d.slice.clone(),
-            n_t: d.n_t,
-            v_prev: (l > 0).then_some(v_prev),
-            t: d.t,
-            task: ep.task,
-            state: state.data,
-        }
-        .tensors(cfg)
+        ep.decisions[l].step_input(ep.task, (l > 0).then_some(v_prev), state.data).tensors(cfg)
     }
 
     /// Runs `step` decision by decision over `ep`; `v_prev` is the previous output, or the

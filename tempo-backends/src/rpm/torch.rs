@@ -225,14 +225,7 @@ fn normal(rng: &mut ChaCha8Rng) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn dev() -> Device {
-        Device::flex()
-    }
-
-    fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-        t.try_into_vec_as::<f32>().unwrap()
-    }
+    use crate::rpm::data::tests::{dev, host};
 
     #[test]
     fn parameter_counts() {

@@ -249,17 +249,8 @@ mod tests {
                 };
                 let got = crate::rpm::predict(&model, &seq).unwrap();
                 let (mut state, mut v_prev) = (step.initial_state(), 0.0);
-                for (l, (d, want)) in ep.decisions.iter().zip(&ep.v).enumerate() {
-                    let inputs = crate::StepInput {
-                        features: d.features.clone(),
-                        slice: d.slice.clone(),
-                        n_t: d.n_t,
-                        v_prev: (l > 0).then_some(v_prev),
-                        t: d.t,
-                        task: ep.task,
-                        state: state.data,
-                    }
-                    .tensors(&cfg);
+                for (l, (d, want)) in seq.decisions.iter().zip(&ep.v).enumerate() {
+                    let inputs = d.step_input(ep.task, (l > 0).then_some(v_prev), state.data).tensors(&cfg);
                     let out = crate::Graph::run(&mut step, &inputs).unwrap();
                     v_prev = out[0].data[0];
                     state = out[1].clone();
