@@ -1,11 +1,12 @@
 //! The progress bar every long command draws.
 
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 /// A bar of `len` steps, drawn on standard error when `show` and hidden otherwise; `template`
 /// is what follows the bar itself (indicatif's keys: `{pos}`, `{len}`, `{msg}`, `{eta}`, ...).
 pub fn progress_bar(len: usize, show: bool, template: &str) -> ProgressBar {
-    let bar = if show { ProgressBar::new(len as u64) } else { ProgressBar::hidden() };
+    let target = if show { ProgressDrawTarget::stderr() } else { ProgressDrawTarget::hidden() };
+    let bar = ProgressBar::with_draw_target(Some(len as u64), target);
     bar.set_style(ProgressStyle::with_template(&format!("{{bar:40}} {template}")).expect("a valid template"));
     bar
 }
