@@ -218,9 +218,8 @@ mod tests {
         let dir = tempfile::tempdir()?;
         let path = dir.path().join("chart.png");
         let series = [Series { label: "a".into(), points, dashed: true }];
-        let drawn =
-            line_chart(&path, "title", "x", "y", (0.0, 1.0), &series).and_then(|_| Ok(std::fs::read(&path)?));
-        drawn
+        line_chart(&path, "title", "x", "y", (0.0, 1.0), &series)?;
+        Ok(std::fs::read(&path)?)
     }
 
     #[test]

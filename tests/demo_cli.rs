@@ -73,7 +73,6 @@ fn binary_prints_the_table() {
 fn binary_reports_a_bad_config_clearly() {
     let tmp = scratch("badcfg");
     let dir = tmp.path();
-    std::fs::create_dir_all(&dir).unwrap();
     let cfg = dir.join("bad.toml");
     std::fs::write(&cfg, "[tempo]\nn_p = 4\nlamda = 0.5\n").unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_tempo"))

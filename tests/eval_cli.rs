@@ -6,8 +6,8 @@ mod common;
 
 use common::{ok, tempo};
 
-fn scratch(name: &str) -> PathBuf {
-    common::scratch("eval-cli", name)
+fn scratch(name: &str) -> tempfile::TempDir {
+    common::scratch_dir("eval-cli", name)
 }
 
 fn lines(dir: &std::path::Path) -> usize {
@@ -16,13 +16,14 @@ fn lines(dir: &std::path::Path) -> usize {
 
 #[test]
 fn eval_writes_results_resumes_and_reports() {
-    let dir = scratch("run");
+    let tmp = scratch("run");
+    let dir = tmp.path();
     let d = dir.to_str().unwrap();
     let text = ok(&tempo(&["eval", "--out", d, "--trials", "6", "--threads", "2"]));
     // 3 schemes x 2 tasks x 2 settings x 6 trials.
     assert!(text.contains("72 episodes run, 0 found done"), "{text}");
     assert!(text.contains("| short | tempowam | clean |"), "{text}");
-    assert_eq!(lines(&dir), 72);
+    assert_eq!(lines(dir), 72);
     for f in [
         "config.toml",
         "summary.md",
@@ -42,7 +43,7 @@ fn eval_writes_results_resumes_and_reports() {
     std::fs::write(&path, &full[..cut]).unwrap();
     let text = ok(&tempo(&["eval", "--out", d, "--trials", "6"]));
     assert!(text.contains("1 episodes run, 71 found done"), "{text}");
-    assert_eq!(lines(&dir), 72);
+    assert_eq!(lines(dir), 72);
     // The report comes from the results alone.
     let before = std::fs::read_to_string(dir.join("summary.md")).unwrap();
     std::fs::remove_file(dir.join("summary.md")).unwrap();
@@ -52,12 +53,12 @@ fn eval_writes_results_resumes_and_reports() {
     let out = tempo(&["eval", "--out", d, "--trials", "7"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("holds results of another config"));
-    std::fs::remove_dir_all(dir).unwrap();
 }
 
 #[test]
 fn report_publishes_one_or_several_run_folders() {
-    let dir = scratch("publish");
+    let tmp = scratch("publish");
+    let dir = tmp.path();
     let (a, b) = (dir.join("seeds-a"), dir.join("seeds-b"));
     let (a, b) = (a.to_str().unwrap(), b.to_str().unwrap());
     ok(&tempo(&["eval", "--out", a, "--trials", "3", "--threads", "2"]));
@@ -126,13 +127,12 @@ fn report_publishes_one_or_several_run_folders() {
             && std::path::Path::new(b).join("summary.md").is_file()
     );
     assert!(!tempo(&["report"]).status.success(), "a run folder is required");
-    std::fs::remove_dir_all(dir).unwrap();
 }
 
 #[test]
 fn bad_eval_configs_say_what_is_wrong() {
-    let dir = scratch("bad");
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = scratch("bad");
+    let dir = tmp.path();
     let cases = [
         ("backbones = [\"no/such/model\"]\n", "neither `mock`, a key of `models`"),
         ("backbones = [\"mock\"]\nruntimes = [\"ort\"]\n", "runs on runtime `native` only"),
@@ -171,13 +171,12 @@ fn bad_eval_configs_say_what_is_wrong() {
     }
     let out = tempo(&["report", dir.join("nothing").to_str().unwrap()]);
     assert!(String::from_utf8_lossy(&out.stderr).contains("run `tempo eval` first"));
-    std::fs::remove_dir_all(dir).unwrap();
 }
 
 #[test]
 fn eval_benchmark_writes_json() {
-    let dir = scratch("bench");
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = scratch("bench");
+    let dir = tmp.path();
     let json = dir.join("eval.json");
     let text = ok(&tempo(&["bench", "eval", "--episodes", "40", "--json", json.to_str().unwrap()]));
     assert!(text.contains("| tempowam |"), "{text}");
@@ -192,7 +191,6 @@ fn eval_benchmark_writes_json() {
         assert!((total - 1.0).abs() < 1e-9, "{s}");
         assert!(s["episodes_per_s_2_workers"].as_f64().unwrap() > 0.0);
     }
-    std::fs::remove_dir_all(dir).unwrap();
 }
 
 #[test]

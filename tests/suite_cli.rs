@@ -17,7 +17,6 @@ fn scratch(name: &str) -> tempfile::TempDir {
 fn experts_prints_a_table_and_writes_json() {
     let tmp = scratch("experts");
     let dir = tmp.path();
-    std::fs::create_dir_all(&dir).unwrap();
     let json = dir.join("experts.json");
     let text = ok(&tempo(&[
         "experts",
@@ -120,7 +119,6 @@ fn open_loop_diagnostic_writes_json_and_plots() {
 fn env_benchmark_writes_json() {
     let tmp = scratch("bench");
     let dir = tmp.path();
-    std::fs::create_dir_all(&dir).unwrap();
     let json = dir.join("env.json");
     ok(&tempo(&["bench", "env", "--steps", "300", "--json", json.to_str().unwrap()]));
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();

@@ -124,6 +124,9 @@ fn load_card(cfg: &EvalConfig, backbone: &str, dir: &std::path::Path) -> anyhow:
         )
     })?;
     card.check_env(tempo_adapters::suite::STATE_DIM, tempo_adapters::suite::ACTION_DIM)?;
+    // Without `renderer` the second check compiles away and clippy would merge the first into
+    // the `if let`; the two checks read better apart.
+    #[allow(clippy::collapsible_if)]
     if let Some(side) = card.image_side() {
         if !cfg!(feature = "renderer") {
             bail!(

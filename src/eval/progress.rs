@@ -164,16 +164,15 @@ mod tests {
 
     #[test]
     fn writes_one_chart_per_scheme_and_setting() {
-        let dir = std::env::temp_dir().join(format!("tempo-progress-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path();
         let reports = [
             ep("reach", 1, true, 40, &[(10, 10, 0.4), (20, 10, 0.8)]),
             ep("push", 2, true, 30, &[(10, 10, 0.5), (20, 10, 0.9)]),
         ];
-        let md = write(&dir, "fastwam_ort", &reports).unwrap();
+        let md = write(dir, "fastwam_ort", &reports).unwrap();
         assert!(md.contains("| tempowam | clean | push | 1 | 2 |"), "{md}");
         assert!(dir.join("progress_fastwam_ort_tempowam_clean.png").is_file());
-        assert_eq!(write(&dir, "x", &[ep("reach", 1, false, 40, &[(10, 10, 0.4)])]).unwrap(), "");
-        std::fs::remove_dir_all(&dir).unwrap();
+        assert_eq!(write(dir, "x", &[ep("reach", 1, false, 40, &[(10, 10, 0.4)])]).unwrap(), "");
     }
 }

@@ -678,11 +678,10 @@ mod tests {
 
     #[test]
     fn seed_range_reads_the_config_or_the_results() {
-        let dir = std::env::temp_dir().join(format!("tempo-report-seeds-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path();
         std::fs::write(dir.join("config.toml"), "seed = 100000\ntrials = 50\n").unwrap();
-        assert_eq!(seed_range(&dir).unwrap(), "100000..=100049");
+        assert_eq!(seed_range(dir).unwrap(), "100000..=100049");
         // No config: the results' seeds.
         std::fs::remove_file(dir.join("config.toml")).unwrap();
         let mut lines = String::new();
@@ -693,8 +692,7 @@ mod tests {
             lines.push_str(&serde_json::to_string(&line).unwrap());
             lines.push('\n');
         }
-        std::fs::write(super::super::run::results_path(&dir), lines).unwrap();
-        assert_eq!(seed_range(&dir).unwrap(), "3..=9");
-        std::fs::remove_dir_all(dir).unwrap();
+        std::fs::write(super::super::run::results_path(dir), lines).unwrap();
+        assert_eq!(seed_range(dir).unwrap(), "3..=9");
     }
 }

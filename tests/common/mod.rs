@@ -1,15 +1,7 @@
 //! Helpers shared by the command-line tests (each test crate uses the ones it needs).
 #![allow(dead_code)]
 
-use std::path::PathBuf;
 use std::process::{Command, Output};
-
-/// A fresh scratch folder for test `name` of `suite` (removed first if a run left it).
-pub fn scratch(suite: &str, name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("tempo-{suite}-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
 
 /// A fresh scratch folder for test `name` of `suite`, removed when the guard drops (also when
 /// the test fails).
