@@ -9,13 +9,17 @@
 
 mod backbone;
 mod config;
+mod groups;
 mod plan;
 mod progress;
+mod publish;
 mod report;
 mod run;
 
 pub use backbone::{BACKBONES, BackboneKind, Instance, instance, model_dir, open_monitor};
 pub use config::{EvalConfig, EvalRuntime, MonitorSpec, SchemeSpec, SettingName, default_model_lists};
+pub use groups::GroupRow;
 pub use plan::{EvalPlan, JobKey, PlannedBackbone, check_seeds};
-pub use report::{BackboneResults, GroupRow, publish, write_report};
+pub use publish::publish;
+pub use report::{BackboneResults, write_report};
 pub use run::{EpisodeLine, RunStats, read_results, results_path, run};
