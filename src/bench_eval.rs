@@ -93,7 +93,7 @@ fn episodes(plan: &EvalPlan, seeds: std::ops::Range<u64>) -> anyhow::Result<(f64
     let mut runs = Vec::new();
     for (i, &key) in combos.iter().enumerate() {
         let spec = plan.scheme(key);
-        let inst = instance(plan, key)?;
+        let inst = instance(&plan.build(key))?;
         let k = inst.model.spec().default_execution;
         let scheme: tempo_core::BoxScheme = match spec {
             SchemeSpec::Tempo(_) => Box::new(spec.tempo_config(&cfg.core.tempo).build(

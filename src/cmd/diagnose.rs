@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use tempowam::diagnose::{OpenLoopOptions, Planner};
-use tempowam::eval::{self, EvalConfig};
+use tempowam::eval::EvalConfig;
 
 use super::args::{Datasets, RuntimeName, Tasks, Threads};
 
@@ -60,7 +60,8 @@ pub struct ChunkReliability {
 
 impl ChunkReliability {
     fn run(self) -> anyhow::Result<()> {
-        let dir = eval::model_dir(&EvalConfig::default(), &self.backbone)
+        let dir = EvalConfig::default()
+            .model_dir(&self.backbone)
             .context("the mock has no TempoBench chunks: pick fastwam, motus or a model folder")?;
         let tasks = if self.tasks.tasks.is_empty() {
             let card = tempo_backends::ModelCard::load(&dir)?;

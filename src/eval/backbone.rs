@@ -11,8 +11,7 @@ use tempo_backends::{ModelCard, Runtime};
 use tempo_core::testing::{MockWam, ToyEnv, ToyTask};
 use tempo_core::{BoxModel, Environment, KappaTable, ProgressMonitor};
 
-use super::config::{EvalConfig, EvalRuntime, MonitorSpec};
-use super::plan::{EvalPlan, JobKey};
+use super::config::{EvalConfig, EvalRuntime, MonitorSpec, SchemeSpec, SettingName};
 
 /// One worker's environment, model and (where one exists) monitor.
 pub struct Instance {
@@ -29,14 +28,6 @@ pub struct Instance {
 /// The backbone names every build knows besides the config's `models`.
 pub const BACKBONES: [&str; 1] = ["mock"];
 
-/// The model folder a backbone name stands for, if it is not the mock.
-pub fn model_dir(cfg: &EvalConfig, backbone: &str) -> Option<PathBuf> {
-    if backbone == "mock" {
-        return None;
-    }
-    Some(cfg.models.get(backbone).cloned().unwrap_or_else(|| PathBuf::from(backbone)))
-}
-
 /// What a backbone name stands for, checked and loaded once.
 #[derive(Debug, Clone)]
 pub enum BackboneKind {
@@ -51,10 +42,41 @@ pub enum BackboneKind {
     },
 }
 
+/// One backbone of a plan.
+#[derive(Debug, Clone)]
+pub struct PlannedBackbone {
+    /// Its name in the config (and in `results.jsonl`).
+    pub name: String,
+    /// The mock, or a model folder with its loaded card.
+    pub kind: BackboneKind,
+    /// The monitor TempoWAM uses beside it, if the config names one.
+    pub monitor: Option<MonitorSpec>,
+    /// The schemes it runs (its `backbone_schemes` entry, else `schemes`); the first is its baseline.
+    pub schemes: Vec<SchemeSpec>,
+}
+
+/// What one job builds: its backbone on a runtime, for a task in a setting, with the backbone's
+/// monitor when its scheme is TempoWAM.
+#[derive(Debug, Clone, Copy)]
+pub struct Build<'a> {
+    /// The backbone, resolved.
+    pub backbone: &'a PlannedBackbone,
+    /// The runtime.
+    pub runtime: EvalRuntime,
+    /// The task.
+    pub task: &'a str,
+    /// The setting.
+    pub setting: SettingName,
+    /// Whether to open the backbone's monitor (the job's scheme is TempoWAM).
+    pub with_monitor: bool,
+    /// Intra-op threads of the model instance.
+    pub intra_threads: usize,
+}
+
 /// Checks backbone `name` on every runtime of `cfg` and against its tasks before any episode runs,
 /// loading its model card once; errors name the backbone and the runtime.
 pub(super) fn resolve(cfg: &EvalConfig, name: &str) -> anyhow::Result<BackboneKind> {
-    let dir = model_dir(cfg, name);
+    let dir = cfg.model_dir(name);
     let mut card = None;
     for &runtime in &cfg.runtimes {
         let checked = match &dir {
@@ -161,10 +183,9 @@ fn suite_check(
 
 /// Builds the job's backbone on its runtime for its task and setting, with the backbone's monitor
 /// when the job's scheme is TempoWAM.
-pub fn instance(plan: &EvalPlan, key: JobKey) -> anyhow::Result<Instance> {
-    let task = plan.task(key);
-    let setting = plan.setting(key).name();
-    match &plan.backbone(key).kind {
+pub fn instance(build: &Build<'_>) -> anyhow::Result<Instance> {
+    let (task, setting) = (build.task, build.setting.name());
+    match &build.backbone.kind {
         BackboneKind::Mock => {
             let task = match task {
                 "traverse" => ToyTask::Traverse,
@@ -176,26 +197,21 @@ pub fn instance(plan: &EvalPlan, key: JobKey) -> anyhow::Result<Instance> {
             let monitor: Box<dyn ProgressMonitor> = Box::new(env.oracle());
             Ok(Instance { env: Box::new(env), model, monitor: Some(monitor), kappa: KappaTable::default() })
         }
-        BackboneKind::Model { dir, card } => suite_instance(plan, key, dir, card),
+        BackboneKind::Model { dir, card } => suite_instance(build, dir, card),
     }
 }
 
 #[cfg(feature = "mujoco")]
-fn suite_instance(
-    plan: &EvalPlan,
-    key: JobKey,
-    dir: &std::path::Path,
-    card: &ModelCard,
-) -> anyhow::Result<Instance> {
+fn suite_instance(build: &Build<'_>, dir: &std::path::Path, card: &ModelCard) -> anyhow::Result<Instance> {
     use tempo_adapters::suite::{BenchEnv, Setting};
-    let backbone = plan.backbone(key);
-    let runtime = model_runtime(plan.runtime(key))?;
-    let env = BenchEnv::new(plan.task(key), Setting::named(plan.setting(key).name())?)?;
-    let opts = tempo_backends::RuntimeOptions { threads: plan.config().intra_threads };
+    let backbone = build.backbone;
+    let runtime = model_runtime(build.runtime)?;
+    let env = BenchEnv::new(build.task, Setting::named(build.setting.name())?)?;
+    let opts = tempo_backends::RuntimeOptions { threads: build.intra_threads };
     let env: Box<dyn Environment> = if card.image_side().is_some() { rendered(env)? } else { Box::new(env) };
     let model = tempo_adapters::zoo::open(card.clone(), runtime, opts)
         .with_context(|| format!("cannot load the model in {}", dir.display()))?;
-    let (monitor, kappa) = match backbone.monitor.as_ref().filter(|_| plan.scheme(key).is_tempo()) {
+    let (monitor, kappa) = match backbone.monitor.as_ref().filter(|_| build.with_monitor) {
         Some(m) => {
             let (monitor, kappa) = open_monitor(m, runtime, opts).with_context(|| {
                 format!("cannot load the monitor of backbone `{}` ({})", backbone.name, m.dir.display())
@@ -236,12 +252,7 @@ pub fn open_monitor(
 }
 
 #[cfg(not(feature = "mujoco"))]
-fn suite_instance(
-    _plan: &EvalPlan,
-    _key: JobKey,
-    dir: &std::path::Path,
-    _card: &ModelCard,
-) -> anyhow::Result<Instance> {
+fn suite_instance(_build: &Build<'_>, dir: &std::path::Path, _card: &ModelCard) -> anyhow::Result<Instance> {
     bail!(
         "model {} runs on TempoBench, which needs the `mujoco` feature: rebuild with `--features mujoco`",
         dir.display()

@@ -248,6 +248,15 @@ impl Default for EvalConfig {
 }
 
 impl EvalConfig {
+    /// The model folder a backbone name stands for (a key of `models`, else the name as a folder),
+    /// if it is not the mock.
+    pub fn model_dir(&self, backbone: &str) -> Option<PathBuf> {
+        if backbone == "mock" {
+            return None;
+        }
+        Some(self.models.get(backbone).cloned().unwrap_or_else(|| PathBuf::from(backbone)))
+    }
+
     /// Reads a TOML file (unknown keys and unknown scheme, runtime or setting names are errors).
     /// The rest of the checks run where the config is resolved into an
     /// [`EvalPlan`](super::EvalPlan), after any command-line overrides.
@@ -305,8 +314,7 @@ pub fn default_model_lists(cfg: &mut EvalConfig) {
     if cfg.tasks == toy.tasks {
         let mut tasks: Vec<&str> = tempo_adapters::suite::all().iter().map(|t| t.id).collect();
         for b in &cfg.backbones {
-            let card =
-                super::backbone::model_dir(cfg, b).and_then(|d| tempo_backends::ModelCard::load(d).ok());
+            let card = cfg.model_dir(b).and_then(|d| tempo_backends::ModelCard::load(d).ok());
             if let Some(card) = card {
                 let known = tempo_adapters::suite::known_by(&card.instructions);
                 tasks.retain(|t| known.iter().any(|k| k.id == *t));

@@ -16,10 +16,10 @@ mod publish;
 mod report;
 mod run;
 
-pub use backbone::{BACKBONES, BackboneKind, Instance, instance, model_dir, open_monitor};
+pub use backbone::{BACKBONES, BackboneKind, Build, Instance, PlannedBackbone, instance, open_monitor};
 pub use config::{EvalConfig, EvalRuntime, MonitorSpec, SchemeSpec, SettingName, default_model_lists};
 pub use groups::GroupRow;
-pub use plan::{EvalPlan, JobKey, PlannedBackbone, check_seeds};
+pub use plan::{EvalPlan, JobKey, check_seeds};
 pub use publish::publish;
 pub use report::{BackboneResults, write_report};
 pub use run::{EpisodeLine, RunStats, read_results, results_path, run};

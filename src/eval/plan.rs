@@ -3,21 +3,8 @@
 
 use tempo_core::testing::DEMO_SEEDS;
 
-use super::backbone::{self, BackboneKind};
-use super::config::{EvalConfig, EvalRuntime, MonitorSpec, SchemeSpec, SettingName};
-
-/// One backbone of a plan.
-#[derive(Debug, Clone)]
-pub struct PlannedBackbone {
-    /// Its name in the config (and in `results.jsonl`).
-    pub name: String,
-    /// The mock, or a model folder with its loaded card.
-    pub kind: BackboneKind,
-    /// The monitor TempoWAM uses beside it, if the config names one.
-    pub monitor: Option<MonitorSpec>,
-    /// The schemes it runs (its `backbone_schemes` entry, else `schemes`); the first is its baseline.
-    pub schemes: Vec<SchemeSpec>,
-}
+use super::backbone::{self, Build, PlannedBackbone};
+use super::config::{EvalConfig, EvalRuntime, SchemeSpec, SettingName};
 
 /// One unit of work, every trial of one combination: indices into the plan's backbones, runtimes,
 /// the backbone's schemes, tasks and settings.
@@ -112,6 +99,18 @@ impl EvalPlan {
     pub fn setting(&self, key: JobKey) -> SettingName {
         self.cfg.settings[key.setting]
     }
+
+    /// What the job builds ([`backbone::instance`]).
+    pub fn build(&self, key: JobKey) -> Build<'_> {
+        Build {
+            backbone: self.backbone(key),
+            runtime: self.runtime(key),
+            task: self.task(key),
+            setting: self.setting(key),
+            with_monitor: self.scheme(key).is_tempo(),
+            intra_threads: self.cfg.intra_threads,
+        }
+    }
 }
 
 /// Evaluation seeds must be disjoint from every demonstration seed range (the toy's and TempoBench's),
@@ -140,6 +139,7 @@ pub fn check_seeds(cfg: &EvalConfig) -> tempo_core::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::eval::BackboneKind;
 
     #[test]
     fn a_plan_keys_every_combination_in_the_config_order() {

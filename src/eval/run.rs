@@ -179,7 +179,7 @@ pub fn run(plan: &EvalPlan, out: &Path, threads: usize, progress: bool) -> anyho
         let names = job_names(plan, key);
         let (backbone, runtime, scheme, task, setting) = &names;
         let done = done.get(&names);
-        let mut inst = instance(plan, key)?;
+        let mut inst = instance(&plan.build(key))?;
         let scheme_box = build_scheme(plan, key, &mut inst, &books)?;
         let mut builder = Executor::builder(inst.model).scheme(scheme_box);
         if let Some(m) = cfg.core.executor.max_steps {

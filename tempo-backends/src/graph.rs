@@ -2,8 +2,7 @@
 
 use tempo_core::{Error, Result};
 
-use crate::card::ModelCard;
-use crate::runtime::{self, Exported, Runtime, RuntimeOptions};
+use crate::runtime::Runtime;
 
 /// A row-major `f32` tensor.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -58,46 +57,4 @@ pub trait Graph: Send {
     fn runtime(&self) -> Runtime;
     /// One forward pass.
     fn run(&mut self, inputs: &[Tensor]) -> Result<Vec<Tensor>>;
-}
-
-/// Loads `part` of `card` on `runtime`.
-///
-/// Fails with [`Error::FeatureDisabled`] when the runtime is not compiled in, and with
-/// [`Error::ModelFile`] when the weight file is missing, truncated or does not fit the card.
-pub fn open_graph(
-    card: &ModelCard,
-    part: Part,
-    runtime: Runtime,
-    opts: RuntimeOptions,
-) -> Result<Box<dyn Graph>> {
-    runtime::open(&ModelPart(card, part), runtime, opts)
-}
-
-/// A part of a model card, as [`runtime::open`] opens it.
-struct ModelPart<'a>(&'a ModelCard, Part);
-
-impl Exported for ModelPart<'_> {
-    fn weights(&self, runtime: Runtime) -> Result<std::path::PathBuf> {
-        self.0.weights(self.1, runtime)
-    }
-
-    #[cfg(feature = "tch")]
-    fn open_tch(&self, path: &std::path::Path, opts: RuntimeOptions) -> Result<Box<dyn Graph>> {
-        Ok(Box::new(crate::tch::TchGraph::open(self.0, self.1, path, opts)?))
-    }
-
-    #[cfg(feature = "ort")]
-    fn open_ort(&self, path: &std::path::Path, opts: RuntimeOptions) -> Result<Box<dyn Graph>> {
-        Ok(Box::new(crate::ort::OrtGraph::open(self.0, self.1, path, opts)?))
-    }
-
-    #[cfg(feature = "burn")]
-    fn open_burn(
-        &self,
-        device: crate::BurnDevice,
-        path: &std::path::Path,
-        opts: RuntimeOptions,
-    ) -> Result<Box<dyn Graph>> {
-        crate::burn::open(self.0, self.1, device, path, opts)
-    }
 }

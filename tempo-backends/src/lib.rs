@@ -18,6 +18,7 @@
 pub mod calibration;
 pub mod card;
 pub mod graph;
+mod open;
 pub mod runtime;
 
 #[cfg(feature = "burn")]
@@ -31,6 +32,7 @@ pub mod tch;
 
 pub use calibration::{CALIBRATION_FORMAT, Calibration, TaskCalibration};
 pub use card::{CardFiles, Family, ModelCard, Normalization, Stats};
-pub use graph::{Graph, Part, Tensor, open_graph};
+pub use graph::{Graph, Part, Tensor};
 pub use monitor_card::{FeatureInfo, FeatureSource, MonitorCard, MonitorFiles, StepInput, open_monitor_step};
+pub use open::open_graph;
 pub use runtime::{BurnDevice, Runtime, RuntimeOptions};

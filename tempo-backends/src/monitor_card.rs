@@ -8,8 +8,9 @@ use tempo_core::{Error, Result, write_atomic};
 
 use crate::card::{file_sha256, hex_sha256, read_card_file, verified_file};
 use crate::graph::{Graph, Tensor};
+use crate::open::{Exported, open};
 use crate::rpm::RpmConfig;
-use crate::runtime::{self, Exported, Runtime, RuntimeOptions};
+use crate::runtime::{Runtime, RuntimeOptions};
 
 /// The `format` every monitor card carries.
 pub const MONITOR_FORMAT: &str = "tempowam-monitor-card/1";
@@ -279,10 +280,10 @@ pub fn open_monitor_step(
     runtime: Runtime,
     opts: RuntimeOptions,
 ) -> Result<Box<dyn Graph>> {
-    runtime::open(card, runtime, opts)
+    open(card, runtime, opts)
 }
 
-/// The step graph, as [`runtime::open`] opens it.
+/// The step graph, as [`open`] opens it.
 impl Exported for MonitorCard {
     fn weights(&self, runtime: Runtime) -> Result<PathBuf> {
         MonitorCard::weights(self, runtime)

@@ -1,13 +1,10 @@
 //! Which runtime runs a graph, as a config names it.
 
 use std::fmt;
-use std::path::PathBuf;
 use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 use tempo_core::{Error, Result};
-
-use crate::graph::Graph;
 
 /// Where a burn graph runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
@@ -143,47 +140,6 @@ impl Default for RuntimeOptions {
     }
 }
 
-/// An exported network as the runtimes open it: a part of a model card, or a monitor's step graph.
-///
-/// Each loader is compiled with its runtime's feature only; [`open`] is the one place that picks
-/// among them.
-pub(crate) trait Exported {
-    /// The file `runtime` loads, checked against the hash its card records (`runtime` is compiled in).
-    fn weights(&self, runtime: Runtime) -> Result<PathBuf>;
-    /// Opens `path` on libtorch.
-    #[cfg(feature = "tch")]
-    fn open_tch(&self, path: &std::path::Path, opts: RuntimeOptions) -> Result<Box<dyn Graph>>;
-    /// Opens `path` on ONNX Runtime.
-    #[cfg(feature = "ort")]
-    fn open_ort(&self, path: &std::path::Path, opts: RuntimeOptions) -> Result<Box<dyn Graph>>;
-    /// Opens `path` on burn, on `device`.
-    #[cfg(feature = "burn")]
-    fn open_burn(
-        &self,
-        device: BurnDevice,
-        path: &std::path::Path,
-        opts: RuntimeOptions,
-    ) -> Result<Box<dyn Graph>>;
-}
-
-/// Opens `net` on `runtime`: [`Error::FeatureDisabled`] when the runtime is not compiled in (before
-/// any file is looked at), else its checked weight file loaded by the runtime's loader.
-pub(crate) fn open(net: &dyn Exported, runtime: Runtime, opts: RuntimeOptions) -> Result<Box<dyn Graph>> {
-    runtime.ensure_compiled_in()?;
-    let path = net.weights(runtime)?;
-    let _ = (&path, opts);
-    match runtime {
-        #[cfg(feature = "tch")]
-        Runtime::Tch => net.open_tch(&path, opts),
-        #[cfg(feature = "ort")]
-        Runtime::Ort => net.open_ort(&path, opts),
-        #[cfg(feature = "burn")]
-        Runtime::Burn(device) => net.open_burn(device, &path, opts),
-        #[allow(unreachable_patterns)]
-        other => Err(Error::FeatureDisabled { backend: other.name(), feature: other.feature() }),
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -196,47 +152,6 @@ mod tests {
             assert_eq!(r, again);
         }
         assert!("onnx".parse::<Runtime>().unwrap_err().to_string().contains("pick one of"));
-    }
-
-    /// [`open`] in every build: a runtime compiled in gets as far as its weight file, one that is
-    /// not says which feature to rebuild with, before any file is looked at.
-    #[test]
-    fn open_refuses_a_missing_runtime_before_looking_for_files() {
-        struct NoFile(std::cell::RefCell<Vec<Runtime>>);
-        impl Exported for NoFile {
-            fn weights(&self, runtime: Runtime) -> Result<PathBuf> {
-                self.0.borrow_mut().push(runtime);
-                Err(Error::model_file("nowhere", "no such file"))
-            }
-            #[cfg(feature = "tch")]
-            fn open_tch(&self, _: &std::path::Path, _: RuntimeOptions) -> Result<Box<dyn Graph>> {
-                unreachable!("weights failed")
-            }
-            #[cfg(feature = "ort")]
-            fn open_ort(&self, _: &std::path::Path, _: RuntimeOptions) -> Result<Box<dyn Graph>> {
-                unreachable!("weights failed")
-            }
-            #[cfg(feature = "burn")]
-            fn open_burn(
-                &self,
-                _: BurnDevice,
-                _: &std::path::Path,
-                _: RuntimeOptions,
-            ) -> Result<Box<dyn Graph>> {
-                unreachable!("weights failed")
-            }
-        }
-        let net = NoFile(Default::default());
-        for r in Runtime::ALL {
-            let e = open(&net, r, RuntimeOptions::default()).map(|_| ()).unwrap_err();
-            if r.compiled_in() {
-                assert!(matches!(e, Error::ModelFile { .. }), "{r}: {e}");
-            } else {
-                assert!(matches!(e, Error::FeatureDisabled { .. }), "{r}: {e}");
-                assert!(e.to_string().contains(&format!("--features {}", r.feature())), "{r}: {e}");
-            }
-        }
-        assert_eq!(*net.0.borrow(), Runtime::compiled());
     }
 
     #[test]
