@@ -15,7 +15,6 @@
 //! feature to rebuild with. The family conventions (normalisation, noise, chunk sizes) live in
 //! `tempo-adapters`; the tensor contract of each family is in `docs/ZOO.md`.
 
-pub mod calibration;
 pub mod card;
 pub mod graph;
 mod open;
@@ -23,16 +22,15 @@ pub mod runtime;
 
 #[cfg(feature = "burn")]
 pub mod burn;
-pub mod monitor_card;
 #[cfg(feature = "ort")]
 pub mod ort;
 pub mod rpm;
 #[cfg(feature = "tch")]
 pub mod tch;
 
-pub use calibration::{CALIBRATION_FORMAT, Calibration, TaskCalibration};
 pub use card::{CardFiles, Family, ModelCard, Normalization, Stats};
 pub use graph::{Graph, Part, Tensor};
-pub use monitor_card::{FeatureInfo, FeatureSource, MonitorCard, MonitorFiles, StepInput, open_monitor_step};
 pub use open::open_graph;
+pub use rpm::calibration::{CALIBRATION_FORMAT, Calibration, TaskCalibration};
+pub use rpm::card::{FeatureInfo, FeatureSource, MonitorCard, MonitorFiles, StepInput, open_monitor_step};
 pub use runtime::{BurnDevice, Runtime, RuntimeOptions};

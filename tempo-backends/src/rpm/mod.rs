@@ -22,6 +22,8 @@
 //! # let _ = v; Ok(()) }
 //! ```
 
+pub mod calibration;
+pub mod card;
 #[cfg(feature = "burn")]
 mod cell;
 #[cfg(feature = "burn")]

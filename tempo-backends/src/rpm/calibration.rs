@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use tempo_core::{Error, KappaTable, Result, write_atomic};
 
-use crate::monitor_card::{FeatureSource, MonitorCard};
+use super::card::{FeatureSource, MonitorCard};
 
 /// The calibration file's `format`.
 pub const CALIBRATION_FORMAT: &str = "tempowam-calibration/1";
