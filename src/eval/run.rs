@@ -39,7 +39,9 @@ pub fn results_path(dir: &Path) -> PathBuf {
 }
 
 /// Reads `results.jsonl`; a torn last line (an interrupted write) is dropped and the file rewritten
-/// without it. A malformed line elsewhere is an error naming it.
+/// without it. A line elsewhere that is not an episode record is reported on standard error with
+/// its number and skipped, so the valid episodes of every other line stay usable (a resume runs
+/// the skipped episode again); the file itself is left as it is.
 pub fn read_results(dir: &Path) -> anyhow::Result<Vec<EpisodeLine>> {
     let path = results_path(dir);
     let text = match std::fs::read_to_string(&path) {
@@ -56,8 +58,8 @@ pub fn read_results(dir: &Path) -> anyhow::Result<Vec<EpisodeLine>> {
                 let kept: String = lines[..i].iter().map(|l| format!("{l}\n")).collect();
                 write_atomic(&path, kept.as_bytes())?;
             }
-            Err(e) => bail!(
-                "{} line {} is not an episode record: {e}; fix or delete the file",
+            Err(e) => eprintln!(
+                "warning: {} line {} is not an episode record ({e}); it is skipped, the other lines are used",
                 path.display(),
                 i + 1
             ),
@@ -229,4 +231,33 @@ pub fn run(plan: &EvalPlan, out: &Path, threads: usize, progress: bool) -> anyho
         .with_context(|| format!("cannot open {}", out.join("runs.jsonl").display()))?;
     writeln!(runs, "{line}").context("cannot append to runs.jsonl")?;
     Ok(stats)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn line(seed: u64) -> String {
+        let report = EpisodeReport { seed, ..EpisodeReport::default() };
+        let l = EpisodeLine { backbone: "mock".into(), runtime: "native".into(), report };
+        serde_json::to_string(&l).unwrap()
+    }
+
+    #[test]
+    fn an_unusable_line_is_skipped_and_the_others_are_kept() {
+        let dir = tempfile::tempdir().unwrap();
+        let text = format!("{}\n{{\"backbone\": 3}}\n{}\n", line(1), line(2));
+        std::fs::write(results_path(dir.path()), &text).unwrap();
+        let seeds: Vec<u64> = read_results(dir.path()).unwrap().iter().map(|l| l.report.seed).collect();
+        assert_eq!(seeds, [1, 2]);
+        assert_eq!(
+            std::fs::read_to_string(results_path(dir.path())).unwrap(),
+            text,
+            "the file is left as it is"
+        );
+        // A torn last line is still dropped from the file.
+        std::fs::write(results_path(dir.path()), format!("{}\n{{\"backb", line(1))).unwrap();
+        assert_eq!(read_results(dir.path()).unwrap().len(), 1);
+        assert_eq!(std::fs::read_to_string(results_path(dir.path())).unwrap(), format!("{}\n", line(1)));
+    }
 }

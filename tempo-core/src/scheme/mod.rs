@@ -168,25 +168,39 @@ pub enum Decision {
 }
 
 /// The signals behind one decision, recorded in reports and traces. Quantities a scheme does not
-/// compute are NaN (serialised as `null`).
+/// compute are NaN, serialised as `null` and read back from `null` as NaN, so a report with a
+/// fallback decision (all NaN) reads back.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Signals {
     /// Previous estimate used by the rates (0 at the first decision).
+    #[serde(deserialize_with = "nan_if_null")]
     pub v_prev: f32,
     /// This decision's estimate `v_t`.
+    #[serde(deserialize_with = "nan_if_null")]
     pub v_t: f32,
     /// `rho_cur`.
+    #[serde(deserialize_with = "nan_if_null")]
     pub rho_cur: f32,
     /// `rho_need`.
+    #[serde(deserialize_with = "nan_if_null")]
     pub rho_need: f32,
     /// Raw ratio `r~_t`.
+    #[serde(deserialize_with = "nan_if_null")]
     pub raw_ratio: f32,
     /// `kappa` used by this decision (product of the kappa-role calibrators).
+    #[serde(deserialize_with = "nan_if_null")]
     pub kappa: f32,
     /// `delta'` used by this decision (product of the scale-role calibrators).
+    #[serde(deserialize_with = "nan_if_null")]
     pub delta: f32,
     /// Calibrated ratio `r_t = r~_t / (kappa delta')`.
+    #[serde(deserialize_with = "nan_if_null")]
     pub ratio: f32,
+}
+
+/// An `f32` that JSON wrote as `null` (serde_json writes NaN so) reads back as NaN.
+fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<f32, D::Error> {
+    Ok(Option::<f32>::deserialize(d)?.unwrap_or(f32::NAN))
 }
 
 impl Signals {
@@ -297,5 +311,28 @@ mod tests {
         assert!(SchemeNeeds::attention().check("auto-horizon", &spec).is_err());
         assert!(SchemeNeeds::attention().check("auto-horizon", &spec.clone().with_attention()).is_ok());
         assert!(SchemeNeeds::samples(5).check("aac", &spec.with_max_samples(8)).is_ok());
+    }
+
+    #[test]
+    fn a_fallback_decision_s_signals_read_back_from_json() {
+        let record = crate::DecisionRecord {
+            call: 1,
+            t: 2,
+            u: 10,
+            n_t: 10,
+            decision: Decision::Continue,
+            stage: crate::Stage::easy("reach"),
+            fallback: true,
+            signals: Signals::NONE,
+        };
+        let json = serde_json::to_string(&record).unwrap();
+        assert!(json.contains("\"v_t\":null") && !json.contains("NaN"), "{json}");
+        let back: crate::DecisionRecord = serde_json::from_str(&json).unwrap();
+        assert!(back.fallback && back.signals.v_t.is_nan() && back.signals.ratio.is_nan());
+        let mut s = Signals::NONE;
+        s.v_t = 0.5;
+        let back: Signals = serde_json::from_str(&serde_json::to_string(&s).unwrap()).unwrap();
+        assert_eq!(back.v_t, 0.5);
+        assert!(back.kappa.is_nan());
     }
 }
