@@ -105,4 +105,41 @@ fn train_calibrate_and_trace_a_small_monitor() {
     ]));
     assert!(e.contains("has no camera images") && e.contains("tempo demos --images"), "{e}");
     assert!(!dir.join("img-monitor").exists(), "nothing written");
+
+    // A trained monitor is not overwritten without --overwrite, and nothing of it changes.
+    let train = |out: &PathBuf, extra: &[&str]| {
+        let (ds, out, cache) = (s(&ds), s(out), s(&cache));
+        let mut args =
+            vec!["monitor", "train", "--dataset", &ds, "--wam", "zoo/fastwam-s", "--size", "small"];
+        args.extend(["--epochs", "1", "--cache", &cache, "--out", &out]);
+        args.extend(extra);
+        tempo(&args)
+    };
+    let before = std::fs::read(monitor.join("rpm.safetensors")).unwrap();
+    let e = err(&train(&monitor, &[]));
+    assert!(e.contains("already holds a trained monitor") && e.contains("--overwrite"), "{e}");
+    assert_eq!(std::fs::read(monitor.join("rpm.safetensors")).unwrap(), before);
+    ok(&train(&monitor, &["--overwrite", "--seed", "1"]));
+    // A chunk size without room for a slice, and too few demonstrations to hold one out.
+    let e = err(&train(&dir.join("h0"), &["--horizon", "0"]));
+    assert!(e.contains("--horizon 0") && e.contains("at least 2"), "{e}");
+    let few = dir.join("few");
+    ok(&tempo(&["demos", "--out", &s(&few), "--episodes", "5", "--task", "push", "--threads", "1"]));
+    let e = err(&tempo(&[
+        "monitor",
+        "train",
+        "--dataset",
+        &s(&few),
+        "--wam",
+        "zoo/fastwam-s",
+        "--size",
+        "small",
+        "--epochs",
+        "1",
+        "--out",
+        &s(&dir.join("few-m")),
+        "--cache",
+        &s(&cache),
+    ]));
+    assert!(e.contains("hold 5 demonstrations") && e.contains("at least 20"), "{e}");
 }

@@ -54,6 +54,10 @@ pub struct TrainArgs {
     /// Train on palindromes: each demonstration followed by its time-reversed copy, with the
     /// standard labels over the doubled length (the paper's appendix diagnostic).
     pub palindrome: bool,
+    /// Replace a trained monitor already in `out` (without it, such a folder is refused; a folder
+    /// holding only checkpoints of an interrupted training resumes).
+    #[serde(skip)]
+    pub overwrite: bool,
     /// Progress bars.
     #[serde(skip)]
     pub progress: bool,
@@ -96,11 +100,18 @@ pub const HELDOUT_EVERY: usize = 20;
 /// Builds the sequences, trains and writes the monitor folder.
 pub fn run(a: &TrainArgs) -> anyhow::Result<TrainSummary> {
     ensure!(!a.datasets.is_empty(), "give at least one --dataset");
+    ensure!(
+        a.overwrite || !a.out.join(tempo_backends::rpm::card::MONITOR_FILE).exists(),
+        "{} already holds a trained monitor ({}): pick another --out, or pass --overwrite to replace it",
+        a.out.display(),
+        tempo_backends::rpm::card::MONITOR_FILE
+    );
     ensure!(a.variants >= 1, "--variants must be at least 1");
     ensure!((0.0..1.0).contains(&a.p_replan), "--p-replan must be in [0, 1)");
     a.options.validate()?;
     let wam = ModelCard::load(&a.wam).with_context(|| format!("--wam {}", a.wam.display()))?;
     let horizon = a.horizon.unwrap_or(wam.horizon);
+    ensure!(horizon >= 2, "--horizon {horizon}: a chunk needs at least 2 actions (n_p unconditional, then a slice)");
     ensure!(a.n_p >= 1 && a.n_p < horizon, "--n-p {} must be in 1..{horizon} (the chunk size)", a.n_p);
     let runtime: Runtime = a.encoder_runtime.parse()?;
     let mut encoder = FeatureEncoder::open(&a.wam, runtime, RuntimeOptions::default())?;
@@ -142,6 +153,10 @@ pub fn run(a: &TrainArgs) -> anyhow::Result<TrainSummary> {
             }
         }
     }
+    ensure!(
+        counter >= HELDOUT_EVERY,
+        "the datasets hold {counter} demonstrations; every {HELDOUT_EVERY}th is held out to score training, so give at least {HELDOUT_EVERY}"
+    );
     ensure!(
         !train_set.is_empty() && !heldout.is_empty(),
         "the datasets give no decisions: are the demonstrations longer than n_p = {}?",

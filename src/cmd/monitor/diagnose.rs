@@ -75,6 +75,8 @@ impl Palindrome {
             name: "palindrome".into(),
             cache: self.cache.cache,
             palindrome: false,
+            // The diagnostic's own folders: a rerun replaces them.
+            overwrite: true,
             progress: crate::cmd::tty(),
         };
         let r =

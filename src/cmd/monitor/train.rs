@@ -110,6 +110,10 @@ pub struct Train {
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
+    /// Replace a trained monitor already in --out (a folder with only the checkpoints of an
+    /// interrupted training resumes without it).
+    #[arg(long)]
+    overwrite: bool,
     /// Monitor name (default: the folder's name).
     #[arg(long)]
     name: Option<String>,
@@ -151,6 +155,7 @@ impl Train {
             name,
             cache: self.cache.cache,
             palindrome: false,
+            overwrite: self.overwrite,
             progress: crate::cmd::tty(),
         };
         let s = tempowam::monitor::train::run(&args).context("tempo monitor train failed")?;
