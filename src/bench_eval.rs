@@ -94,14 +94,13 @@ fn episodes(plan: &EvalPlan, seeds: std::ops::Range<u64>) -> anyhow::Result<(f64
     for (i, &key) in combos.iter().enumerate() {
         let spec = plan.scheme(key);
         let inst = instance(&plan.build(key))?;
-        let k = inst.model.spec().default_execution;
         let scheme: tempo_core::BoxScheme = match spec {
             SchemeSpec::Tempo(_) => Box::new(spec.tempo_config(&cfg.core.tempo).build(
                 inst.monitor.context("tempo bench eval needs a backbone with a progress monitor")?,
                 tempo_core::KappaTable::default(),
                 tempo_core::SharedDeltaBook::in_memory(),
             )?),
-            SchemeSpec::Fixed(kk) => Box::new(tempo_core::FixedScheme::new(kk.unwrap_or(k))),
+            SchemeSpec::Fixed(k) => Box::new(tempo_core::FixedScheme::new(k.unwrap_or(cfg.core.fixed.k))),
             _ => anyhow::bail!("tempo bench eval compares fixed and tempowam"),
         };
         let exec = Executor::builder(inst.model).scheme(scheme).build()?;

@@ -9,11 +9,14 @@ use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use tempo_backends::{FeatureSource, Runtime};
 use tempo_core::{Config, Error, RateSpan, Result, TempoConfig};
 
+/// The most intra-op threads one model instance may take.
+pub const MAX_INTRA_THREADS: usize = 256;
+
 /// An execution scheme named in the config; it reads and writes as its canonical name
 /// (`fixed`, `fixed:24`, `tempowam`, `tempowam:slice`, `tempowam:elapsed`, `aac`, `auto-horizon`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SchemeSpec {
-    /// `fixed:K`, or `fixed` for the model's default execution horizon.
+    /// `fixed:K`, or `fixed` for `[core.fixed] k` (as `tempo demo` runs it).
     Fixed(Option<usize>),
     /// `tempowam`, or `tempowam:slice` / `tempowam:elapsed` to override `core.tempo.rate_span`.
     Tempo(Option<RateSpan>),
@@ -285,8 +288,42 @@ impl EvalConfig {
         if let Some((b, _)) = self.backbone_schemes.iter().find(|(_, l)| l.is_empty()) {
             return Err(Error::config(format!("backbone_schemes.{b}"), "is empty: list at least one scheme"));
         }
-        if self.intra_threads == 0 {
-            return Err(Error::config("intra_threads", "= 0: must be >= 1"));
+        // A name listed twice would run its episodes twice, count both and fold each into delta'
+        // twice.
+        let twice = |field: String, names: Vec<String>| match names
+            .iter()
+            .enumerate()
+            .find(|(i, n)| names[..*i].contains(n))
+        {
+            Some((_, n)) => Err(Error::config(field, format!("lists `{n}` twice: list each once"))),
+            None => Ok(()),
+        };
+        let names = |v: &[SchemeSpec]| v.iter().map(ToString::to_string).collect();
+        twice("backbones".into(), self.backbones.clone())?;
+        twice("runtimes".into(), self.runtimes.iter().map(ToString::to_string).collect())?;
+        twice("schemes".into(), names(&self.schemes))?;
+        twice("tasks".into(), self.tasks.clone())?;
+        twice("settings".into(), self.settings.iter().map(|s| s.name().to_string()).collect())?;
+        for (b, list) in &self.backbone_schemes {
+            twice(format!("backbone_schemes.{b}"), names(list))?;
+        }
+        if !(1..=MAX_INTRA_THREADS).contains(&self.intra_threads) {
+            return Err(Error::config(
+                "intra_threads",
+                format!(
+                    "= {}: must be in 1..={MAX_INTRA_THREADS} (each worker runs its own model instance; more intra-op threads than cores only contend)",
+                    self.intra_threads
+                ),
+            ));
+        }
+        if self.seed.checked_add(self.trials as u64).is_none() {
+            return Err(Error::config(
+                "seed",
+                format!(
+                    "= {}: seed + trials ({}) must fit in 64 bits: pick a smaller seed",
+                    self.seed, self.trials
+                ),
+            ));
         }
         self.core.validate()
     }
@@ -397,5 +434,39 @@ mod tests {
         assert!(toml::from_str::<EvalConfig>("trails = 3\n").is_err());
         let empty = EvalConfig { schemes: vec![], ..EvalConfig::default() };
         assert!(empty.validate().unwrap_err().to_string().contains("`schemes` is empty"));
+    }
+
+    #[test]
+    fn a_name_listed_twice_is_refused() {
+        let mut c = EvalConfig {
+            tasks: vec!["traverse".into(), "thread".into(), "traverse".into()],
+            ..EvalConfig::default()
+        };
+        let err = c.validate().unwrap_err().to_string();
+        assert!(err.contains("`tasks`") && err.contains("lists `traverse` twice"), "{err}");
+        c.tasks = vec!["traverse".into()];
+        c.schemes = vec![SchemeSpec::Fixed(Some(24)), SchemeSpec::Tempo(None), SchemeSpec::Fixed(Some(24))];
+        assert!(c.validate().unwrap_err().to_string().contains("lists `fixed:24` twice"));
+        c.schemes = vec![SchemeSpec::Fixed(Some(24))];
+        c.settings = vec![SettingName::Clean, SettingName::Clean];
+        assert!(c.validate().unwrap_err().to_string().contains("lists `clean` twice"));
+        c.settings = vec![SettingName::Clean];
+        c.backbone_schemes.insert("mock".into(), vec![SchemeSpec::Aac, SchemeSpec::Aac]);
+        assert!(c.validate().unwrap_err().to_string().contains("`backbone_schemes.mock` lists `aac` twice"));
+        c.backbone_schemes.clear();
+        assert!(c.validate().is_ok());
+    }
+
+    #[test]
+    fn seeds_past_u64_and_unbounded_threads_are_refused() {
+        let c = EvalConfig { seed: u64::MAX, ..EvalConfig::default() };
+        let err = c.validate().unwrap_err().to_string();
+        assert!(err.contains("must fit in 64 bits"), "{err}");
+        assert!(EvalConfig { seed: u64::MAX - 50, ..EvalConfig::default() }.validate().is_ok());
+        let err = EvalConfig { intra_threads: 100_000, ..EvalConfig::default() }
+            .validate()
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("must be in 1..=256"), "{err}");
     }
 }

@@ -97,7 +97,7 @@ fn build_scheme(
     let core = &plan.config().core;
     let spec = plan.scheme(key);
     Ok(match spec {
-        SchemeSpec::Fixed(k) => Box::new(FixedScheme::new(k.unwrap_or(inst.model.spec().default_execution))),
+        SchemeSpec::Fixed(k) => Box::new(FixedScheme::new(k.unwrap_or(core.fixed.k))),
         SchemeSpec::Tempo(_) => {
             let book = books.get(&book_key(key)).cloned().expect("tempowam jobs get a delta' book");
             let Some(monitor) = inst.monitor.take() else {
@@ -259,5 +259,22 @@ mod tests {
         std::fs::write(results_path(dir.path()), format!("{}\n{{\"backb", line(1))).unwrap();
         assert_eq!(read_results(dir.path()).unwrap().len(), 1);
         assert_eq!(std::fs::read_to_string(results_path(dir.path())).unwrap(), format!("{}\n", line(1)));
+    }
+
+    /// The calls of every episode of `scheme` on the toy with `[core.fixed] k = 12`.
+    fn calls_under(scheme: SchemeSpec) -> Vec<usize> {
+        let mut cfg = super::super::EvalConfig { trials: 3, schemes: vec![scheme], ..Default::default() };
+        cfg.core.fixed.k = 12;
+        let plan = EvalPlan::resolve(&cfg).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        run(&plan, dir.path(), 1, false).unwrap();
+        read_results(dir.path()).unwrap().iter().map(|l| l.report.calls).collect()
+    }
+
+    #[test]
+    fn plain_fixed_runs_the_config_s_k() {
+        let fixed = calls_under(SchemeSpec::Fixed(None));
+        assert_eq!(fixed, calls_under(SchemeSpec::Fixed(Some(12))));
+        assert_ne!(fixed, calls_under(SchemeSpec::Fixed(Some(24))));
     }
 }
