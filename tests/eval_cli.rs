@@ -141,6 +141,10 @@ fn bad_eval_configs_say_what_is_wrong() {
         ("seed = 1000001\n", "overlap"),
         ("schemes = [\"auto-horizon\"]\n", "attention"),
         ("tasks = [\"juggle\"]\n", "traverse, thread"),
+        ("tasks = [\"traverse\", \"traverse\"]\n", "lists `traverse` twice"),
+        ("schemes = [\"fixed:12\", \"fixed:12\"]\n", "lists `fixed:12` twice"),
+        ("seed = 18446744073709551615\n", "must fit in 64 bits"),
+        ("intra_threads = 100000\n", "must be in 1..=256"),
         // A model that reads 32x32 images: a build without the renderer cannot feed it, and one
         // with it renders 64x64.
         (
