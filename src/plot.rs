@@ -72,7 +72,7 @@ pub fn line_chart(
             .border_style(BLACK)
             .label_font(("sans-serif", 15))
             .draw()?;
-        root.present().context("cannot render the chart")?;
+        root.present().with_context(|| format!("cannot render the chart {}", path.display()))?;
         Ok(())
     })
 }
@@ -136,7 +136,7 @@ pub fn trace_chart(
             .border_style(BLACK)
             .label_font(("sans-serif", 14))
             .draw()?;
-        root.present().context("cannot render the chart")?;
+        root.present().with_context(|| format!("cannot render the chart {}", path.display()))?;
         Ok(())
     })
 }
@@ -186,7 +186,7 @@ pub fn bar_chart(
             [(SegmentValue::Exact(0), reference), (SegmentValue::Last, reference)],
             ShapeStyle { color: BLACK.to_rgba(), filled: false, stroke_width: 1 },
         ))?;
-        root.present().context("cannot render the chart")?;
+        root.present().with_context(|| format!("cannot render the chart {}", path.display()))?;
         Ok(())
     })
 }
@@ -228,5 +228,17 @@ mod tests {
         assert_eq!(&png[1..4], b"PNG");
         let e = chart(Vec::new()).unwrap_err().to_string();
         assert!(e.contains("nothing to plot for title"), "{e}");
+    }
+
+    #[test]
+    fn a_chart_that_cannot_be_written_names_its_path_and_leaves_no_temp_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("chart.png");
+        std::fs::create_dir(&path).unwrap();
+        let series = [Series { label: "a".into(), points: vec![(1.0, 0.5)], dashed: false }];
+        let e = line_chart(&path, "title", "x", "y", (0.0, 1.0), &series).unwrap_err();
+        assert!(format!("{e:#}").contains(&path.display().to_string()), "{e:#}");
+        let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(names, ["chart.png"], "only the blocking folder is left");
     }
 }

@@ -71,6 +71,8 @@ pub struct Build<'a> {
     pub with_monitor: bool,
     /// Intra-op threads of the model instance.
     pub intra_threads: usize,
+    /// TempoWAM's unconditional prefix (`[core.tempo] n_p`), which a calibration must match.
+    pub n_p: usize,
 }
 
 /// Checks backbone `name` on every runtime of `cfg` and against its tasks before any episode runs,
@@ -213,7 +215,8 @@ fn suite_instance(build: &Build<'_>, dir: &std::path::Path, card: &ModelCard) ->
         .with_context(|| format!("cannot load the model in {}", dir.display()))?;
     let (monitor, kappa) = match backbone.monitor.as_ref().filter(|_| build.with_monitor) {
         Some(m) => {
-            let (monitor, kappa) = open_monitor(m, runtime, opts).with_context(|| {
+            let deployment = (card.horizon, build.n_p);
+            let (monitor, kappa) = open_monitor(m, runtime, opts, deployment).with_context(|| {
                 format!("cannot load the monitor of backbone `{}` ({})", backbone.name, m.dir.display())
             })?;
             (Some(monitor), kappa)
@@ -237,15 +240,21 @@ fn rendered(_env: tempo_adapters::suite::BenchEnv) -> anyhow::Result<Box<dyn Env
 }
 
 /// The monitor a spec names, with its calibration; it runs on `runtime` unless the spec names one.
+/// The calibration must have been fitted for the deployment `(horizon, n_p)`.
 pub fn open_monitor(
     m: &MonitorSpec,
     runtime: Runtime,
     opts: tempo_backends::RuntimeOptions,
+    (horizon, n_p): (usize, usize),
 ) -> anyhow::Result<(Box<dyn ProgressMonitor>, KappaTable)> {
     let runtime = m.runtime.unwrap_or(runtime);
     let monitor = tempo_adapters::monitor::RpmMonitor::open(&m.dir, runtime, opts, m.source)?;
     let kappa = match &m.calibration {
-        Some(path) => crate::monitor::Calibration::load(path, monitor.card())?.kappa_table()?,
+        Some(path) => {
+            let cal = crate::monitor::Calibration::load(path, monitor.card())?;
+            cal.check_deployment(path, horizon, n_p)?;
+            cal.kappa_table()?
+        }
         None => KappaTable::default(),
     };
     Ok((Box::new(monitor), kappa))

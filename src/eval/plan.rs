@@ -109,6 +109,7 @@ impl EvalPlan {
             setting: self.setting(key),
             with_monitor: self.scheme(key).is_tempo(),
             intra_threads: self.cfg.intra_threads,
+            n_p: self.cfg.core.tempo.n_p,
         }
     }
 }

@@ -54,6 +54,9 @@ pub struct Calibration {
     pub tasks: BTreeMap<String, TaskCalibration>,
 }
 
+/// The `kappa_task` values a calibration file may hold.
+pub const KAPPA_RANGE: (f32, f32) = (0.1, 10.0);
+
 impl Calibration {
     /// Reads `path` and checks that it belongs to `card`.
     pub fn load(path: &Path, card: &MonitorCard) -> Result<Self> {
@@ -78,7 +81,37 @@ impl Calibration {
                 card.dir().display()
             )));
         }
+        for (task, t) in &c.tasks {
+            if !(t.kappa.is_finite() && (KAPPA_RANGE.0..=KAPPA_RANGE.1).contains(&t.kappa)) {
+                return Err(bad(format!(
+                    "task `{task}` has kappa_task {}, outside {:?}..={:?} (a fit of progress against u / T_bar is near 1): recalibrate with `tempo monitor calibrate`",
+                    t.kappa, KAPPA_RANGE.0, KAPPA_RANGE.1
+                )));
+            }
+            if !(t.t_bar.is_finite() && t.t_bar > 0.0) {
+                return Err(bad(format!(
+                    "task `{task}` has T_bar {}: must be a positive number of steps",
+                    t.t_bar
+                )));
+            }
+        }
         Ok(c)
+    }
+
+    /// Checks that the file was fitted for the deployment it is used in: chunks of `horizon`
+    /// actions with `n_p` unconditional ones (the decision points the fit used).
+    pub fn check_deployment(&self, path: &Path, horizon: usize, n_p: usize) -> Result<()> {
+        if (self.horizon, self.n_p) == (horizon, n_p) {
+            return Ok(());
+        }
+        Err(Error::CalibrationFile {
+            path: path.to_path_buf(),
+            source: format!(
+                "it was fitted for chunks of {} actions with n_p = {}, and this deployment runs {horizon} with n_p = {n_p}: run `tempo monitor calibrate --horizon {horizon}` for it",
+                self.horizon, self.n_p
+            )
+            .into(),
+        })
     }
 
     /// Writes the file to `path` (pretty-printed JSON), atomically.
@@ -207,5 +240,25 @@ mod tests {
             msg.contains("format \"tempowam-calibration/0\", expected \"tempowam-calibration/1\""),
             "{msg}"
         );
+    }
+
+    #[test]
+    fn an_implausible_kappa_and_another_deployment_are_refused() {
+        let card = fixture_card();
+        let tmp = tempfile::tempdir().unwrap();
+        let path = tmp.path().join("calibration.json");
+        for (kappa, t_bar) in [(1e30, 80.0), (0.0, 80.0), (0.05, 80.0), (1.0, -3.0)] {
+            let mut cal = calibration(&card);
+            let t = cal.tasks.get_mut("push").unwrap();
+            (t.kappa, t.t_bar) = (kappa, t_bar);
+            cal.save(&path).unwrap();
+            let e = Calibration::load(&path, &card).unwrap_err().to_string();
+            assert!(e.contains("task `push`"), "{kappa} {t_bar}: {e}");
+        }
+        let cal = calibration(&card);
+        assert!(cal.check_deployment(&path, 32, card.n_p).is_ok());
+        let e = cal.check_deployment(&path, 16, card.n_p).unwrap_err().to_string();
+        assert!(e.contains("chunks of 32 actions") && e.contains("--horizon 16"), "{e}");
+        assert!(cal.check_deployment(&path, 32, card.n_p + 1).is_err());
     }
 }
