@@ -151,6 +151,21 @@ pub fn run(o: &DemoOptions) -> anyhow::Result<DemoSummary> {
         Ok((kept, failed))
     })?;
     bar.finish_and_clear();
+    if o.dagger.is_none() && recorded.iter().all(|(eps, _)| eps.is_empty()) {
+        let tried: usize = recorded.iter().map(|(_, failed)| failed).sum();
+        let cause = if o.perturb.sigma > 0.0 {
+            format!(
+                " under --perturb {}: lower it (docs/TEMPOBENCH.md records DART demonstrations at 0.3)",
+                o.perturb.sigma
+            )
+        } else {
+            String::new()
+        };
+        anyhow::bail!(
+            "every one of the {tried} episodes failed{cause}; nothing was written to {}",
+            o.out.display()
+        );
+    }
     let meta = DatasetMeta {
         fps: (1.0 / (suite::scene::CONTROL_DT)).round() as u32,
         robot_type: "tempobench-gantry".into(),

@@ -80,6 +80,23 @@ fn demos_round_trip_through_the_lerobot_reader() {
     // A seed outside the demonstration range is refused.
     let e = err(&tempo(&["demos", "--out", dir.join("x").to_str().unwrap(), "--seed", "3"]));
     assert!(e.contains("out of range") && e.contains("1000000000"), "{e}");
+    // A perturbation no expert survives says so, and writes nothing.
+    let wild = dir.join("wild");
+    let e = err(&tempo(&[
+        "demos",
+        "--out",
+        wild.to_str().unwrap(),
+        "--episodes",
+        "1",
+        "--task",
+        "push",
+        "--perturb",
+        "1e6",
+        "--seed",
+        &seed,
+    ]));
+    assert!(e.contains("episodes failed under --perturb 1000000") && e.contains("lower it"), "{e}");
+    assert!(!wild.exists(), "nothing written");
     // A truncated parquet file is named in the error.
     let data = out.join("data/chunk-000/file-000.parquet");
     let bytes = std::fs::read(&data).unwrap();
