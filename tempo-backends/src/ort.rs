@@ -145,7 +145,17 @@ impl Graph for OrtGraph {
                 .map_err(|e| Error::backend("ort", format!("input `{name}` of shape {:?}: {e}", t.shape)))?;
             feed.push((name.as_str(), value));
         }
-        let out = self.session.run(feed).map_err(|e| Error::backend("ort", e))?;
+        let out = self.session.run(feed).map_err(|e| {
+            let shapes: Vec<_> = self.inputs.iter().zip(inputs).map(|(n, t)| format!("{n} {:?}", t.shape)).collect();
+            Error::model_file_caused_by(
+                &self.path,
+                format!(
+                    "refused the inputs {}; when card.json's horizon or sizes disagree with the exported graph, fix card.json or re-export the model",
+                    shapes.join(", ")
+                ),
+                e,
+            )
+        })?;
         self.outputs
             .iter()
             .map(|name| {

@@ -274,6 +274,31 @@ fn an_onnx_graph_whose_names_differ_from_the_card_is_rejected() {
     );
 }
 
+/// A card whose horizon disagrees with its ONNX graph: ORT's refusal names the file, the shapes
+/// and card.json.
+#[cfg(feature = "ort")]
+#[test]
+fn a_card_horizon_the_onnx_graph_does_not_take_names_card_json() {
+    let dir = Scratch::copy_of("fastwam", "onnx-horizon");
+    let horizon = dir.card().horizon;
+    dir.edit_card(|card| card["horizon"] = serde_json::json!(horizon + 3));
+    let card = dir.card();
+    let mut graph = open_graph(&card, Part::Model, Runtime::Ort, RuntimeOptions::default()).unwrap();
+    let t = |shape: Vec<usize>| {
+        tempo_backends::Tensor::new(shape.clone(), vec![0.1; shape.iter().product()]).unwrap()
+    };
+    let inputs = [
+        t(vec![1, card.state_dim]),
+        t(vec![1, card.instructions.len()]),
+        t(vec![1, card.horizon, card.action_dim]),
+    ];
+    assert_model_file(
+        graph.run(&inputs),
+        &dir.path(&card.files.onnx),
+        &["refused the inputs", &format!("noise [1, {}, {}]", horizon + 3, card.action_dim), "card.json"],
+    );
+}
+
 /// The encoder's ONNX file in place of the full model's: a valid graph with other names.
 #[cfg(feature = "ort")]
 #[test]
