@@ -261,3 +261,37 @@ fn resolved_configs_keep_their_bytes() {
         assert_eq!(again.to_toml(), resolved, "{}", path.display());
     }
 }
+
+/// A resume with a model whose content changed is refused (old and new episodes would mix in one
+/// row), and a second writer is kept out while one holds the folder.
+#[cfg(all(feature = "mujoco", feature = "ort"))]
+#[test]
+fn a_resume_with_a_changed_model_or_a_second_writer_is_refused() {
+    let tmp = scratch("identity");
+    let dir = tmp.path();
+    let model = dir.join("model");
+    std::fs::create_dir(&model).unwrap();
+    let zoo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("zoo/fastwam-s2");
+    for f in ["card.json", "model.onnx", "model.safetensors", "encoder.onnx", "encoder.safetensors"] {
+        std::fs::copy(zoo.join(f), model.join(f)).unwrap();
+    }
+    let out = dir.join("run");
+    let (m, o) = (model.to_str().unwrap(), out.to_str().unwrap());
+    let args = ["eval", "--backbone", m, "--runtime", "ort", "--scheme", "fixed:24", "--task", "reach"];
+    let args: Vec<&str> =
+        args.iter().copied().chain(["--setting", "clean", "--trials", "1", "--out", o]).collect();
+    ok(&tempo(&args));
+    assert!(out.join("inputs.json").is_file());
+    // Another writer holds the folder: process 1 always runs.
+    std::fs::write(out.join("lock"), "1\n").unwrap();
+    let e = common::err(&tempo(&args));
+    assert!(e.contains("being written by process 1"), "{e}");
+    std::fs::remove_file(out.join("lock")).unwrap();
+    // The same model resumes; an edited card is another model.
+    assert!(ok(&tempo(&args)).contains("0 episodes run, 1 found done"));
+    let card = std::fs::read_to_string(model.join("card.json")).unwrap();
+    std::fs::write(model.join("card.json"), format!("{card}\n")).unwrap();
+    let e = common::err(&tempo(&args));
+    assert!(e.contains("made with other inputs") && e.contains("the model of backbone"), "{e}");
+    assert_eq!(lines(&out), 1, "nothing appended");
+}

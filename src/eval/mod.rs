@@ -9,6 +9,7 @@
 
 mod backbone;
 mod config;
+mod folder;
 mod groups;
 mod plan;
 mod progress;

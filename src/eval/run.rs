@@ -17,6 +17,7 @@ use tempo_core::{
 
 use super::backbone::{Instance, instance};
 use super::config::SchemeSpec;
+use super::folder::{RunLock, claim};
 use super::plan::{EvalPlan, JobKey};
 use crate::bar::progress_bar;
 use crate::pool::run_jobs;
@@ -128,16 +129,8 @@ pub struct RunStats {
 pub fn run(plan: &EvalPlan, out: &Path, threads: usize, progress: bool) -> anyhow::Result<RunStats> {
     let cfg = plan.config();
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let resolved = cfg.to_toml();
-    let cfg_path = out.join("config.toml");
-    match std::fs::read_to_string(&cfg_path) {
-        Ok(old) if old != resolved => bail!(
-            "{} holds results of another config: resume only with the same config, or pick another --out",
-            out.display()
-        ),
-        Ok(_) => {}
-        Err(_) => write_atomic(&cfg_path, resolved.as_bytes())?,
-    }
+    let _lock = RunLock::take(out)?;
+    claim(plan, out)?;
     // The seeds already run, by the names their lines carry.
     let mut done: HashMap<JobNames, HashSet<u64>> = HashMap::new();
     for l in read_results(out)? {
