@@ -142,4 +142,31 @@ fn train_calibrate_and_trace_a_small_monitor() {
         &s(&cache),
     ]));
     assert!(e.contains("hold 5 demonstrations") && e.contains("at least 20"), "{e}");
+
+    // Re-recorded in place with the same number of episodes, the dataset is encoded again instead of
+    // reusing the cached features of the old frames.
+    let cached = || {
+        std::fs::read_dir(&cache)
+            .unwrap()
+            .filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().starts_with("features-"))
+            .count()
+    };
+    let before = cached();
+    let other_seed = (tempo_adapters::suite::DEMO_SEEDS.start + 500).to_string();
+    ok(&tempo(&[
+        "demos",
+        "--out",
+        &s(&ds),
+        "--episodes",
+        "20",
+        "--task",
+        "push",
+        "--threads",
+        "1",
+        "--overwrite",
+        "--seed",
+        &other_seed,
+    ]));
+    ok(&train(&dir.join("m2"), &[]));
+    assert_eq!(cached(), before + 1, "the new frames got their own cache file");
 }

@@ -1,5 +1,6 @@
 //! Observation features of every demonstration frame, computed once with a model's encoder and
-//! cached on disk, keyed by the model card's hash and the dataset.
+//! cached on disk, keyed by the model card's hash and the content the encoder reads (every
+//! frame's instruction, state and image), so a dataset re-recorded in place is encoded again.
 
 use std::path::{Path, PathBuf};
 
@@ -19,11 +20,26 @@ pub struct FrameFeatures {
     pub episodes: Vec<Vec<f32>>,
 }
 
-/// The cache file of `dataset_dir`'s features under the encoder of `card_hash`.
-fn cache_path(cache: &Path, dataset_dir: &Path, frames: usize, card_hash: &str) -> PathBuf {
-    let dir = std::fs::canonicalize(dataset_dir).unwrap_or_else(|_| dataset_dir.to_path_buf());
-    let key = Sha256::digest(format!("{}\n{frames}", dir.display()));
-    let key: String = key.iter().take(8).map(|b| format!("{b:02x}")).collect();
+/// The cache file of `dataset`'s features under the encoder of `card_hash`: named by a hash of
+/// what the encoder reads, episode by episode.
+fn cache_path(cache: &Path, dataset: &Dataset, card_hash: &str) -> PathBuf {
+    let mut h = Sha256::new();
+    for ep in &dataset.episodes {
+        h.update(dataset.meta.tasks[ep.task_index].as_bytes());
+        h.update((ep.states.len() as u64).to_le_bytes());
+        for v in &ep.states {
+            h.update(v.to_le_bytes());
+        }
+        for image in ep.images.iter().flatten() {
+            h.update(
+                [image.width as u64, image.height as u64, image.channels as u64]
+                    .map(u64::to_le_bytes)
+                    .concat(),
+            );
+            h.update(&image.data);
+        }
+    }
+    let key: String = h.finalize().iter().take(8).map(|b| format!("{b:02x}")).collect();
     cache.join(format!("features-{}-{key}.f32", &card_hash[..16]))
 }
 
@@ -46,7 +62,7 @@ pub fn load_or_compute(
         );
     }
     let frames: usize = dataset.episodes.iter().map(|e| e.states.len() / state_dim).sum();
-    let path = cache_path(cache, dataset_dir, frames, encoder.card().hash());
+    let path = cache_path(cache, dataset, encoder.card().hash());
     if let Ok(bytes) = std::fs::read(&path) {
         if bytes.len() != frames * dim * 4 {
             bail!(
@@ -89,4 +105,39 @@ fn split(dataset: &Dataset, state_dim: usize, dim: usize, all: &[f32]) -> FrameF
         at += n;
     }
     FrameFeatures { dim, episodes }
+}
+
+#[cfg(test)]
+mod tests {
+    use tempo_adapters::dataset::{self, DatasetMeta, DatasetWriter, Episode};
+
+    use super::*;
+
+    fn dataset(dir: &Path, first_state: f32) -> Dataset {
+        let meta = DatasetMeta {
+            fps: 10,
+            robot_type: String::new(),
+            state_names: vec!["x".into(), "y".into()],
+            action_names: vec!["a".into()],
+            tasks: vec!["reach".into()],
+        };
+        let mut w = DatasetWriter::create(dir, meta, true).unwrap();
+        w.add_episode(&Episode::new(0, vec![first_state, 0.5, 0.25, 0.75], vec![0.1, 0.2])).unwrap();
+        w.finish().unwrap();
+        dataset::read(dir).unwrap()
+    }
+
+    #[test]
+    fn the_cache_is_keyed_by_the_frames_not_the_folder() {
+        let tmp = tempfile::tempdir().unwrap();
+        let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+        let cache = tmp.path().join("cache");
+        let hash = "0".repeat(64);
+        let key = |d: &Dataset| cache_path(&cache, d, &hash);
+        let first = key(&dataset(&a, 0.0));
+        // The same frames in another folder share the cache file.
+        assert_eq!(key(&dataset(&b, 0.0)), first);
+        // Re-recorded in place with as many frames but another state: another file.
+        assert_ne!(key(&dataset(&a, 1.0)), first);
+    }
 }
