@@ -1,6 +1,7 @@
 //! Training checkpoints: after each epoch the weights, the Adam state and the reports so far, so
 //! that a run resumed from a checkpoint continues exactly as the uninterrupted run would have.
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use burn::module::Module;
@@ -30,6 +31,10 @@ pub(super) struct Checkpoint {
     model: String,
     /// The Adam state (moments and step counts).
     optimizer: String,
+    /// SHA-256 of the two files, so a damaged or replaced one is refused on resume (checkpoints
+    /// written before this field are resumed unchecked).
+    #[serde(default)]
+    sha256: BTreeMap<String, String>,
     pub(super) reports: Vec<EpochReport>,
 }
 
@@ -79,6 +84,19 @@ impl Checkpoint {
         optim: ModuleOptimizer,
     ) -> Result<(Rpm, ModuleOptimizer)> {
         let (mp, op) = (dir.join(&self.model), dir.join(&self.optimizer));
+        for (name, path) in [(&self.model, &mp), (&self.optimizer, &op)] {
+            if let Some(want) = self.sha256.get(name) {
+                let got = crate::card::file_sha256(path)?;
+                if got != *want {
+                    return Err(Error::model_file(
+                        path,
+                        format!(
+                            "has sha256 {got}, but the checkpoint recorded {want}: it was damaged or replaced since; delete the directory to start afresh"
+                        ),
+                    ));
+                }
+            }
+        }
         let model = model.try_load_file(&mp).map_err(|e| {
             Error::model_file_caused_by(
                 &mp,
@@ -115,6 +133,10 @@ impl Checkpoint {
         model.clone().save_file(&mp).map_err(|e| Error::model_file_caused_by(&mp, "cannot be written", e))?;
         let op = dir.join(&optim_file);
         optim.save(&op).map_err(|e| Error::model_file_caused_by(&op, "cannot be written", e))?;
+        let sha256 = [(&model_file, &mp), (&optim_file, &op)]
+            .into_iter()
+            .map(|(name, path)| Ok((name.clone(), crate::card::file_sha256(path)?)))
+            .collect::<Result<_>>()?;
         let ck = Checkpoint {
             format: CHECKPOINT_FORMAT.into(),
             config: *cfg,
@@ -122,6 +144,7 @@ impl Checkpoint {
             seed,
             model: model_file.clone(),
             optimizer: optim_file.clone(),
+            sha256,
             reports: reports.to_vec(),
         };
         let json = serde_json::to_vec_pretty(&ck).map_err(|e| Error::backend("burn", e))?;

@@ -377,6 +377,15 @@ mod tests {
         assert_eq!((calls, again.len()), (0, 3));
         let e = train(&cfg.with_hh(16), &data, &heldout, &opts3, &mut |_| {}).unwrap_err().to_string();
         assert!(e.contains("holds a checkpoint of another monitor config"), "{e}");
+        // A flipped byte in the saved weights is refused on resume.
+        let weights = dir.join("epoch-0003.bpk");
+        let mut bytes = std::fs::read(&weights).unwrap();
+        let last = bytes.len() - 1;
+        bytes[last] ^= 0x01;
+        std::fs::write(&weights, bytes).unwrap();
+        let opts4 = TrainOptions { epochs: 4, ..opts3 };
+        let e = train(&cfg, &data, &heldout, &opts4, &mut |_| {}).unwrap_err().to_string();
+        assert!(e.contains("epoch-0003.bpk") && e.contains("damaged or replaced"), "{e}");
     }
 
     #[test]
