@@ -1,11 +1,12 @@
 //! `tempo eval` and `tempo report`: schemes compared on a benchmark, with tables and plots.
 //!
-//! A run folder holds `config.toml` (the resolved config), `results.jsonl` (one line per episode,
-//! appended as episodes finish, so an interrupted run resumes where it stopped), `delta/` (the
-//! cross-episode `delta'` of every TempoWAM scheme and setting, rewritten atomically after each
-//! episode), and what `tempo report` makes from them: `summary.md`, `summary.json` and plots.
-//! An interrupt between an episode's `delta'` save and its results line folds that episode into
-//! `delta'` twice on resume.
+//! A run folder holds `config.toml` (the resolved config) and `inputs.json` (the content hashes
+//! of its models, monitors and calibrations; both checked on resume), `results.jsonl` (one line per
+//! episode, appended as episodes finish, so an interrupted run resumes where it stopped), `delta/`
+//! (the cross-episode `delta'` of every TempoWAM scheme and setting, rewritten atomically after
+//! each episode and rebuilt from `results.jsonl` on resume when it disagrees), `lock` while a
+//! `tempo eval` writes it, and what `tempo report` makes from them: `summary.md`, `summary.json`
+//! and plots.
 
 mod backbone;
 mod config;

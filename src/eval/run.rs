@@ -11,8 +11,8 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
 use tempo_core::{
-    AacScheme, AutoHorizonScheme, BoxScheme, EpisodeReport, Executor, FixedScheme, SharedDeltaBook,
-    write_atomic,
+    AacScheme, AutoHorizonScheme, BoxScheme, DeltaBook, DeltaParams, EpisodeReport, Executor, FixedScheme,
+    SharedDeltaBook, write_atomic,
 };
 
 use super::backbone::{Instance, instance};
@@ -115,6 +115,30 @@ fn build_scheme(
     })
 }
 
+/// Makes the delta' book at `path` hold what the results say it must: the results' outcomes
+/// folded in order. A book that disagrees (missing, edited, copied from another setting, or
+/// holding an episode whose results line an interrupt lost) is rebuilt from them, with a note on
+/// standard error.
+fn reconcile(path: &Path, params: &DeltaParams, outcomes: &[(String, bool)]) -> anyhow::Result<()> {
+    let want = DeltaBook::replay(params, outcomes.iter().map(|(t, s)| (t.as_str(), *s)));
+    let have = match DeltaBook::load(path) {
+        Ok(book) => Some(book),
+        Err(e) => {
+            eprintln!("warning: {e}");
+            None
+        }
+    };
+    if have.as_ref() != Some(&want) {
+        eprintln!(
+            "warning: {} disagrees with results.jsonl ({} episodes); rebuilt from the results",
+            path.display(),
+            outcomes.len()
+        );
+        want.save(path)?;
+    }
+    Ok(())
+}
+
 /// What a run did.
 pub struct RunStats {
     /// Episodes run now.
@@ -131,9 +155,13 @@ pub fn run(plan: &EvalPlan, out: &Path, threads: usize, progress: bool) -> anyho
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let _lock = RunLock::take(out)?;
     claim(plan, out)?;
-    // The seeds already run, by the names their lines carry.
+    // The seeds already run, by the names their lines carry, and each delta' book's outcomes in
+    // the order they were folded.
     let mut done: HashMap<JobNames, HashSet<u64>> = HashMap::new();
+    let mut outcomes: HashMap<String, Vec<(String, bool)>> = HashMap::new();
     for l in read_results(out)? {
+        let book = format!("{}-{}-{}-{}", l.backbone, l.runtime, l.report.scheme, l.report.setting);
+        outcomes.entry(book).or_default().push((l.report.task.clone(), l.report.success));
         let names = (l.backbone, l.runtime, l.report.scheme, l.report.task, l.report.setting);
         done.entry(names).or_default().insert(l.report.seed);
     }
@@ -152,6 +180,7 @@ pub fn run(plan: &EvalPlan, out: &Path, threads: usize, progress: bool) -> anyho
             Some(book) => book.clone(),
             None => {
                 let path = out.join("delta").join(format!("{}.json", name.replace([':', '/'], "_")));
+                reconcile(&path, &cfg.core.tempo.delta, outcomes.get(&name).map_or(&[][..], Vec::as_slice))?;
                 let book = SharedDeltaBook::open(path)?;
                 by_file.insert(name, book.clone());
                 book
@@ -269,5 +298,35 @@ mod tests {
         let fixed = calls_under(SchemeSpec::Fixed(None));
         assert_eq!(fixed, calls_under(SchemeSpec::Fixed(Some(12))));
         assert_ne!(fixed, calls_under(SchemeSpec::Fixed(Some(24))));
+    }
+
+    #[test]
+    fn a_delta_book_that_disagrees_with_the_results_is_rebuilt_from_them() {
+        let cfg = super::super::EvalConfig {
+            trials: 4,
+            schemes: vec![SchemeSpec::Tempo(None)],
+            ..Default::default()
+        };
+        let plan = EvalPlan::resolve(&cfg).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        run(&plan, dir.path(), 1, false).unwrap();
+        let path = dir.path().join("delta/mock-native-tempowam-clean.json");
+        let made = std::fs::read(&path).unwrap();
+        for spoil in [
+            |p: &Path| std::fs::remove_file(p).unwrap(),
+            |p: &Path| {
+                std::fs::write(p, r#"{"tasks": {"traverse": {"delta": 50.0, "s_hat": 0.5, "episodes": 4}}}"#)
+                    .unwrap()
+            },
+            |p: &Path| {
+                let other = p.with_file_name("mock-native-tempowam-randomized.json");
+                std::fs::copy(other, p).unwrap();
+            },
+        ] {
+            spoil(&path);
+            let stats = run(&plan, dir.path(), 1, false).unwrap();
+            assert_eq!(stats.ran, 0);
+            assert_eq!(std::fs::read(&path).unwrap(), made);
+        }
     }
 }

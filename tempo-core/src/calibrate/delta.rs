@@ -112,6 +112,17 @@ impl DeltaBook {
         Ok(book)
     }
 
+    /// The book that folding `outcomes` (task id, success), in order, into an empty book gives:
+    /// what a run's results say its book must hold.
+    pub fn replay<'a>(params: &DeltaParams, outcomes: impl IntoIterator<Item = (&'a str, bool)>) -> Self {
+        let mut book = DeltaBook::default();
+        for (task, success) in outcomes {
+            let entry = book.tasks.entry(task.to_string()).or_insert_with(|| params.fresh());
+            params.update(entry, success);
+        }
+        book
+    }
+
     /// Writes the book atomically (temp file + rename).
     pub fn save(&self, path: &Path) -> Result<()> {
         let text = serde_json::to_string_pretty(self).expect("a map of floats serialises");
@@ -316,5 +327,23 @@ mod tests {
         c.on_episode_start(&task).unwrap();
         assert!(c.on_episode_end(false).is_err());
         assert_eq!(std::fs::read_to_string(&path).unwrap(), before);
+    }
+
+    #[test]
+    fn replaying_outcomes_gives_the_book_the_calibrator_folds() {
+        let (_dir, path) = scratch();
+        let params = DeltaParams::default();
+        let book = SharedDeltaBook::open(&path).unwrap();
+        let mut c = DeltaCalibrator::new(params, book.clone());
+        let outcomes = [("reach", true), ("push", false), ("reach", false), ("reach", true)];
+        for (task, success) in outcomes {
+            c.on_episode_start(&TaskInfo::new(task, "", "clean", 50.0)).unwrap();
+            c.on_episode_end(success).unwrap();
+        }
+        let replayed = DeltaBook::replay(&params, outcomes);
+        assert_eq!(replayed, book.snapshot());
+        assert_eq!(replayed, DeltaBook::load(&path).unwrap());
+        assert_eq!(replayed.tasks["reach"].episodes, 3);
+        assert_eq!(DeltaBook::replay(&params, []), DeltaBook::default());
     }
 }
