@@ -111,7 +111,10 @@ pub fn run(a: &TrainArgs) -> anyhow::Result<TrainSummary> {
     a.options.validate()?;
     let wam = ModelCard::load(&a.wam).with_context(|| format!("--wam {}", a.wam.display()))?;
     let horizon = a.horizon.unwrap_or(wam.horizon);
-    ensure!(horizon >= 2, "--horizon {horizon}: a chunk needs at least 2 actions (n_p unconditional, then a slice)");
+    ensure!(
+        horizon >= 2,
+        "--horizon {horizon}: a chunk needs at least 2 actions (n_p unconditional, then a slice)"
+    );
     ensure!(a.n_p >= 1 && a.n_p < horizon, "--n-p {} must be in 1..{horizon} (the chunk size)", a.n_p);
     let runtime: Runtime = a.encoder_runtime.parse()?;
     let mut encoder = FeatureEncoder::open(&a.wam, runtime, RuntimeOptions::default())?;
