@@ -13,6 +13,7 @@
 //! the wall, so long open-loop prefixes drift off the gap. [`OracleMonitor`] simulates the
 //! candidate slice from the true state with the nominal dynamics.
 
+pub mod fuzz;
 mod geometry;
 mod mock_wam;
 mod oracle;
