@@ -13,6 +13,7 @@ pub mod setting;
 pub mod sim;
 pub mod task;
 mod tasks;
+pub mod warnings;
 
 pub use env::{ACTION_DIM, BenchEnv, STATE_DIM, SuiteTask};
 pub use rollout::{ExpertEpisode, Perturbation, expert_episode, expert_episode_with};

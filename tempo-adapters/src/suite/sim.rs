@@ -36,6 +36,7 @@ fn missing(what: &str, name: &str) -> Error {
 impl Sim {
     /// Data for `model`, at the home pose.
     pub fn new(model: Arc<MjModel>) -> Result<Self> {
+        super::warnings::install();
         let tcp = model.name_to_id(MjtObjBase::mjOBJ_SITE, "tcp").ok_or_else(|| missing("site", "tcp"))?;
         let mut arm_q = [0; 5];
         for (slot, name) in arm_q.iter_mut().zip(["x", "y", "z", "yaw", "fl"]) {
