@@ -19,22 +19,16 @@ fn train_calibrate_and_trace_a_small_monitor() {
     let (ds, monitor, cache, traces) = (dir.join("ds"), dir.join("m"), dir.join("cache"), dir.join("traces"));
     let s = |p: &PathBuf| p.to_str().unwrap().to_string();
     ok(&tempo(&["demos", "--out", &s(&ds), "--episodes", "20", "--task", "push", "--threads", "1"]));
-    let text = ok(&tempo(&[
-        "monitor",
-        "train",
-        "--dataset",
-        &s(&ds),
-        "--wam",
-        "zoo/fastwam-s",
-        "--size",
-        "small",
-        "--epochs",
-        "1",
-        "--out",
-        &s(&monitor),
-        "--cache",
-        &s(&cache),
-    ]));
+    // A small monitor trained on `data` into `out`, with `extra` flags.
+    let train = |data: &PathBuf, out: &PathBuf, extra: &[&str]| {
+        let (data, out, cache) = (s(data), s(out), s(&cache));
+        let mut args =
+            vec!["monitor", "train", "--dataset", &data, "--wam", "zoo/fastwam-s", "--size", "small"];
+        args.extend(["--epochs", "1", "--cache", &cache, "--out", &out]);
+        args.extend(extra);
+        tempo(&args)
+    };
+    let text = ok(&train(&ds, &monitor, &[]));
     assert!(text.contains(" / 1 held-out sequences"), "{text}");
     ok(&tempo(&[
         "monitor",
@@ -107,40 +101,17 @@ fn train_calibrate_and_trace_a_small_monitor() {
     assert!(!dir.join("img-monitor").exists(), "nothing written");
 
     // A trained monitor is not overwritten without --overwrite, and nothing of it changes.
-    let train = |out: &PathBuf, extra: &[&str]| {
-        let (ds, out, cache) = (s(&ds), s(out), s(&cache));
-        let mut args =
-            vec!["monitor", "train", "--dataset", &ds, "--wam", "zoo/fastwam-s", "--size", "small"];
-        args.extend(["--epochs", "1", "--cache", &cache, "--out", &out]);
-        args.extend(extra);
-        tempo(&args)
-    };
     let before = std::fs::read(monitor.join("rpm.safetensors")).unwrap();
-    let e = err(&train(&monitor, &[]));
+    let e = err(&train(&ds, &monitor, &[]));
     assert!(e.contains("already holds a trained monitor") && e.contains("--overwrite"), "{e}");
     assert_eq!(std::fs::read(monitor.join("rpm.safetensors")).unwrap(), before);
-    ok(&train(&monitor, &["--overwrite", "--seed", "1"]));
+    ok(&train(&ds, &monitor, &["--overwrite", "--seed", "1"]));
     // A chunk size without room for a slice, and too few demonstrations to hold one out.
-    let e = err(&train(&dir.join("h0"), &["--horizon", "0"]));
+    let e = err(&train(&ds, &dir.join("h0"), &["--horizon", "0"]));
     assert!(e.contains("--horizon 0") && e.contains("at least 2"), "{e}");
     let few = dir.join("few");
     ok(&tempo(&["demos", "--out", &s(&few), "--episodes", "5", "--task", "push", "--threads", "1"]));
-    let e = err(&tempo(&[
-        "monitor",
-        "train",
-        "--dataset",
-        &s(&few),
-        "--wam",
-        "zoo/fastwam-s",
-        "--size",
-        "small",
-        "--epochs",
-        "1",
-        "--out",
-        &s(&dir.join("few-m")),
-        "--cache",
-        &s(&cache),
-    ]));
+    let e = err(&train(&few, &dir.join("few-m"), &[]));
     assert!(e.contains("hold 5 demonstrations") && e.contains("at least 20"), "{e}");
 
     // Re-recorded in place with the same number of episodes, the dataset is encoded again instead of
@@ -167,6 +138,6 @@ fn train_calibrate_and_trace_a_small_monitor() {
         "--seed",
         &other_seed,
     ]));
-    ok(&train(&dir.join("m2"), &[]));
+    ok(&train(&ds, &dir.join("m2"), &[]));
     assert_eq!(cached(), before + 1, "the new frames got their own cache file");
 }
