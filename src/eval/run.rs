@@ -53,7 +53,9 @@ pub fn read_results(dir: &Path) -> anyhow::Result<Vec<EpisodeLine>> {
     let lines: Vec<&str> = text.lines().collect();
     let mut out = Vec::with_capacity(lines.len());
     for (i, line) in lines.iter().enumerate() {
-        match serde_json::from_str::<EpisodeLine>(line) {
+        match verified(line)
+            .and_then(|body| serde_json::from_str::<EpisodeLine>(&body).map_err(|e| e.to_string()))
+        {
             Ok(l) => out.push(l),
             Err(_) if i + 1 == lines.len() && !text.ends_with('\n') => {
                 let kept: String = lines[..i].iter().map(|l| format!("{l}\n")).collect();
@@ -67,6 +69,35 @@ pub fn read_results(dir: &Path) -> anyhow::Result<Vec<EpisodeLine>> {
         }
     }
     Ok(out)
+}
+
+/// What ends every results line: its checksum, the first 16 hex digits of the SHA-256 of the
+/// line without it, so a line damaged on disk is told apart from a valid record.
+const CHECK: &str = ",\"check\":\"";
+
+/// `json` (one object) with its checksum as the last field.
+fn with_check(json: &str) -> String {
+    let body = json.strip_suffix('}').expect("an episode line is a JSON object");
+    format!("{body}{CHECK}{}\"}}", digest(json))
+}
+
+/// The record of `line` without its checksum; an error when the checksum does not match. Lines
+/// written before checksums existed are taken as they are.
+fn verified(line: &str) -> Result<std::borrow::Cow<'_, str>, String> {
+    let Some(at) = line.rfind(CHECK) else { return Ok(line.into()) };
+    let (body, tail) = (&line[..at], &line[at + CHECK.len()..]);
+    let Some(want) = tail.strip_suffix("\"}") else { return Ok(line.into()) };
+    let json = format!("{body}}}");
+    if digest(&json) == want {
+        Ok(json.into())
+    } else {
+        Err("its checksum does not match: the line was damaged".into())
+    }
+}
+
+fn digest(json: &str) -> String {
+    use sha2::{Digest, Sha256};
+    Sha256::digest(json.as_bytes()).iter().take(8).map(|b| format!("{b:02x}")).collect()
 }
 
 /// The names a job's episodes carry in `results.jsonl`: backbone, runtime, scheme, task, setting.
@@ -222,7 +253,7 @@ pub fn run(plan: &EvalPlan, out: &Path, threads: usize, progress: bool) -> anyho
                 .with_context(|| format!("{task} / {setting} / seed {seed}"))?;
             report.scheme.clone_from(scheme);
             let line = EpisodeLine { backbone: backbone.clone(), runtime: runtime.clone(), report };
-            let mut text = serde_json::to_string(&line)?;
+            let mut text = with_check(&serde_json::to_string(&line)?);
             text.push('\n');
             let mut s = sink.lock().unwrap_or_else(|e| e.into_inner());
             s.0.write_all(text.as_bytes())
@@ -328,5 +359,21 @@ mod tests {
             assert_eq!(stats.ran, 0);
             assert_eq!(std::fs::read(&path).unwrap(), made);
         }
+    }
+
+    #[test]
+    fn a_results_line_carries_its_checksum_and_a_damaged_one_is_skipped() {
+        let dir = tempfile::tempdir().unwrap();
+        let (a, b) = (with_check(&line(1)), with_check(&line(2)));
+        assert!(a.ends_with("\"}") && a.contains(",\"check\":\""), "{a}");
+        assert_eq!(verified(&a).unwrap(), line(1));
+        // One digit of the seed changed: still JSON, still an episode, but not what was written.
+        let damaged = b.replacen("\"seed\":2", "\"seed\":7", 1);
+        assert!(verified(&damaged).is_err());
+        // Lines from before checksums read as they are.
+        let text = format!("{a}\n{damaged}\n{}\n", line(3));
+        std::fs::write(results_path(dir.path()), text).unwrap();
+        let seeds: Vec<u64> = read_results(dir.path()).unwrap().iter().map(|l| l.report.seed).collect();
+        assert_eq!(seeds, [1, 3]);
     }
 }
