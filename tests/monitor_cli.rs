@@ -101,6 +101,19 @@ fn train_calibrate_and_trace_a_small_monitor() {
     assert!(!dir.join("img-monitor").exists(), "nothing written");
 
     // A trained monitor is not overwritten without --overwrite, and nothing of it changes.
+    // A damaged feature cache is noticed by its checksum and encoded again.
+    let feature_file = std::fs::read_dir(&cache)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|x| x == "f32"))
+        .unwrap();
+    let good = std::fs::read(&feature_file).unwrap();
+    let mut bad = good.clone();
+    bad[5] ^= 0x40;
+    std::fs::write(&feature_file, &bad).unwrap();
+    let out = train(&ds, &dir.join("m-recheck"), &[]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("does not match its checksum"), "{out:?}");
+    assert_eq!(std::fs::read(&feature_file).unwrap(), good, "the cache is written again");
     let before = std::fs::read(monitor.join("rpm.safetensors")).unwrap();
     let e = err(&train(&ds, &monitor, &[]));
     assert!(e.contains("already holds a trained monitor") && e.contains("--overwrite"), "{e}");
@@ -119,7 +132,7 @@ fn train_calibrate_and_trace_a_small_monitor() {
     let cached = || {
         std::fs::read_dir(&cache)
             .unwrap()
-            .filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().starts_with("features-"))
+            .filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "f32"))
             .count()
     };
     let before = cached();

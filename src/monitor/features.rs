@@ -63,7 +63,20 @@ pub fn load_or_compute(
     }
     let frames: usize = dataset.episodes.iter().map(|e| e.states.len() / state_dim).sum();
     let path = cache_path(cache, dataset, encoder.card().hash());
-    if let Ok(bytes) = std::fs::read(&path) {
+    let sum_path = path.with_extension("f32.sha256");
+    let sum = |bytes: &[u8]| -> String { Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect() };
+    let cached = std::fs::read(&path).ok().filter(|bytes| match std::fs::read_to_string(&sum_path) {
+        Ok(want) if want.trim() != sum(bytes) => {
+            eprintln!(
+                "warning: feature cache {} does not match its checksum: encoding again",
+                path.display()
+            );
+            false
+        }
+        // Caches written before checksums are taken as they are.
+        _ => true,
+    });
+    if let Some(bytes) = cached {
         if bytes.len() != frames * dim * 4 {
             bail!(
                 "feature cache {} holds {} bytes, expected {} ({frames} frames x {dim}): delete it to recompute",
@@ -93,6 +106,7 @@ pub fn load_or_compute(
     std::fs::create_dir_all(cache).with_context(|| format!("cannot create {}", cache.display()))?;
     let bytes: Vec<u8> = all.iter().flat_map(|v| v.to_le_bytes()).collect();
     write_atomic(&path, &bytes)?;
+    write_atomic(&sum_path, sum(&bytes).as_bytes())?;
     Ok(split(dataset, state_dim, dim, &all))
 }
 
