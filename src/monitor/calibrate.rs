@@ -118,6 +118,7 @@ pub fn run(a: &CalibrateArgs) -> anyhow::Result<(Calibration, PathBuf)> {
         source,
         datasets: a.datasets.clone(),
         tasks,
+        check: None,
     };
     let path = a.out.clone().unwrap_or_else(|| a.monitor.join("calibration.json"));
     cal.save(&path)?;

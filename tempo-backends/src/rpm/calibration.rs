@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 use tempo_core::{Error, KappaTable, Result, write_atomic};
 
 use super::card::{FeatureSource, MonitorCard};
+use crate::card::hex_sha256;
 
 /// The calibration file's `format`.
 pub const CALIBRATION_FORMAT: &str = "tempowam-calibration/1";
@@ -52,6 +53,10 @@ pub struct Calibration {
     pub datasets: Vec<PathBuf>,
     /// Per task id.
     pub tasks: BTreeMap<String, TaskCalibration>,
+    /// SHA-256 of the file's other fields (as [`Calibration::save`] writes them), set by `save`, so
+    /// a value changed on disk is refused; files written before it existed load without it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub check: Option<String>,
 }
 
 /// The `kappa_task` values a calibration file may hold.
@@ -80,6 +85,13 @@ impl Calibration {
                 card.hash(),
                 card.dir().display()
             )));
+        }
+        if let Some(check) = &c.check
+            && *check != c.digest()
+        {
+            return Err(bad(
+                "its check does not match its contents: the file was changed after tempo monitor calibrate wrote it; recalibrate".into(),
+            ));
         }
         for (task, t) in &c.tasks {
             if !(t.kappa.is_finite() && (KAPPA_RANGE.0..=KAPPA_RANGE.1).contains(&t.kappa)) {
@@ -114,10 +126,18 @@ impl Calibration {
         })
     }
 
-    /// Writes the file to `path` (pretty-printed JSON), atomically.
+    /// Writes the file to `path` (pretty-printed JSON, with its [`Calibration::check`]),
+    /// atomically.
     pub fn save(&self, path: &Path) -> Result<()> {
-        let text = serde_json::to_string_pretty(self).expect("a calibration serialises");
+        let checked = Calibration { check: Some(self.digest()), ..self.clone() };
+        let text = serde_json::to_string_pretty(&checked).expect("a calibration serialises");
         write_atomic(path, text.as_bytes())
+    }
+
+    /// SHA-256 (hex) of the pretty JSON of every field but `check`.
+    fn digest(&self) -> String {
+        let bare = Calibration { check: None, ..self.clone() };
+        hex_sha256(serde_json::to_string_pretty(&bare).expect("a calibration serialises").as_bytes())
     }
 
     /// The per-task factors, as the TempoWAM scheme takes them.
@@ -160,6 +180,7 @@ mod tests {
                 ("push".to_owned(), task("push it", 1.2)),
             ]
             .into(),
+            check: None,
         }
     }
 
@@ -195,10 +216,19 @@ mod tests {
         let dir = tmp.path();
         let path = dir.join("calibration.json");
         cal.save(&path).unwrap();
-        assert_eq!(std::fs::read_to_string(&path).unwrap(), serde_json::to_string_pretty(&cal).unwrap());
-        assert_eq!(Calibration::load(&path, &card).unwrap(), cal);
+        // The file is the calibration's JSON with its check last; it loads back equal.
+        let text = std::fs::read_to_string(&path).unwrap();
+        let bare = serde_json::to_string_pretty(&cal).unwrap();
+        assert_eq!(text.split_once(",\n  \"check\"").unwrap().0, bare.strip_suffix("\n}").unwrap());
+        let loaded = Calibration::load(&path, &card).unwrap();
+        assert_eq!(Calibration { check: None, ..loaded.clone() }, cal);
+        assert_eq!(loaded.check.as_deref().map(str::len), Some(64));
         let kappa = cal.kappa_table().unwrap();
         assert_eq!(kappa.tasks, [("push".to_owned(), 1.2), ("reach".to_owned(), 0.9)].into());
+        // A value changed on disk, still plausible, is refused by the check.
+        std::fs::write(&path, text.replace("\"kappa\": 1.2,", "\"kappa\": 1.3,")).unwrap();
+        let e = Calibration::load(&path, &card).unwrap_err().to_string();
+        assert!(e.contains("its check does not match"), "{e}");
     }
 
     #[test]
