@@ -65,6 +65,7 @@ same_delta = all(open(os.path.join(work, x, "delta", f)).read() == open(os.path.
                  for f in deltas for x in ["killed"])
 verdict = {
     "config": config,
+    "commit": os.popen("git rev-parse --short HEAD").read().strip(),
     "kills": int(kills),
     "kill_delays_s": [int(x) for x in delays.split()] if delays else [],
     "uninterrupted_s": int(straight_s),
