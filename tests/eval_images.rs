@@ -40,7 +40,8 @@ fn the_image_model_runs_closed_loop_on_rendered_frames() {
             .map(|l| {
                 let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
                 let o = v.as_object_mut().unwrap();
-                o.retain(|k, _| !k.ends_with("_seconds"));
+                // Timing differs between runs, and with it each line's checksum.
+                o.retain(|k, _| !k.ends_with("_seconds") && k != "check");
                 v
             })
             .collect()
