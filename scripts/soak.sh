@@ -4,7 +4,7 @@
 # that both folders end with the same results. Writes the verdict to docs/reliability/soak.json.
 #   ./scripts/soak.sh [CONFIG]        (default configs/eval-full.toml; about 2x its run time)
 # KILLS (default 8) bounds the kills, SEED (default 1) fixes their moments, THREADS (default: all
-# cores) is passed to tempo eval; TEMPO names an already built binary.
+# cores) is passed to tempo eval; TEMPO names an already built binary; SOAK_OUT another verdict file.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 config=${1:-configs/eval-full.toml}
@@ -41,12 +41,14 @@ while :; do
     wait "$pid"
     break
 done
-mkdir -p docs/reliability
-python3 - "$work" "$config" "$straight_s" "$done_kills" "${delays[*]:-}" <<'PY'
+verdict=${SOAK_OUT:-docs/reliability/soak.json}
+mkdir -p "$(dirname "$verdict")"
+python3 - "$work" "$config" "$straight_s" "$done_kills" "${delays[*]:-}" "$verdict" <<'PY'
 import json, os, sys
-work, config, straight_s, kills, delays = sys.argv[1:6]
+work, config, straight_s, kills, delays, out = sys.argv[1:7]
 def timing(k):
-    return k.endswith("_ms") or k.endswith("_ms_success") or "seconds" in k
+    # A results line's check is a hash over the whole line, timing included.
+    return k.endswith("_ms") or k.endswith("_ms_success") or "seconds" in k or k == "check"
 def strip(o):
     if isinstance(o, dict):
         return {k: strip(v) for k, v in o.items() if not timing(k)}
@@ -74,9 +76,8 @@ verdict = {
     "summary_equal": strip(a) == strip(b),
     "results_equal": ra == rb,
     "delta_books_equal": same_delta,
-    "note": "timing fields (model / decide milliseconds, seconds) differ between runs and are left out of the comparison",
+    "note": "timing fields (model / decide milliseconds, seconds, and each results line's check, which hashes them) differ between runs and are left out of the comparison",
 }
-out = "docs/reliability/soak.json"
 tmp = out + ".tmp"
 with open(tmp, "w") as f:
     json.dump(verdict, f, indent=2)
