@@ -11,20 +11,22 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use sha2::{Digest, Sha256};
 use tempo_core::write_atomic;
 
 use super::backbone::BackboneKind;
 use super::plan::EvalPlan;
 use super::run::results_path;
 
-/// The content hashes of what `plan` runs, by backbone name: `model`, `monitor`, `calibration`.
-fn inputs(plan: &EvalPlan) -> anyhow::Result<BTreeMap<String, BTreeMap<&'static str, String>>> {
+/// Content hashes by backbone name, then by `model`, `monitor`, `calibration`.
+type Inputs = BTreeMap<String, BTreeMap<String, String>>;
+
+/// The content hashes of what `plan` runs.
+fn inputs(plan: &EvalPlan) -> anyhow::Result<Inputs> {
     let mut out = BTreeMap::new();
     for b in plan.backbones() {
         let mut hashes = BTreeMap::new();
         if let BackboneKind::Model { card, .. } = &b.kind {
-            hashes.insert("model", card.hash().to_string());
+            hashes.insert("model".to_string(), card.hash().to_string());
         }
         if let Some(m) = &b.monitor
             && b.schemes.iter().any(|s| s.is_tempo())
@@ -32,11 +34,9 @@ fn inputs(plan: &EvalPlan) -> anyhow::Result<BTreeMap<String, BTreeMap<&'static 
         {
             let card = tempo_backends::MonitorCard::load(&m.dir)
                 .with_context(|| format!("the monitor of backbone `{}`", b.name))?;
-            hashes.insert("monitor", card.hash().to_string());
+            hashes.insert("monitor".to_string(), card.hash().to_string());
             if let Some(path) = &m.calibration {
-                let bytes = std::fs::read(path)
-                    .with_context(|| format!("cannot read calibration file {}", path.display()))?;
-                hashes.insert("calibration", format!("{:x}", Sha256::digest(&bytes)));
+                hashes.insert("calibration".to_string(), tempo_backends::file_sha256(path)?);
             }
         }
         out.insert(b.name.clone(), hashes);
@@ -51,7 +51,8 @@ fn inputs(plan: &EvalPlan) -> anyhow::Result<BTreeMap<String, BTreeMap<&'static 
 pub fn claim(plan: &EvalPlan, out: &Path) -> anyhow::Result<()> {
     let resolved = plan.config().to_toml();
     let (cfg_path, inputs_path) = (out.join("config.toml"), out.join("inputs.json"));
-    let inputs = serde_json::to_string_pretty(&inputs(plan)?)?;
+    let now = inputs(plan)?;
+    let inputs = serde_json::to_string_pretty(&now)?;
     match std::fs::read_to_string(&cfg_path) {
         Ok(old) if old != resolved => bail!(
             "{} holds results of another config: resume only with the same config, or pick another --out",
@@ -66,9 +67,8 @@ pub fn claim(plan: &EvalPlan, out: &Path) -> anyhow::Result<()> {
     }
     match std::fs::read_to_string(&inputs_path) {
         Ok(old) if old != inputs => {
-            let old: BTreeMap<String, BTreeMap<String, String>> = serde_json::from_str(&old)
+            let old: Inputs = serde_json::from_str(&old)
                 .with_context(|| format!("{} is not a run folder's inputs file", inputs_path.display()))?;
-            let now: BTreeMap<String, BTreeMap<String, String>> = serde_json::from_str(&inputs)?;
             let changed: Vec<String> = now
                 .iter()
                 .flat_map(|(b, h)| {

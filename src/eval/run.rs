@@ -96,8 +96,7 @@ fn verified(line: &str) -> Result<std::borrow::Cow<'_, str>, String> {
 }
 
 fn digest(json: &str) -> String {
-    use sha2::{Digest, Sha256};
-    Sha256::digest(json.as_bytes()).iter().take(8).map(|b| format!("{b:02x}")).collect()
+    tempo_backends::hex_sha256(json.as_bytes())[..16].to_string()
 }
 
 /// The names a job's episodes carry in `results.jsonl`: backbone, runtime, scheme, task, setting.

@@ -64,7 +64,7 @@ pub fn load_or_compute(
     let frames: usize = dataset.episodes.iter().map(|e| e.states.len() / state_dim).sum();
     let path = cache_path(cache, dataset, encoder.card().hash());
     let sum_path = path.with_extension("f32.sha256");
-    let sum = |bytes: &[u8]| -> String { Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect() };
+    let sum = tempo_backends::hex_sha256;
     let cached = std::fs::read(&path).ok().filter(|bytes| match std::fs::read_to_string(&sum_path) {
         Ok(want) if want.trim() != sum(bytes) => {
             eprintln!(

@@ -244,7 +244,7 @@ impl ModelCard {
             Error::model_file_caused_by(&file, "is not a valid model card; see docs/ZOO.md for the format", e)
         })?;
         card.dir = file.parent().map(Path::to_path_buf).unwrap_or_default();
-        card.hash = hex(&Sha256::digest(&bytes));
+        card.hash = hex_sha256(&bytes);
         card.validate().map_err(|reason| Error::model_file(&file, reason))?;
         Ok(card)
     }
@@ -512,12 +512,12 @@ pub(crate) fn verified_file(
 }
 
 /// SHA-256 (hex) of `bytes`.
-pub(crate) fn hex_sha256(bytes: &[u8]) -> String {
+pub fn hex_sha256(bytes: &[u8]) -> String {
     hex(&Sha256::digest(bytes))
 }
 
 /// SHA-256 (hex) of the file at `path`, read in blocks.
-pub(crate) fn file_sha256(path: &Path) -> Result<String> {
+pub fn file_sha256(path: &Path) -> Result<String> {
     let mut file = std::fs::File::open(path).map_err(|source| Error::Io {
         action: "cannot read",
         path: path.to_path_buf(),

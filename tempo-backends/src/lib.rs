@@ -28,7 +28,7 @@ pub mod rpm;
 #[cfg(feature = "tch")]
 pub mod tch;
 
-pub use card::{CardFiles, Family, ModelCard, Normalization, Stats};
+pub use card::{CardFiles, Family, ModelCard, Normalization, Stats, file_sha256, hex_sha256};
 pub use graph::{Graph, Part, Tensor};
 pub use open::open_graph;
 pub use rpm::calibration::{CALIBRATION_FORMAT, Calibration, TaskCalibration};
