@@ -145,6 +145,43 @@ pub enum Error {
         /// Which worker or peer.
         what: String,
     },
+    /// A remote model server (openpi websocket protocol) refused, broke or answered wrongly.
+    #[error("remote model {server}: {reason}{}", in_parentheses(source.as_deref()))]
+    Remote {
+        /// The server's address (`ws://host:port`).
+        server: String,
+        /// What went wrong and what to do.
+        reason: String,
+        /// The transport's or decoder's error, where there is one.
+        #[source]
+        source: Option<BoxError>,
+    },
+    /// A request that cannot be carried out as asked (a run folder that belongs to another config,
+    /// a report of an empty folder); the message says what to do instead.
+    #[error("{0}")]
+    Refused(String),
+    /// `source` failed while doing `context`; the message is the context, the cause is `source()`.
+    #[error("{context}")]
+    Context {
+        /// What was being done (`cannot load the model in zoo/fastwam-s2`).
+        context: String,
+        /// Why it failed.
+        #[source]
+        source: Box<Error>,
+    },
+}
+
+/// Adds what was being done to an error, keeping the error as `source()` (the workspace's
+/// `anyhow::Context` for [`Error`]).
+pub trait ResultExt<T> {
+    /// Wraps the error in [`Error::Context`] with `context`, computed only on failure.
+    fn context_with(self, context: impl FnOnce() -> String) -> Result<T>;
+}
+
+impl<T, E: Into<Error>> ResultExt<T> for std::result::Result<T, E> {
+    fn context_with(self, context: impl FnOnce() -> String) -> Result<T> {
+        self.map_err(|e| Error::Context { context: context(), source: Box::new(e.into()) })
+    }
 }
 
 impl Error {
@@ -171,6 +208,48 @@ impl Error {
         source: impl Into<BoxError>,
     ) -> Self {
         Error::ModelFile { path: path.into(), reason: reason.into(), source: Some(source.into()) }
+    }
+
+    /// A [`Error::Remote`] error for `server` with no underlying error.
+    pub fn remote(server: impl Into<String>, reason: impl Into<String>) -> Self {
+        Error::Remote { server: server.into(), reason: reason.into(), source: None }
+    }
+
+    /// A [`Error::Remote`] error for `server` caused by `source` (a socket or decoder error).
+    pub fn remote_caused_by(
+        server: impl Into<String>,
+        reason: impl Into<String>,
+        source: impl Into<BoxError>,
+    ) -> Self {
+        Error::Remote { server: server.into(), reason: reason.into(), source: Some(source.into()) }
+    }
+
+    /// A [`Error::Refused`] with its message.
+    pub fn refused(message: impl Into<String>) -> Self {
+        Error::Refused(message.into())
+    }
+
+    /// The innermost error under any [`Error::Context`] layers (to match on its kind).
+    pub fn root(&self) -> &Error {
+        match self {
+            Error::Context { source, .. } => source.root(),
+            e => e,
+        }
+    }
+
+    /// The message with every cause under it, `outer: inner: ...`, as one line.
+    pub fn chain(&self) -> String {
+        let mut out = self.to_string();
+        let mut cur: Option<&(dyn std::error::Error + 'static)> = std::error::Error::source(self);
+        while let Some(e) = cur {
+            let text = e.to_string();
+            if !out.ends_with(&format!("({text})")) {
+                out.push_str(": ");
+                out.push_str(&text);
+            }
+            cur = e.source();
+        }
+        out
     }
 
     /// An I/O error on `path`.
@@ -217,6 +296,31 @@ mod tests {
             "model file m/rpm.bpk: cannot be loaded; re-export the monitor (unexpected end of file)"
         );
         assert_eq!(err.source().unwrap().to_string(), "unexpected end of file");
+    }
+
+    #[test]
+    fn context_keeps_the_cause_and_root_finds_it() {
+        use std::error::Error as _;
+        let inner: Result<()> =
+            Err(Error::remote("ws://127.0.0.1:9", "connection refused; start the server"));
+        let err = inner.context_with(|| "backbone `ws://127.0.0.1:9`".into()).unwrap_err();
+        assert_eq!(err.to_string(), "backbone `ws://127.0.0.1:9`");
+        assert!(matches!(err.root(), Error::Remote { .. }));
+        assert_eq!(
+            err.source().unwrap().to_string(),
+            "remote model ws://127.0.0.1:9: connection refused; start the server"
+        );
+        assert_eq!(
+            err.chain(),
+            "backbone `ws://127.0.0.1:9`: remote model ws://127.0.0.1:9: connection refused; start the server"
+        );
+    }
+
+    #[test]
+    fn chain_does_not_repeat_a_cause_already_in_parentheses() {
+        let cause = std::io::Error::other("unexpected end of file");
+        let err = Error::model_file_caused_by("m/rpm.bpk", "cannot be loaded", cause);
+        assert_eq!(err.chain(), "model file m/rpm.bpk: cannot be loaded (unexpected end of file)");
     }
 
     #[test]

@@ -61,7 +61,7 @@ pub use chunk::{ActionChunk, AttentionMap, ChunkOutput};
 pub use clock::{Clock, ManualClock, SystemClock};
 pub use config::{Config, ExecutorConfig, FixedConfig, TempoConfig};
 pub use environment::{Environment, Stage, StepOutcome};
-pub use error::{BoxError, Error, Result, check_finite};
+pub use error::{BoxError, Error, Result, ResultExt, check_finite};
 pub use executor::{Executor, ExecutorBuilder, call_seed};
 pub use metrics::{Row, Summary, pearson};
 pub use model::{BoxModel, InferRequest, WorldActionModel};
