@@ -133,6 +133,45 @@ impl AttentionMap {
     }
 }
 
+/// How long one model call took, as a remote model measures it: the client's round trip and what the
+/// server reported (openpi's `server_timing` and `policy_timing`). Local models leave it out.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[non_exhaustive]
+pub struct CallTiming {
+    /// Milliseconds from sending the request to having the decoded response, on the client.
+    pub round_trip_ms: f64,
+    /// The server's `server_timing.infer_ms`: its time in the policy, transport excluded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub server_infer_ms: Option<f64>,
+    /// The server's `server_timing.prev_total_ms`: its previous loop on this connection, from before
+    /// receiving to after sending (absent on a connection's first response).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub server_prev_total_ms: Option<f64>,
+    /// The policy wrapper's `policy_timing.infer_ms`, where the server sends one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub policy_infer_ms: Option<f64>,
+}
+
+impl CallTiming {
+    /// A timing with the client's round trip only.
+    pub fn new(round_trip_ms: f64) -> Self {
+        CallTiming { round_trip_ms, ..CallTiming::default() }
+    }
+
+    /// Adds the server's `server_timing` values.
+    pub fn with_server(mut self, infer_ms: Option<f64>, prev_total_ms: Option<f64>) -> Self {
+        self.server_infer_ms = infer_ms;
+        self.server_prev_total_ms = prev_total_ms;
+        self
+    }
+
+    /// Adds the policy's `policy_timing.infer_ms`.
+    pub fn with_policy(mut self, infer_ms: Option<f64>) -> Self {
+        self.policy_infer_ms = infer_ms;
+        self
+    }
+}
+
 /// What one WAM call returns: the chunk to execute plus optional signals that monitors and rival
 /// schemes read. Build it with [`ChunkOutput::new`] and the `with_*` methods.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -146,12 +185,16 @@ pub struct ChunkOutput {
     pub attention: Option<AttentionMap>,
     /// Further independent samples for the same observation (for AAC); `actions` is sample 0.
     pub samples: Vec<ActionChunk>,
+    /// How long the call took, where the model measures it (remote models do); the executor copies it
+    /// into the chunk's record.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub timing: Option<CallTiming>,
 }
 
 impl ChunkOutput {
     /// An output with actions only.
     pub fn new(actions: ActionChunk) -> Self {
-        ChunkOutput { actions, features: None, attention: None, samples: Vec::new() }
+        ChunkOutput { actions, features: None, attention: None, samples: Vec::new(), timing: None }
     }
 
     /// Adds observation features.
@@ -169,6 +212,12 @@ impl ChunkOutput {
     /// Adds extra samples (beyond `actions`).
     pub fn with_samples(mut self, samples: Vec<ActionChunk>) -> Self {
         self.samples = samples;
+        self
+    }
+
+    /// Adds the call's timing.
+    pub fn with_timing(mut self, timing: CallTiming) -> Self {
+        self.timing = Some(timing);
         self
     }
 

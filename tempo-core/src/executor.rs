@@ -8,8 +8,10 @@ use crate::clock::{Clock, SystemClock};
 use crate::environment::{Environment, Stage};
 use crate::error::{Error, Result};
 use crate::model::{InferRequest, WorldActionModel};
+#[cfg(test)]
+use crate::report::write_trace;
 use crate::report::{ChunkEnd, ChunkRecord, DecisionRecord, EpisodeReport, StopReason, TraceWriter};
-use crate::scheme::{ChunkContext, Decision, DecisionContext, ExecutionScheme};
+use crate::scheme::{ChunkContext, Decision, DecisionContext, ExecutionScheme, SchemeNeeds};
 use crate::spec::TaskInfo;
 
 /// The seed of call `call` of the episode seeded `seed` (SplitMix64 of the pair), so that model noise
@@ -28,6 +30,7 @@ pub struct ExecutorBuilder<M, S> {
     clock: Box<dyn Clock>,
     max_steps: Option<usize>,
     trace: Option<TraceWriter>,
+    stop_on_model_error: bool,
 }
 
 impl<M: WorldActionModel> ExecutorBuilder<M, ()> {
@@ -39,6 +42,7 @@ impl<M: WorldActionModel> ExecutorBuilder<M, ()> {
             clock: self.clock,
             max_steps: self.max_steps,
             trace: self.trace,
+            stop_on_model_error: self.stop_on_model_error,
         }
     }
 }
@@ -61,6 +65,18 @@ impl<M, S> ExecutorBuilder<M, S> {
         self.trace = Some(trace);
         self
     }
+
+    /// What a failed model call, or one whose output is invalid (wrong shape, non-finite values,
+    /// missing samples or attention), does to the episode. Off (the default): the error is returned
+    /// from [`Executor::run_episode`]. On: the episode ends there with [`StopReason::ModelError`] and
+    /// [`EpisodeReport::error`] set to the error's [`chain`](Error::chain); nothing of that call's
+    /// chunk runs, the report (and trace) is written as usual, and the scheme's `on_episode_end` is not
+    /// called, so calibration does not learn from an episode the model broke. Meant for remote models,
+    /// whose server can fail while the robot must stop safely.
+    pub fn stop_on_model_error(mut self, stop: bool) -> Self {
+        self.stop_on_model_error = stop;
+        self
+    }
 }
 
 impl<M: WorldActionModel, S: ExecutionScheme> ExecutorBuilder<M, S> {
@@ -78,6 +94,7 @@ impl<M: WorldActionModel, S: ExecutionScheme> ExecutorBuilder<M, S> {
             clock: self.clock,
             max_steps: self.max_steps,
             trace: self.trace,
+            stop_on_model_error: self.stop_on_model_error,
             task: TaskInfo::new("", "", "", 1.0),
         })
     }
@@ -96,6 +113,7 @@ pub struct Executor<M, S> {
     clock: Box<dyn Clock>,
     max_steps: Option<usize>,
     trace: Option<TraceWriter>,
+    stop_on_model_error: bool,
     task: TaskInfo,
 }
 
@@ -108,6 +126,7 @@ impl<M: WorldActionModel> Executor<M, ()> {
             clock: Box::new(SystemClock::default()),
             max_steps: None,
             trace: None,
+            stop_on_model_error: false,
         }
     }
 }
@@ -174,6 +193,24 @@ impl<M: WorldActionModel, S: ExecutionScheme> Executor<M, S> {
         &mut self.scheme
     }
 
+    /// Checks one model output against the spec and what the scheme needs.
+    fn check_output(&self, out: ChunkOutput, needs: SchemeNeeds) -> Result<ChunkOutput> {
+        out.validate(self.model.spec())?;
+        if out.num_samples() < needs.samples || (needs.attention && out.attention.is_none()) {
+            return Err(Error::Capability {
+                scheme: self.scheme.name().into(),
+                model: self.model.spec().name.clone(),
+                need: format!(
+                    "{} samples{} in every output (got {} samples)",
+                    needs.samples,
+                    if needs.attention { " and the attention map" } else { "" },
+                    out.num_samples()
+                ),
+            });
+        }
+        Ok(out)
+    }
+
     /// Runs one episode seeded `seed`.
     pub fn run_episode<E: Environment + ?Sized>(&mut self, env: &mut E, seed: u64) -> Result<EpisodeReport> {
         let mut report = EpisodeReport::default();
@@ -229,22 +266,18 @@ impl<M: WorldActionModel, S: ExecutionScheme> Executor<M, S> {
                 .with_samples(needs.samples)
                 .with_attention(needs.attention);
             let t0 = self.clock.now();
-            let out = self.model.infer(&req)?;
+            let out = self.model.infer(&req);
             model_time += self.clock.now().saturating_sub(t0);
             report.calls += 1;
-            out.validate(self.model.spec())?;
-            if out.num_samples() < needs.samples || (needs.attention && out.attention.is_none()) {
-                return Err(Error::Capability {
-                    scheme: self.scheme.name().into(),
-                    model: self.model.spec().name.clone(),
-                    need: format!(
-                        "{} samples{} in every output (got {} samples)",
-                        needs.samples,
-                        if needs.attention { " and the attention map" } else { "" },
-                        out.num_samples()
-                    ),
-                });
-            }
+            let out = match out.and_then(|out| self.check_output(out, needs)) {
+                Ok(out) => out,
+                Err(e) if self.stop_on_model_error => {
+                    report.error = Some(e.chain());
+                    p.stop = Some(StopReason::ModelError);
+                    break;
+                }
+                Err(e) => return Err(e),
+            };
             let horizon = out.actions.horizon();
             let t0 = self.clock.now();
             let cx = ChunkContext { output: &out, obs: env.observation(), task: &self.task, u: p.u, call };
@@ -299,7 +332,15 @@ impl<M: WorldActionModel, S: ExecutionScheme> Executor<M, S> {
             if p.stop.is_some() {
                 end = ChunkEnd::EpisodeEnd;
             }
-            report.chunks.push(ChunkRecord { call, u: u_call, horizon, prefix, executed: i, end });
+            report.chunks.push(ChunkRecord {
+                call,
+                u: u_call,
+                horizon,
+                prefix,
+                executed: i,
+                end,
+                timing: out.timing,
+            });
         }
 
         let stop = p.stop.unwrap_or(StopReason::StepLimit);
@@ -309,7 +350,9 @@ impl<M: WorldActionModel, S: ExecutionScheme> Executor<M, S> {
         report.total_reward = p.total_reward;
         report.model_seconds = model_time.as_secs_f64();
         report.decide_seconds = decide_time.as_secs_f64();
-        self.scheme.on_episode_end(report.success)?;
+        if stop != StopReason::ModelError {
+            self.scheme.on_episode_end(report.success)?;
+        }
         if let Some(trace) = &mut self.trace {
             trace.write(report)?;
         }
@@ -337,4 +380,102 @@ fn reset_report(r: &mut EpisodeReport, scheme: &str, model: &str, task: &TaskInf
     r.monitor_failures = 0;
     r.chunks.clear();
     r.decisions.clear();
+    r.error = None;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::chunk::{ActionChunk, CallTiming};
+    use crate::scheme::FixedScheme;
+    use crate::spec::ModelSpec;
+    use crate::testing::{MockWam, ToyEnv, ToyTask};
+
+    /// How the wrapped mock breaks on its `at`-th call (1-based).
+    #[derive(Clone, Copy)]
+    enum Fault {
+        Fails,
+        WrongDim,
+    }
+
+    /// The toy's mock WAM, timing every call, that breaks on call `at`.
+    struct Breaks {
+        inner: MockWam,
+        calls: usize,
+        at: usize,
+        fault: Fault,
+    }
+
+    impl WorldActionModel for Breaks {
+        fn spec(&self) -> &ModelSpec {
+            self.inner.spec()
+        }
+        fn infer(&mut self, req: &InferRequest<'_>) -> Result<ChunkOutput> {
+            self.calls += 1;
+            if self.calls == self.at {
+                return match self.fault {
+                    Fault::Fails => {
+                        Err(Error::remote("ws://127.0.0.1:9", "the server closed the connection"))
+                    }
+                    Fault::WrongDim => Ok(ChunkOutput::new(ActionChunk::new(vec![0.5; 3], 1, 3)?)),
+                };
+            }
+            Ok(self.inner.infer(req)?.with_timing(CallTiming::new(2.5)))
+        }
+    }
+
+    fn executor(at: usize, fault: Fault, stop: bool) -> (ToyEnv, Executor<Breaks, FixedScheme>) {
+        let env = ToyEnv::new(ToyTask::Traverse, "clean");
+        let model = Breaks { inner: MockWam::for_env(&env), calls: 0, at, fault };
+        let exec = Executor::builder(model)
+            .scheme(FixedScheme::new(8))
+            .stop_on_model_error(stop)
+            .build()
+            .expect("the mock fits fixed-k");
+        (env, exec)
+    }
+
+    #[test]
+    fn a_failed_call_propagates_by_default() {
+        let (mut env, mut exec) = executor(2, Fault::Fails, false);
+        let err = exec.run_episode(&mut env, 7).unwrap_err();
+        assert!(matches!(err, Error::Remote { .. }), "{err}");
+    }
+
+    #[test]
+    fn stop_on_model_error_ends_the_episode_and_says_why() {
+        for (fault, says) in [
+            (Fault::Fails, "remote model ws://127.0.0.1:9: the server closed the connection"),
+            (Fault::WrongDim, "action dim of a chunk from model `mock-wam`: expected 2, got 3"),
+        ] {
+            let (mut env, mut exec) = executor(3, fault, true);
+            let report = exec.run_episode(&mut env, 7).expect("the episode ends, not the run");
+            assert_eq!(report.stop, StopReason::ModelError);
+            assert!(!report.success);
+            assert_eq!(report.calls, 3);
+            // Two chunks of 8 ran; nothing of the broken third call.
+            assert_eq!(report.chunks.len(), 2);
+            assert_eq!(report.steps, 16);
+            assert!(report.error.as_deref().is_some_and(|e| e.starts_with(says)), "{:?}", report.error);
+            assert_eq!(report.chunks[0].timing, Some(CallTiming::new(2.5)));
+            let mut trace = Vec::new();
+            write_trace(&report, &mut trace).expect("writing to a Vec cannot fail");
+            let trace = String::from_utf8(trace).expect("JSON is UTF-8");
+            assert!(trace.contains("\"stop\":\"model_error\""), "{trace}");
+            assert!(!trace.contains("round_trip_ms"), "timings stay out of traces: {trace}");
+            // The next episode starts clean.
+            exec.model_mut().at = usize::MAX;
+            let next = exec.run_episode(&mut env, 8).expect("a healthy episode");
+            assert_ne!(next.stop, StopReason::ModelError);
+            assert_eq!(next.error, None);
+        }
+    }
+
+    #[test]
+    fn reports_without_timing_or_error_serialise_as_before() {
+        let json = serde_json::to_string(&EpisodeReport::default()).expect("a report serialises");
+        assert!(!json.contains("error") && !json.contains("timing"), "{json}");
+        let back: EpisodeReport = serde_json::from_str(&json).expect("and reads back");
+        assert_eq!(back, EpisodeReport::default());
+    }
 }

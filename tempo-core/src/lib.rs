@@ -57,7 +57,7 @@ pub use calibrate::{
     Calibrator, CalibratorRole, DeltaBook, DeltaCalibrator, DeltaEntry, DeltaParams, EmaKappa, KappaTable,
     OfflineKappa, SharedDeltaBook, fit_kappa_episode, kappa_task, median,
 };
-pub use chunk::{ActionChunk, AttentionMap, ChunkOutput};
+pub use chunk::{ActionChunk, AttentionMap, CallTiming, ChunkOutput};
 pub use clock::{Clock, ManualClock, SystemClock};
 pub use config::{Config, ExecutorConfig, FixedConfig, TempoConfig};
 pub use environment::{Environment, Stage, StepOutcome};

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::chunk::CallTiming;
 use crate::environment::Stage;
 use crate::error::{Error, Result};
 use crate::scheme::{Decision, Signals};
@@ -21,6 +22,10 @@ pub enum StopReason {
     Failure,
     /// The step limit was reached.
     StepLimit,
+    /// A model call failed or returned an invalid output, and the executor was told to stop on that
+    /// ([`ExecutorBuilder::stop_on_model_error`](crate::ExecutorBuilder::stop_on_model_error)); nothing
+    /// of that call's chunk ran and [`EpisodeReport::error`] says why.
+    ModelError,
 }
 
 /// How a chunk's execution ended.
@@ -51,6 +56,9 @@ pub struct ChunkRecord {
     pub executed: usize,
     /// How it ended.
     pub end: ChunkEnd,
+    /// How long the call took, where the model measured it (remote models); left out of traces.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub timing: Option<CallTiming>,
 }
 
 /// One slice decision.
@@ -110,6 +118,9 @@ pub struct EpisodeReport {
     pub chunks: Vec<ChunkRecord>,
     /// Every slice decision, in order.
     pub decisions: Vec<DecisionRecord>,
+    /// Why the episode stopped on a model error ([`StopReason::ModelError`]): the error with its causes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
 }
 
 impl Default for EpisodeReport {
@@ -130,6 +141,7 @@ impl Default for EpisodeReport {
             monitor_failures: 0,
             chunks: Vec::new(),
             decisions: Vec::new(),
+            error: None,
         }
     }
 }
@@ -165,6 +177,8 @@ enum TraceLine<'a> {
         total_reward: f32,
         #[serde(skip_serializing_if = "is_zero")]
         monitor_failures: usize,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        error: Option<&'a str>,
     },
 }
 
@@ -181,7 +195,7 @@ pub fn write_trace(report: &EpisodeReport, out: &mut impl Write) -> std::io::Res
     };
     let mut decisions = report.decisions.iter().peekable();
     for chunk in &report.chunks {
-        line(&TraceLine::Chunk { chunk })?;
+        line(&TraceLine::Chunk { chunk: &ChunkRecord { timing: None, ..*chunk } })?;
         while let Some(d) = decisions.next_if(|d| d.call == chunk.call) {
             line(&TraceLine::Decision { decision: d })?;
         }
@@ -198,6 +212,7 @@ pub fn write_trace(report: &EpisodeReport, out: &mut impl Write) -> std::io::Res
         calls: report.calls,
         total_reward: report.total_reward,
         monitor_failures: report.monitor_failures,
+        error: report.error.as_deref(),
     })
 }
 
