@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Idempotent set-up of the Python tools (training and export of the WAM zoo, python/):
+# Idempotent set-up of the Python tools (training and export of the WAM zoo, the openpi interop peer, python/):
 # creates .venv with `python3 -m venv` if missing and installs python/requirements.txt from PyPI
 # only when the requirements changed since the last successful install (stamp file
 # .venv/.requirements.sha256 = sha256 of python/requirements.txt). Safe to run any number of times.
@@ -35,5 +35,5 @@ else
     echo "setup-python: $venv is up to date with $req"
 fi
 
-"$venv/bin/python" -c 'import torch, onnx, onnxruntime, safetensors, numpy, pyarrow, tqdm, PIL' \
+"$venv/bin/python" -c 'import torch, onnx, onnxruntime, safetensors, numpy, pyarrow, tqdm, PIL, websockets, msgpack, pytest' \
     || die "$venv is missing a package from $req: delete $stamp and run this script again"
