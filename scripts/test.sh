@@ -24,6 +24,13 @@ if cargo tree -p tempo-core --edges normal --prefix none | grep -E '^(tch|ort|bu
     exit 1
 fi
 
+step "the CLI builds without the demo feature, and then without tempo-core's test doubles"
+cargo check --locked --no-default-features
+if cargo tree -p tempowam --no-default-features --edges normal,features | grep 'tempo-core feature "testing"'; then
+    echo "only the demo feature may turn on tempo-core's test doubles" >&2
+    exit 1
+fi
+
 step "model runtimes against PyTorch's outputs, and broken model files (tempo-backends: tch, ort, burn on flex, ndarray and wgpu)"
 cargo test --locked -p tempo-backends --features tch,ort,burn,burn-wgpu
 

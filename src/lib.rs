@@ -24,6 +24,7 @@ pub mod bench_model;
 pub mod bench_monitor;
 #[cfg(feature = "mujoco")]
 pub mod dagger;
+#[cfg(feature = "demo")]
 pub mod demo;
 #[cfg(feature = "mujoco")]
 pub mod demos;

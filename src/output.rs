@@ -71,9 +71,10 @@ impl Table {
 }
 
 /// Writes `value` as pretty JSON to `path`, atomically.
-pub fn write_json(path: &Path, value: &impl Serialize) -> anyhow::Result<()> {
-    write_atomic(path, serde_json::to_string_pretty(value)?.as_bytes())?;
-    Ok(())
+pub fn write_json(path: &Path, value: &impl Serialize) -> tempo_core::Result<()> {
+    let text =
+        serde_json::to_string_pretty(value).map_err(|e| tempo_core::Error::backend("serde_json", e))?;
+    write_atomic(path, text.as_bytes())
 }
 
 #[cfg(test)]

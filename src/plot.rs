@@ -3,9 +3,8 @@
 use std::path::Path;
 use std::sync::Once;
 
-use anyhow::Context;
 use plotters::prelude::*;
-use tempo_core::write_atomic_with;
+use tempo_core::{BoxError, Error, Result, ResultExt, write_atomic_with};
 
 static FONT: Once = Once::new();
 
@@ -38,16 +37,18 @@ pub fn line_chart(
     y_label: &str,
     y_range: (f64, f64),
     series: &[Series],
-) -> anyhow::Result<()> {
+) -> Result<()> {
     register_font();
     let (x0, x1) = series
         .iter()
         .flat_map(|s| s.points.iter().map(|p| p.0))
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
-    anyhow::ensure!(x0.is_finite(), "nothing to plot for {title}");
+    if !x0.is_finite() {
+        return Err(Error::refused(format!("nothing to plot for {title}")));
+    }
     // Points at one x only (one task and setting, say) still plot, on an axis around them.
     let (x0, x1) = if x1 > x0 { (x0, x1) } else { (x0 - 0.5, x1 + 0.5) };
-    write_atomic_with(path, |tmp: &Path| -> anyhow::Result<()> {
+    write_atomic_with(path, |tmp: &Path| -> Result<(), BoxError> {
         let root = BitMapBackend::new(tmp, (900, 560)).into_drawing_area();
         root.fill(&WHITE)?;
         let mut chart = ChartBuilder::on(&root)
@@ -72,9 +73,10 @@ pub fn line_chart(
             .border_style(BLACK)
             .label_font(("sans-serif", 15))
             .draw()?;
-        root.present().with_context(|| format!("cannot render the chart {}", path.display()))?;
+        root.present()?;
         Ok(())
     })
+    .context_with(|| format!("cannot render the chart {}", path.display()))
 }
 
 /// One episode's calibrated ratio `r_t` against the continue threshold, with replans marked and the
@@ -87,14 +89,16 @@ pub fn trace_chart(
     replans: &[f64],
     hard: &[(f64, f64)],
     threshold: f64,
-) -> anyhow::Result<()> {
+) -> Result<()> {
     register_font();
-    anyhow::ensure!(!points.is_empty(), "nothing to plot for {title}");
+    if points.is_empty() {
+        return Err(Error::refused(format!("nothing to plot for {title}")));
+    }
     let x1 = points.iter().map(|p| p.0).fold(1.0f64, f64::max) + 1.0;
     let finite: Vec<f64> = points.iter().map(|p| p.1).filter(|v| v.is_finite()).collect();
     let (lo, hi) = finite.iter().fold((0.0f64, 2.0f64), |(a, b), &v| (a.min(v), b.max(v)));
     let (y0, y1) = (lo.max(-3.0) - 0.1, hi.min(6.0) + 0.1);
-    write_atomic_with(path, |tmp: &Path| -> anyhow::Result<()> {
+    write_atomic_with(path, |tmp: &Path| -> Result<(), BoxError> {
         let root = BitMapBackend::new(tmp, (900, 420)).into_drawing_area();
         root.fill(&WHITE)?;
         let mut chart = ChartBuilder::on(&root)
@@ -136,9 +140,10 @@ pub fn trace_chart(
             .border_style(BLACK)
             .label_font(("sans-serif", 14))
             .draw()?;
-        root.present().with_context(|| format!("cannot render the chart {}", path.display()))?;
+        root.present()?;
         Ok(())
     })
+    .context_with(|| format!("cannot render the chart {}", path.display()))
 }
 
 /// A bar per label (for example `kappa_task` per task), with a dashed reference line at `reference`.
@@ -148,12 +153,14 @@ pub fn bar_chart(
     y_label: &str,
     bars: &[(String, f64)],
     reference: f64,
-) -> anyhow::Result<()> {
+) -> Result<()> {
     register_font();
-    anyhow::ensure!(!bars.is_empty(), "nothing to plot for {title}");
+    if bars.is_empty() {
+        return Err(Error::refused(format!("nothing to plot for {title}")));
+    }
     let top = bars.iter().map(|b| b.1).fold(reference, f64::max) * 1.15;
     let n = bars.len();
-    write_atomic_with(path, |tmp: &Path| -> anyhow::Result<()> {
+    write_atomic_with(path, |tmp: &Path| -> Result<(), BoxError> {
         let root = BitMapBackend::new(tmp, (900, 480)).into_drawing_area();
         root.fill(&WHITE)?;
         let mut chart = ChartBuilder::on(&root)
@@ -186,14 +193,15 @@ pub fn bar_chart(
             [(SegmentValue::Exact(0), reference), (SegmentValue::Last, reference)],
             ShapeStyle { color: BLACK.to_rgba(), filled: false, stroke_width: 1 },
         ))?;
-        root.present().with_context(|| format!("cannot render the chart {}", path.display()))?;
+        root.present()?;
         Ok(())
     })
+    .context_with(|| format!("cannot render the chart {}", path.display()))
 }
 
 /// Progress traces: each series is `(label, v_t)` pairs of one episode, drawn against the diagonal
 /// `v_t = label` that a perfect monitor follows.
-pub fn progress_chart(path: &Path, title: &str, traces: Vec<Series>) -> anyhow::Result<()> {
+pub fn progress_chart(path: &Path, title: &str, traces: Vec<Series>) -> Result<()> {
     let mut series = traces;
     series.push(Series {
         label: "v_t = u / T_ep".into(),
@@ -214,7 +222,7 @@ pub fn progress_chart(path: &Path, title: &str, traces: Vec<Series>) -> anyhow::
 mod tests {
     use super::*;
 
-    fn chart(points: Vec<(f64, f64)>) -> anyhow::Result<Vec<u8>> {
+    fn chart(points: Vec<(f64, f64)>) -> Result<Vec<u8>, BoxError> {
         let dir = tempfile::tempdir()?;
         let path = dir.path().join("chart.png");
         let series = [Series { label: "a".into(), points, dashed: true }];

@@ -99,7 +99,8 @@ impl From<SourceName> for FeatureSource {
     }
 }
 
-/// The monitor's size.
+/// The monitor's size (the `monitor` commands, feature `burn`).
+#[cfg(feature = "burn")]
 #[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SizeName {
     // The paper's network (about 2.2M parameters).
@@ -108,6 +109,7 @@ pub enum SizeName {
     Small,
 }
 
+#[cfg(feature = "burn")]
 impl SizeName {
     /// The name the training code takes.
     pub fn name(self) -> &'static str {

@@ -3,6 +3,7 @@
 
 mod args;
 mod bench;
+#[cfg(feature = "demo")]
 mod demo;
 #[cfg(feature = "mujoco")]
 mod demos;
@@ -29,6 +30,7 @@ impl Cli {
     /// Runs the command given.
     pub fn run(self) -> anyhow::Result<()> {
         match self.command {
+            #[cfg(feature = "demo")]
             Command::Demo(c) => c.run(),
             Command::Eval(c) => c.run(),
             Command::Report(c) => c.run(),
@@ -48,6 +50,7 @@ impl Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Toy task + mock WAM under fixed-k and TempoWAM (oracle monitor): prints the SR / Calls / Steps table.
+    #[cfg(feature = "demo")]
     Demo(demo::Demo),
     /// Compares execution schemes: backbones x runtimes x schemes x tasks x settings x trials from a
     /// TOML config; resumable; writes results.jsonl, summary.{md,json} and plots.

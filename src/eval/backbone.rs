@@ -6,10 +6,8 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, bail};
 use tempo_backends::{ModelCard, Runtime};
-use tempo_core::testing::{MockWam, ToyEnv, ToyTask};
-use tempo_core::{BoxModel, Environment, KappaTable, ProgressMonitor};
+use tempo_core::{BoxModel, Environment, Error, KappaTable, ProgressMonitor, Result, ResultExt};
 
 use super::config::{EvalConfig, EvalRuntime, MonitorSpec, SchemeSpec, SettingName};
 
@@ -77,7 +75,7 @@ pub struct Build<'a> {
 
 /// Checks backbone `name` on every runtime of `cfg` and against its tasks before any episode runs,
 /// loading its model card once; errors name the backbone and the runtime.
-pub(super) fn resolve(cfg: &EvalConfig, name: &str) -> anyhow::Result<BackboneKind> {
+pub(super) fn resolve(cfg: &EvalConfig, name: &str) -> Result<BackboneKind> {
     let dir = cfg.model_dir(name);
     let mut card = None;
     for &runtime in &cfg.runtimes {
@@ -85,21 +83,28 @@ pub(super) fn resolve(cfg: &EvalConfig, name: &str) -> anyhow::Result<BackboneKi
             None => check_mock(cfg, runtime),
             Some(dir) => suite_check(cfg, name, dir, runtime, &mut card),
         };
-        checked.with_context(|| format!("backbone `{name}` on runtime `{runtime}`"))?;
+        checked.context_with(|| format!("backbone `{name}` on runtime `{runtime}`"))?;
     }
     match (dir, card) {
         (None, _) => Ok(BackboneKind::Mock),
         (Some(dir), Some(card)) => Ok(BackboneKind::Model { dir, card: Box::new(card) }),
-        (Some(_), None) => Err(tempo_core::Error::config("runtimes", "is empty: list at least one").into()),
+        (Some(_), None) => Err(Error::config("runtimes", "is empty: list at least one")),
     }
 }
 
-fn check_mock(cfg: &EvalConfig, runtime: EvalRuntime) -> anyhow::Result<()> {
+fn check_mock(cfg: &EvalConfig, runtime: EvalRuntime) -> Result<()> {
+    if !cfg!(feature = "demo") {
+        return Err(Error::FeatureDisabled { backend: "mock", feature: "demo" });
+    }
     if runtime != EvalRuntime::Native {
-        bail!("backbone `mock` runs on runtime `native` only (got `{runtime}`)");
+        return Err(Error::refused(format!(
+            "backbone `mock` runs on runtime `native` only (got `{runtime}`)"
+        )));
     }
     if let Some(t) = cfg.tasks.iter().find(|t| !["traverse", "thread"].contains(&t.as_str())) {
-        bail!("backbone `mock` has no task `{t}`: its toy tasks are traverse, thread");
+        return Err(Error::refused(format!(
+            "backbone `mock` has no task `{t}`: its toy tasks are traverse, thread"
+        )));
     }
     Ok(())
 }
@@ -124,7 +129,7 @@ fn suite_check(
     dir: &std::path::Path,
     runtime: EvalRuntime,
     card: &mut Option<ModelCard>,
-) -> anyhow::Result<()> {
+) -> Result<()> {
     let card = match card {
         Some(c) => c,
         None => card.insert(load_card(cfg, backbone, dir)?),
@@ -140,8 +145,8 @@ fn suite_check(
 
 /// Loads a backbone's card and checks it against TempoBench's dimensions and camera.
 #[cfg(feature = "mujoco")]
-fn load_card(cfg: &EvalConfig, backbone: &str, dir: &std::path::Path) -> anyhow::Result<ModelCard> {
-    let card = ModelCard::load(dir).with_context(|| {
+fn load_card(cfg: &EvalConfig, backbone: &str, dir: &std::path::Path) -> Result<ModelCard> {
+    let card = ModelCard::load(dir).context_with(|| {
         format!(
             "backbone `{backbone}` is neither `mock`, a key of `models` ({}) nor a model folder",
             cfg.models.keys().cloned().collect::<Vec<_>>().join(", ")
@@ -153,18 +158,18 @@ fn load_card(cfg: &EvalConfig, backbone: &str, dir: &std::path::Path) -> anyhow:
     #[allow(clippy::collapsible_if)]
     if let Some(side) = card.image_side() {
         if !cfg!(feature = "renderer") {
-            bail!(
+            return Err(Error::refused(format!(
                 "backbone `{backbone}` ({}) reads {side}x{side} camera images: rebuild with `--features renderer` so that TempoBench renders them",
                 dir.display()
-            );
+            )));
         }
         #[cfg(feature = "renderer")]
         if side != tempo_adapters::suite::camera::SIZE {
-            bail!(
+            return Err(Error::refused(format!(
                 "backbone `{backbone}` ({}) reads {side}x{side} images, but TempoBench renders {n}x{n}: retrain it on `tempo demos --images` data",
                 dir.display(),
                 n = tempo_adapters::suite::camera::SIZE
-            );
+            )));
         }
     }
     Ok(card)
@@ -177,34 +182,48 @@ fn suite_check(
     _dir: &std::path::Path,
     _runtime: EvalRuntime,
     _card: &mut Option<ModelCard>,
-) -> anyhow::Result<()> {
-    bail!(
+) -> Result<()> {
+    Err(Error::refused(format!(
         "backbone `{backbone}` runs on TempoBench, which needs the `mujoco` feature: rebuild with `--features mujoco`"
-    )
+    )))
 }
 
 /// Builds the job's backbone on its runtime for its task and setting, with the backbone's monitor
 /// when the job's scheme is TempoWAM.
-pub fn instance(build: &Build<'_>) -> anyhow::Result<Instance> {
+pub fn instance(build: &Build<'_>) -> Result<Instance> {
     let (task, setting) = (build.task, build.setting.name());
     match &build.backbone.kind {
-        BackboneKind::Mock => {
-            let task = match task {
-                "traverse" => ToyTask::Traverse,
-                "thread" => ToyTask::Thread,
-                _ => bail!("backbone `mock` has no task `{task}`: its toy tasks are traverse, thread"),
-            };
-            let env = ToyEnv::new(task, setting);
-            let model: BoxModel = Box::new(MockWam::for_env(&env));
-            let monitor: Box<dyn ProgressMonitor> = Box::new(env.oracle());
-            Ok(Instance { env: Box::new(env), model, monitor: Some(monitor), kappa: KappaTable::default() })
-        }
+        BackboneKind::Mock => mock_instance(task, setting),
         BackboneKind::Model { dir, card } => suite_instance(build, dir, card),
     }
 }
 
+/// The toy's environment for `task` with its mock WAM and oracle monitor.
+#[cfg(feature = "demo")]
+fn mock_instance(task: &str, setting: &str) -> Result<Instance> {
+    use tempo_core::testing::{MockWam, ToyEnv, ToyTask};
+    let task = match task {
+        "traverse" => ToyTask::Traverse,
+        "thread" => ToyTask::Thread,
+        _ => {
+            return Err(Error::refused(format!(
+                "backbone `mock` has no task `{task}`: its toy tasks are traverse, thread"
+            )));
+        }
+    };
+    let env = ToyEnv::new(task, setting);
+    let model: BoxModel = Box::new(MockWam::for_env(&env));
+    let monitor: Box<dyn ProgressMonitor> = Box::new(env.oracle());
+    Ok(Instance { env: Box::new(env), model, monitor: Some(monitor), kappa: KappaTable::default() })
+}
+
+#[cfg(not(feature = "demo"))]
+fn mock_instance(_task: &str, _setting: &str) -> Result<Instance> {
+    Err(Error::FeatureDisabled { backend: "mock", feature: "demo" })
+}
+
 #[cfg(feature = "mujoco")]
-fn suite_instance(build: &Build<'_>, dir: &std::path::Path, card: &ModelCard) -> anyhow::Result<Instance> {
+fn suite_instance(build: &Build<'_>, dir: &std::path::Path, card: &ModelCard) -> Result<Instance> {
     use tempo_adapters::suite::{BenchEnv, Setting};
     let backbone = build.backbone;
     let runtime = model_runtime(build.runtime)?;
@@ -212,11 +231,11 @@ fn suite_instance(build: &Build<'_>, dir: &std::path::Path, card: &ModelCard) ->
     let opts = tempo_backends::RuntimeOptions { threads: build.intra_threads };
     let env: Box<dyn Environment> = if card.image_side().is_some() { rendered(env)? } else { Box::new(env) };
     let model = tempo_adapters::zoo::open(card.clone(), runtime, opts)
-        .with_context(|| format!("cannot load the model in {}", dir.display()))?;
+        .context_with(|| format!("cannot load the model in {}", dir.display()))?;
     let (monitor, kappa) = match backbone.monitor.as_ref().filter(|_| build.with_monitor) {
         Some(m) => {
             let deployment = (card.horizon, build.n_p);
-            let (monitor, kappa) = open_monitor(m, runtime, opts, deployment).with_context(|| {
+            let (monitor, kappa) = open_monitor(m, runtime, opts, deployment).context_with(|| {
                 format!("cannot load the monitor of backbone `{}` ({})", backbone.name, m.dir.display())
             })?;
             (Some(monitor), kappa)
@@ -228,15 +247,15 @@ fn suite_instance(build: &Build<'_>, dir: &std::path::Path, card: &ModelCard) ->
 
 /// `env` with the camera frame in every observation (for a model that reads images).
 #[cfg(feature = "renderer")]
-fn rendered(env: tempo_adapters::suite::BenchEnv) -> anyhow::Result<Box<dyn Environment>> {
+fn rendered(env: tempo_adapters::suite::BenchEnv) -> Result<Box<dyn Environment>> {
     let env = tempo_adapters::suite::camera::RenderedEnv::new(env)
-        .context("cannot open the offscreen renderer (EGL) that the model's images need")?;
+        .context_with(|| "cannot open the offscreen renderer (EGL) that the model's images need".into())?;
     Ok(Box::new(env))
 }
 
 #[cfg(all(feature = "mujoco", not(feature = "renderer")))]
-fn rendered(_env: tempo_adapters::suite::BenchEnv) -> anyhow::Result<Box<dyn Environment>> {
-    bail!("this model reads camera images: rebuild with `--features renderer`")
+fn rendered(_env: tempo_adapters::suite::BenchEnv) -> Result<Box<dyn Environment>> {
+    Err(Error::refused("this model reads camera images: rebuild with `--features renderer`"))
 }
 
 /// The monitor a spec names, with its calibration; it runs on `runtime` unless the spec names one.
@@ -246,7 +265,7 @@ pub fn open_monitor(
     runtime: Runtime,
     opts: tempo_backends::RuntimeOptions,
     (horizon, n_p): (usize, usize),
-) -> anyhow::Result<(Box<dyn ProgressMonitor>, KappaTable)> {
+) -> Result<(Box<dyn ProgressMonitor>, KappaTable)> {
     let runtime = m.runtime.unwrap_or(runtime);
     let monitor = tempo_adapters::monitor::RpmMonitor::open(&m.dir, runtime, opts, m.source)?;
     let kappa = match &m.calibration {
@@ -261,9 +280,9 @@ pub fn open_monitor(
 }
 
 #[cfg(not(feature = "mujoco"))]
-fn suite_instance(_build: &Build<'_>, dir: &std::path::Path, _card: &ModelCard) -> anyhow::Result<Instance> {
-    bail!(
+fn suite_instance(_build: &Build<'_>, dir: &std::path::Path, _card: &ModelCard) -> Result<Instance> {
+    Err(Error::refused(format!(
         "model {} runs on TempoBench, which needs the `mujoco` feature: rebuild with `--features mujoco`",
         dir.display()
-    )
+    )))
 }

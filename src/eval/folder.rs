@@ -10,8 +10,7 @@ use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, bail};
-use tempo_core::write_atomic;
+use tempo_core::{Error, Result, ResultExt, write_atomic};
 
 use super::backbone::BackboneKind;
 use super::plan::EvalPlan;
@@ -21,7 +20,7 @@ use super::run::results_path;
 type Inputs = BTreeMap<String, BTreeMap<String, String>>;
 
 /// The content hashes of what `plan` runs.
-fn inputs(plan: &EvalPlan) -> anyhow::Result<Inputs> {
+fn inputs(plan: &EvalPlan) -> Result<Inputs> {
     let mut out = BTreeMap::new();
     for b in plan.backbones() {
         let mut hashes = BTreeMap::new();
@@ -33,7 +32,7 @@ fn inputs(plan: &EvalPlan) -> anyhow::Result<Inputs> {
             && matches!(b.kind, BackboneKind::Model { .. })
         {
             let card = tempo_backends::MonitorCard::load(&m.dir)
-                .with_context(|| format!("the monitor of backbone `{}`", b.name))?;
+                .context_with(|| format!("the monitor of backbone `{}`", b.name))?;
             hashes.insert("monitor".to_string(), card.hash().to_string());
             if let Some(path) = &m.calibration {
                 hashes.insert("calibration".to_string(), tempo_backends::file_sha256(path)?);
@@ -48,27 +47,31 @@ fn inputs(plan: &EvalPlan) -> anyhow::Result<Inputs> {
 /// `inputs.json`; an existing one must hold the same config and, where it recorded them, the same
 /// inputs. A folder with results but no `config.toml` is refused (it cannot be told apart from
 /// another config's).
-pub fn claim(plan: &EvalPlan, out: &Path) -> anyhow::Result<()> {
+pub fn claim(plan: &EvalPlan, out: &Path) -> Result<()> {
     let resolved = plan.config().to_toml();
     let (cfg_path, inputs_path) = (out.join("config.toml"), out.join("inputs.json"));
     let now = inputs(plan)?;
-    let inputs = serde_json::to_string_pretty(&now)?;
+    let inputs = serde_json::to_string_pretty(&now).map_err(|e| Error::backend("serde_json", e))?;
     match std::fs::read_to_string(&cfg_path) {
-        Ok(old) if old != resolved => bail!(
-            "{} holds results of another config: resume only with the same config, or pick another --out",
-            out.display()
-        ),
+        Ok(old) if old != resolved => {
+            return Err(Error::refused(format!(
+                "{} holds results of another config: resume only with the same config, or pick another --out",
+                out.display()
+            )));
+        }
         Ok(_) => {}
-        Err(_) if results_path(out).exists() => bail!(
-            "{} holds results but no config.toml, so they cannot be matched to this config: restore its config.toml, or pick another --out",
-            out.display()
-        ),
+        Err(_) if results_path(out).exists() => {
+            return Err(Error::refused(format!(
+                "{} holds results but no config.toml, so they cannot be matched to this config: restore its config.toml, or pick another --out",
+                out.display()
+            )));
+        }
         Err(_) => write_atomic(&cfg_path, resolved.as_bytes())?,
     }
     match std::fs::read_to_string(&inputs_path) {
         Ok(old) if old != inputs => {
             let old: Inputs = serde_json::from_str(&old)
-                .with_context(|| format!("{} is not a run folder's inputs file", inputs_path.display()))?;
+                .context_with(|| format!("{} is not a run folder's inputs file", inputs_path.display()))?;
             let changed: Vec<String> = now
                 .iter()
                 .flat_map(|(b, h)| {
@@ -77,11 +80,11 @@ pub fn claim(plan: &EvalPlan, out: &Path) -> anyhow::Result<()> {
                         .map(move |(k, _)| format!("the {k} of backbone `{b}`"))
                 })
                 .collect();
-            bail!(
+            Err(Error::refused(format!(
                 "{} holds results made with other inputs ({} changed since): resume only with the same models, monitors and calibrations, or pick another --out",
                 out.display(),
                 if changed.is_empty() { "the backbones".to_string() } else { changed.join(", ") }
-            )
+            )))
         }
         Ok(_) => Ok(()),
         // Folders made before inputs were recorded adopt the current ones.
@@ -95,32 +98,38 @@ pub struct RunLock(PathBuf);
 
 impl RunLock {
     /// Takes `out`'s lock, or says which process holds it.
-    pub fn take(out: &Path) -> anyhow::Result<RunLock> {
+    pub fn take(out: &Path) -> Result<RunLock> {
         let path = out.join("lock");
         for _ in 0..2 {
             match std::fs::OpenOptions::new().write(true).create_new(true).open(&path) {
                 Ok(mut f) => {
                     writeln!(f, "{}", std::process::id())
-                        .with_context(|| format!("cannot write {}", path.display()))?;
+                        .context_with(|| format!("cannot write {}", path.display()))?;
                     return Ok(RunLock(path));
                 }
                 Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
                     let holder = std::fs::read_to_string(&path).unwrap_or_default();
                     match holder.trim().parse::<u32>() {
-                        Ok(pid) if alive(pid) => bail!(
-                            "{} is being written by process {pid} (another tempo eval): wait for it to finish or pick another --out; if no such process runs, delete {}",
-                            out.display(),
-                            path.display()
-                        ),
+                        Ok(pid) if alive(pid) => {
+                            return Err(Error::refused(format!(
+                                "{} is being written by process {pid} (another tempo eval): wait for it to finish or pick another --out; if no such process runs, delete {}",
+                                out.display(),
+                                path.display()
+                            )));
+                        }
                         // A stale lock: its writer is gone.
                         _ => std::fs::remove_file(&path)
-                            .with_context(|| format!("cannot remove the stale lock {}", path.display()))?,
+                            .context_with(|| format!("cannot remove the stale lock {}", path.display()))?,
                     }
                 }
-                Err(e) => return Err(e).with_context(|| format!("cannot create {}", path.display())),
+                Err(e) => return Err(e).context_with(|| format!("cannot create {}", path.display())),
             }
         }
-        bail!("cannot take the lock {}: delete it if no tempo eval writes {}", path.display(), out.display())
+        Err(Error::refused(format!(
+            "cannot take the lock {}: delete it if no tempo eval writes {}",
+            path.display(),
+            out.display()
+        )))
     }
 }
 

@@ -1,7 +1,9 @@
 //! An evaluation config checked and resolved once: every backbone with its model card loaded, its
 //! monitor and its schemes, and the jobs as small keys into them.
 
-use tempo_core::testing::DEMO_SEEDS;
+use std::ops::Range;
+
+use tempo_core::Result;
 
 use super::backbone::{self, Build, PlannedBackbone};
 use super::config::{EvalConfig, EvalRuntime, SchemeSpec, SettingName};
@@ -33,7 +35,7 @@ pub struct EvalPlan {
 impl EvalPlan {
     /// Validates `cfg`, checks its seeds, and checks every backbone on every runtime and against
     /// the tasks, loading each model card once.
-    pub fn resolve(cfg: &EvalConfig) -> anyhow::Result<EvalPlan> {
+    pub fn resolve(cfg: &EvalConfig) -> Result<EvalPlan> {
         cfg.validate()?;
         check_seeds(cfg)?;
         let mut backbones = Vec::with_capacity(cfg.backbones.len());
@@ -114,15 +116,19 @@ impl EvalPlan {
     }
 }
 
+/// The toy's demonstration seeds (`tempo_core::testing::DEMO_SEEDS`, also in builds without the
+/// `demo` feature, whose reports may read a copied toy run).
+pub const TOY_DEMO_SEEDS: Range<u64> = 1_000_000..1_000_032;
+
+/// TempoBench's demonstration seeds (`tempo_adapters::suite::DEMO_SEEDS`, also in builds without
+/// the `mujoco` feature).
+pub const SUITE_DEMO_SEEDS: Range<u64> = 1_000_000_000..2_000_000_000;
+
 /// Evaluation seeds must be disjoint from every demonstration seed range (the toy's and TempoBench's),
 /// so no evaluation episode repeats one the monitor or the model was trained or calibrated on.
 pub fn check_seeds(cfg: &EvalConfig) -> tempo_core::Result<()> {
     let last = cfg.seed + cfg.trials as u64;
-    let ranges = [
-        ("the toy's", DEMO_SEEDS),
-        #[cfg(feature = "mujoco")]
-        ("TempoBench's", tempo_adapters::suite::DEMO_SEEDS),
-    ];
+    let ranges = [("the toy's", TOY_DEMO_SEEDS), ("TempoBench's", SUITE_DEMO_SEEDS)];
     for (whose, range) in ranges {
         if cfg.seed < range.end && last > range.start {
             return Err(tempo_core::Error::config(
@@ -141,6 +147,13 @@ pub fn check_seeds(cfg: &EvalConfig) -> tempo_core::Result<()> {
 mod tests {
     use super::*;
     use crate::eval::BackboneKind;
+
+    #[test]
+    fn the_demonstration_seed_ranges_are_those_of_the_toy_and_the_suite() {
+        assert_eq!(TOY_DEMO_SEEDS, tempo_core::testing::DEMO_SEEDS);
+        #[cfg(feature = "mujoco")]
+        assert_eq!(SUITE_DEMO_SEEDS, tempo_adapters::suite::DEMO_SEEDS);
+    }
 
     #[test]
     fn a_plan_keys_every_combination_in_the_config_order() {
@@ -169,10 +182,10 @@ mod tests {
 
     #[test]
     fn resolving_checks_the_config_the_seeds_and_the_backbones() {
-        let err = |cfg: EvalConfig| format!("{:#}", EvalPlan::resolve(&cfg).unwrap_err());
+        let err = |cfg: EvalConfig| EvalPlan::resolve(&cfg).unwrap_err().chain();
         let e = err(EvalConfig { trials: 0, ..EvalConfig::default() });
         assert!(e.contains("`trials` = 0: must be >= 1"), "{e}");
-        let e = err(EvalConfig { seed: DEMO_SEEDS.start, ..EvalConfig::default() });
+        let e = err(EvalConfig { seed: TOY_DEMO_SEEDS.start, ..EvalConfig::default() });
         assert!(e.contains("overlap the toy's demonstration seeds"), "{e}");
         let e = err(EvalConfig {
             runtimes: vec![EvalRuntime::Model(tempo_backends::Runtime::Ort)],

@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde::Serialize;
-use tempo_core::{EpisodeReport, pearson};
+use tempo_core::{EpisodeReport, Result, pearson};
 
 use crate::plot::{Series, progress_chart};
 
@@ -74,7 +74,7 @@ pub fn tracking(reports: &[EpisodeReport]) -> Vec<Tracking> {
 
 /// Writes `progress_<slug>_<scheme>_<setting>.png` into `dir` and returns the markdown table
 /// (empty when no TempoWAM episode succeeded).
-pub fn write(dir: &Path, slug: &str, reports: &[EpisodeReport]) -> anyhow::Result<String> {
+pub fn write(dir: &Path, slug: &str, reports: &[EpisodeReport]) -> Result<String> {
     let rows = tracking(reports);
     if rows.is_empty() {
         return Ok(String::new());

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use tempo_core::write_atomic;
+use tempo_core::{Error, Result, ResultExt, write_atomic};
 
 use super::report::{slug, write_report};
 use super::run::read_results;
@@ -14,11 +14,13 @@ use super::run::read_results;
 /// With several folders (seed ranges of one config, say) the page has one section per folder,
 /// headed by its seed range, and each folder's figures are prefixed with the folder's name so
 /// they do not collide.
-pub fn publish<P: AsRef<Path>>(dirs: &[P], target: &Path) -> anyhow::Result<String> {
+pub fn publish<P: AsRef<Path>>(dirs: &[P], target: &Path) -> Result<String> {
     let dirs: Vec<&Path> = dirs.iter().map(AsRef::as_ref).collect();
-    anyhow::ensure!(!dirs.is_empty(), "name at least one run folder to publish");
+    if dirs.is_empty() {
+        return Err(Error::refused("name at least one run folder to publish"));
+    }
     let figures = target.parent().unwrap_or(Path::new(".")).join("results");
-    std::fs::create_dir_all(&figures)?;
+    std::fs::create_dir_all(&figures).map_err(|e| Error::io("cannot create folder", &figures, e))?;
     let shown = dirs.iter().map(|d| d.display().to_string()).collect::<Vec<_>>().join(" ");
     let mut out = String::from("# Results\n\n");
     if let [dir] = dirs[..] {
@@ -72,13 +74,15 @@ struct Section {
 }
 
 /// Regenerates `dir`'s report and copies its figures into `figures` as `<prefix><name>`.
-fn section(dir: &Path, figures: &Path, prefix: &str) -> anyhow::Result<Section> {
+fn section(dir: &Path, figures: &Path, prefix: &str) -> Result<Section> {
     let md = write_report(dir)?;
     let runs = std::fs::read_to_string(dir.join("runs.jsonl")).unwrap_or_default();
     let mut commands = Vec::new();
     let mut wall = 0.0;
     for line in runs.lines() {
-        let v: serde_json::Value = serde_json::from_str(line)?;
+        let v: serde_json::Value = serde_json::from_str(line).context_with(|| {
+            format!("{} has a line that is not a run record", dir.join("runs.jsonl").display())
+        })?;
         wall += v["wall_seconds"].as_f64().unwrap_or(0.0);
         commands.push(format!(
             "- `{}` ({} episodes, {:.0} s on {} threads)",
@@ -89,11 +93,11 @@ fn section(dir: &Path, figures: &Path, prefix: &str) -> anyhow::Result<Section> 
         ));
     }
     let mut images = Vec::new();
-    for entry in std::fs::read_dir(dir)? {
-        let path = entry?.path();
+    for entry in std::fs::read_dir(dir).map_err(|e| Error::io("cannot read folder", dir, e))? {
+        let path = entry.map_err(|e| Error::io("cannot read folder", dir, e))?.path();
         if path.extension().is_some_and(|e| e == "png") {
             let name = format!("{prefix}{}", path.file_name().expect("a file").to_string_lossy());
-            std::fs::copy(&path, figures.join(&name))?;
+            std::fs::copy(&path, figures.join(&name)).map_err(|e| Error::io("cannot copy", &path, e))?;
             images.push(name);
         }
     }
@@ -118,7 +122,7 @@ fn figure_prefixes(dirs: &[&Path]) -> Vec<String> {
 
 /// The evaluation seeds of a run folder, `first..=last`: from its config's `seed` and `trials`,
 /// or from the seeds in its results when the config cannot be read.
-fn seed_range(dir: &Path) -> anyhow::Result<String> {
+fn seed_range(dir: &Path) -> Result<String> {
     if let Ok(config) = std::fs::read_to_string(dir.join("config.toml"))
         && let Ok(cfg) = toml::from_str::<super::config::EvalConfig>(&config)
         && cfg.trials > 0

@@ -5,14 +5,12 @@ use std::path::Path;
 
 use serde::Serialize;
 use tempo_core::interval::BOOTSTRAP_RESAMPLES;
-use tempo_core::{EpisodeReport, Summary, write_atomic};
+use tempo_core::{EpisodeReport, Error, Result, Summary, write_atomic};
 
 use super::groups::{GroupRow, groups, groups_markdown};
+use super::plan::{SUITE_DEMO_SEEDS, TOY_DEMO_SEEDS};
 use super::run::read_results;
 use crate::plot::{Series, line_chart, trace_chart};
-
-/// TempoBench's demonstration seeds (also without the `mujoco` feature, for reports of copied runs).
-const DEMO_SEEDS_SUITE: std::ops::Range<u64> = 1_000_000_000..2_000_000_000;
 
 /// The results of one (backbone, runtime).
 #[derive(Debug, Clone, Serialize)]
@@ -63,9 +61,11 @@ fn tempo_keys(reports: &[EpisodeReport]) -> Vec<(&str, &str, &str)> {
 
 /// Regenerates `summary.md`, `summary.json` and `calls_vs_sr_<backbone>_<runtime>.png` in `dir`
 /// from `results.jsonl`. Returns the markdown.
-pub fn write_report(dir: &Path) -> anyhow::Result<String> {
+pub fn write_report(dir: &Path) -> Result<String> {
     let lines = read_results(dir)?;
-    anyhow::ensure!(!lines.is_empty(), "{} has no episodes: run `tempo eval` first", dir.display());
+    if lines.is_empty() {
+        return Err(Error::refused(format!("{} has no episodes: run `tempo eval` first", dir.display())));
+    }
     let (lo, hi) =
         lines.iter().fold((u64::MAX, 0), |(lo, hi), l| (lo.min(l.report.seed), hi.max(l.report.seed)));
     let mut by: BTreeMap<(String, String), Vec<EpisodeReport>> = BTreeMap::new();
@@ -90,10 +90,10 @@ pub fn write_report(dir: &Path) -> anyhow::Result<String> {
     md.push_str(&config);
     md.push_str(&format!(
         "```\n\nEvaluation seeds {lo}..={hi}. Demonstrations (what models and monitors are trained and calibrated on) use seeds {}..{} on TempoBench and {}..{} on the toy, so no evaluation episode repeats one of them (`tempo eval` refuses overlapping seeds).\n\n",
-        DEMO_SEEDS_SUITE.start,
-        DEMO_SEEDS_SUITE.end,
-        tempo_core::testing::DEMO_SEEDS.start,
-        tempo_core::testing::DEMO_SEEDS.end
+        SUITE_DEMO_SEEDS.start,
+        SUITE_DEMO_SEEDS.end,
+        TOY_DEMO_SEEDS.start,
+        TOY_DEMO_SEEDS.end
     ));
     md.push_str(&legend(&config, by.values().flatten()));
     let mut all = Vec::new();
@@ -207,7 +207,10 @@ pub fn write_report(dir: &Path) -> anyhow::Result<String> {
         md.push_str(&super::progress::write(dir, &format!("{}_{runtime}", slug(backbone)), reports)?);
         all.push(BackboneResults { backbone: backbone.clone(), runtime: runtime.clone(), summary, groups });
     }
-    write_atomic(&dir.join("summary.json"), serde_json::to_string_pretty(&all)?.as_bytes())?;
+    write_atomic(
+        &dir.join("summary.json"),
+        serde_json::to_string_pretty(&all).map_err(|e| Error::backend("serde_json", e))?.as_bytes(),
+    )?;
     write_atomic(&dir.join("summary.md"), md.as_bytes())?;
     Ok(md)
 }
@@ -215,12 +218,6 @@ pub fn write_report(dir: &Path) -> anyhow::Result<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[cfg(feature = "mujoco")]
-    #[test]
-    fn the_reported_demonstration_seeds_are_tempobench_s() {
-        assert_eq!(super::DEMO_SEEDS_SUITE, tempo_adapters::suite::DEMO_SEEDS);
-    }
 
     #[test]
     fn the_legend_names_aac_s_batch_only_when_aac_ran() {

@@ -8,11 +8,10 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::time::Instant;
 
-use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
 use tempo_core::{
-    AacScheme, AutoHorizonScheme, BoxScheme, DeltaBook, DeltaParams, EpisodeReport, Executor, FixedScheme,
-    SharedDeltaBook, write_atomic,
+    AacScheme, AutoHorizonScheme, BoxScheme, DeltaBook, DeltaParams, EpisodeReport, Error, Executor,
+    FixedScheme, Result, ResultExt, SharedDeltaBook, write_atomic,
 };
 
 use super::backbone::{Instance, instance};
@@ -43,12 +42,12 @@ pub fn results_path(dir: &Path) -> PathBuf {
 /// without it. A line elsewhere that is not an episode record is reported on standard error with
 /// its number and skipped, so the valid episodes of every other line stay usable (a resume runs
 /// the skipped episode again); the file itself is left as it is.
-pub fn read_results(dir: &Path) -> anyhow::Result<Vec<EpisodeLine>> {
+pub fn read_results(dir: &Path) -> Result<Vec<EpisodeLine>> {
     let path = results_path(dir);
     let text = match std::fs::read_to_string(&path) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
-        Err(e) => return Err(e).with_context(|| format!("cannot read {}", path.display())),
+        Err(e) => return Err(e).context_with(|| format!("cannot read {}", path.display())),
     };
     let lines: Vec<&str> = text.lines().collect();
     let mut out = Vec::with_capacity(lines.len());
@@ -124,7 +123,7 @@ fn build_scheme(
     key: JobKey,
     inst: &mut Instance,
     books: &HashMap<JobKey, SharedDeltaBook>,
-) -> anyhow::Result<BoxScheme> {
+) -> Result<BoxScheme> {
     let core = &plan.config().core;
     let spec = plan.scheme(key);
     Ok(match spec {
@@ -132,10 +131,10 @@ fn build_scheme(
         SchemeSpec::Tempo(_) => {
             let book = books.get(&book_key(key)).cloned().expect("tempowam jobs get a delta' book");
             let Some(monitor) = inst.monitor.take() else {
-                bail!(
+                return Err(Error::refused(format!(
                     "scheme `{spec}` needs a progress monitor, and this build has none for backbone `{}`",
                     plan.backbone(key).name
-                )
+                )));
             };
             let kappa = std::mem::take(&mut inst.kappa);
             Box::new(spec.tempo_config(&core.tempo).build(monitor, kappa, book)?.with_name(spec.to_string()))
@@ -149,7 +148,7 @@ fn build_scheme(
 /// folded in order. A book that disagrees (missing, edited, copied from another setting, or
 /// holding an episode whose results line an interrupt lost) is rebuilt from them, with a note on
 /// standard error.
-fn reconcile(path: &Path, params: &DeltaParams, outcomes: &[(String, bool)]) -> anyhow::Result<()> {
+fn reconcile(path: &Path, params: &DeltaParams, outcomes: &[(String, bool)]) -> Result<()> {
     let want = DeltaBook::replay(params, outcomes.iter().map(|(t, s)| (t.as_str(), *s)));
     let have = match DeltaBook::load(path) {
         Ok(book) => Some(book),
@@ -180,9 +179,9 @@ pub struct RunStats {
 }
 
 /// Runs every episode of `plan` not yet in `out/results.jsonl`.
-pub fn run(plan: &EvalPlan, out: &Path, threads: usize, progress: bool) -> anyhow::Result<RunStats> {
+pub fn run(plan: &EvalPlan, out: &Path, threads: usize, progress: bool) -> Result<RunStats> {
     let cfg = plan.config();
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    std::fs::create_dir_all(out).context_with(|| format!("cannot create {}", out.display()))?;
     let _lock = RunLock::take(out)?;
     claim(plan, out)?;
     // The seeds already run, by the names their lines carry, and each delta' book's outcomes in
@@ -226,10 +225,10 @@ pub fn run(plan: &EvalPlan, out: &Path, threads: usize, progress: bool) -> anyho
         .create(true)
         .append(true)
         .open(results_path(out))
-        .with_context(|| format!("cannot open {}", results_path(out).display()))?;
+        .context_with(|| format!("cannot open {}", results_path(out).display()))?;
     let sink = Mutex::new((file, 0usize, 0usize));
     let start = Instant::now();
-    let ran = run_jobs(jobs, threads, |_, &key| -> anyhow::Result<usize> {
+    let ran = run_jobs(jobs, threads, |_, &key| -> Result<usize> {
         let names = job_names(plan, key);
         let (backbone, runtime, scheme, task, setting) = &names;
         let done = done.get(&names);
@@ -239,7 +238,7 @@ pub fn run(plan: &EvalPlan, out: &Path, threads: usize, progress: bool) -> anyho
         if let Some(m) = cfg.core.executor.max_steps {
             builder = builder.max_steps(m);
         }
-        let mut exec = builder.build().with_context(|| format!("{backbone} on {task} under {scheme}"))?;
+        let mut exec = builder.build().context_with(|| format!("{backbone} on {task} under {scheme}"))?;
         let mut env = inst.env;
         let mut ran = 0;
         for i in 0..cfg.trials {
@@ -249,15 +248,16 @@ pub fn run(plan: &EvalPlan, out: &Path, threads: usize, progress: bool) -> anyho
             }
             let mut report = exec
                 .run_episode(&mut env, seed)
-                .with_context(|| format!("{task} / {setting} / seed {seed}"))?;
+                .context_with(|| format!("{task} / {setting} / seed {seed}"))?;
             report.scheme.clone_from(scheme);
             let line = EpisodeLine { backbone: backbone.clone(), runtime: runtime.clone(), report };
-            let mut text = with_check(&serde_json::to_string(&line)?);
+            let mut text =
+                with_check(&serde_json::to_string(&line).map_err(|e| Error::backend("serde_json", e))?);
             text.push('\n');
             let mut s = sink.lock().unwrap_or_else(|e| e.into_inner());
             s.0.write_all(text.as_bytes())
                 .and_then(|_| s.0.flush())
-                .context("cannot append to results.jsonl")?;
+                .context_with(|| "cannot append to results.jsonl".into())?;
             s.1 += 1;
             s.2 += line.report.success as usize;
             bar.set_message(format!("{:.1}%", 100.0 * s.2 as f64 / s.1 as f64));
@@ -280,8 +280,8 @@ pub fn run(plan: &EvalPlan, out: &Path, threads: usize, progress: bool) -> anyho
         .create(true)
         .append(true)
         .open(out.join("runs.jsonl"))
-        .with_context(|| format!("cannot open {}", out.join("runs.jsonl").display()))?;
-    writeln!(runs, "{line}").context("cannot append to runs.jsonl")?;
+        .context_with(|| format!("cannot open {}", out.join("runs.jsonl").display()))?;
+    writeln!(runs, "{line}").context_with(|| "cannot append to runs.jsonl".into())?;
     Ok(stats)
 }
 

@@ -165,9 +165,9 @@ pub enum Error {
     Context {
         /// What was being done (`cannot load the model in zoo/fastwam-s2`).
         context: String,
-        /// Why it failed.
+        /// Why it failed (a workspace [`Error`], an I/O or a parser error).
         #[source]
-        source: Box<Error>,
+        source: BoxError,
     },
 }
 
@@ -178,9 +178,9 @@ pub trait ResultExt<T> {
     fn context_with(self, context: impl FnOnce() -> String) -> Result<T>;
 }
 
-impl<T, E: Into<Error>> ResultExt<T> for std::result::Result<T, E> {
+impl<T, E: Into<BoxError>> ResultExt<T> for std::result::Result<T, E> {
     fn context_with(self, context: impl FnOnce() -> String) -> Result<T> {
-        self.map_err(|e| Error::Context { context: context(), source: Box::new(e.into()) })
+        self.map_err(|e| Error::Context { context: context(), source: e.into() })
     }
 }
 
@@ -229,10 +229,11 @@ impl Error {
         Error::Refused(message.into())
     }
 
-    /// The innermost error under any [`Error::Context`] layers (to match on its kind).
+    /// The innermost workspace error under any [`Error::Context`] layers (to match on its kind);
+    /// `self` when the innermost cause is another crate's error.
     pub fn root(&self) -> &Error {
         match self {
-            Error::Context { source, .. } => source.root(),
+            Error::Context { source, .. } => source.downcast_ref::<Error>().map_or(self, Error::root),
             e => e,
         }
     }
