@@ -1,16 +1,25 @@
 #!/usr/bin/env bash
-# Idempotent set-up of the Python tools (training and export of the WAM zoo, the openpi interop peer, python/):
-# creates .venv with `python3 -m venv` if missing and installs python/requirements.txt from PyPI
-# only when the requirements changed since the last successful install (stamp file
-# .venv/.requirements.sha256 = sha256 of python/requirements.txt). Safe to run any number of times.
+# Idempotent set-up of the Python tools in the git-ignored .venv (made with `python3 -m venv` if
+# missing), from PyPI:
+#   scripts/setup-python.sh test    python/requirements-test.txt: the openpi-style interop peer and
+#                                   pytest (small; scripts/setup.sh runs this on every machine)
+#   scripts/setup-python.sh [train] python/requirements.txt: the above plus torch, onnx, ... for
+#                                   training and exporting the WAM zoo and the monitor
+# A set is installed only when its file changed since its last successful install (stamp file
+# .venv/.requirements-<set>.sha256). Safe to run any number of times.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 die() { echo "setup-python: $*" >&2; exit 1; }
 
-req=python/requirements.txt
+set_name=${1:-train}
+case "$set_name" in
+    test) req=python/requirements-test.txt; imports="numpy, websockets, msgpack, pytest" ;;
+    train) req=python/requirements.txt; imports="torch, onnx, onnxruntime, safetensors, numpy, pyarrow, tqdm, PIL, websockets, msgpack, pytest" ;;
+    *) die "unknown set \`$set_name\`: pick test or train" ;;
+esac
 venv=.venv
-stamp=$venv/.requirements.sha256
+stamp=$venv/.requirements-$set_name.sha256
 
 [ -f "$req" ] || die "$req not found (run this from a tempowam checkout)"
 command -v python3 >/dev/null || die "python3 not found: install Python 3.11 or newer"
@@ -24,7 +33,7 @@ if [ ! -x "$venv/bin/python" ]; then
         || die "python3 -m venv failed: install the venv module (Debian/Ubuntu: apt-get install python3-venv)"
 fi
 
-want=$(sha256sum "$req" | awk '{print $1}')
+want=$(cat "$req" python/requirements-test.txt | sha256sum | awk '{print $1}')
 have=$(cat "$stamp" 2>/dev/null || true)
 if [ "$want" != "$have" ]; then
     echo "setup-python: installing $req into $venv (from PyPI)"
@@ -35,5 +44,5 @@ else
     echo "setup-python: $venv is up to date with $req"
 fi
 
-"$venv/bin/python" -c 'import torch, onnx, onnxruntime, safetensors, numpy, pyarrow, tqdm, PIL, websockets, msgpack, pytest' \
+"$venv/bin/python" -c "import $imports" \
     || die "$venv is missing a package from $req: delete $stamp and run this script again"

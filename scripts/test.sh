@@ -38,6 +38,9 @@ step "offscreen rendering (feature renderer, headless EGL), and the image model 
 cargo test --locked -p tempo-adapters --features renderer --test camera
 cargo test --locked --features renderer --test eval_images
 
+step "Python: the openpi-style interop peer (pytest)"
+.venv/bin/python -B -m pytest -p no:cacheprovider python/tests -q
+
 step "examples (smoke tests)"
 cargo run --locked --example quickstart -- 5
 cargo run --locked --example custom_wam -- 3
