@@ -31,7 +31,7 @@ import torch  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import rpm_model  # noqa: E402
 from rpm_model import INPUT_NAMES, OUTPUT_NAMES, RpmConfig, RpmStep  # noqa: E402
-from train_wam import _atomic, sha256_file, write_json_atomic  # noqa: E402
+from wam_export import _atomic, sha256_file, write_json_atomic  # noqa: E402
 
 CARD_FORMAT = "tempowam-monitor-card/1"
 OPSET = 17
