@@ -14,7 +14,11 @@ use tempo_core::{Error, Result, ResultExt, write_atomic};
 
 use super::backbone::BackboneKind;
 use super::plan::EvalPlan;
-use super::run::results_path;
+
+/// The results file of a run folder.
+pub fn results_path(dir: &Path) -> PathBuf {
+    dir.join("results.jsonl")
+}
 
 /// Content hashes by backbone name, then by `model`, `monitor`, `calibration`.
 type Inputs = BTreeMap<String, BTreeMap<String, String>>;

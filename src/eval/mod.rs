@@ -20,8 +20,9 @@ mod run;
 
 pub use backbone::{BACKBONES, BackboneKind, Build, Instance, PlannedBackbone, instance, open_monitor};
 pub use config::{EvalConfig, EvalRuntime, MonitorSpec, SchemeSpec, SettingName, default_model_lists};
+pub use folder::results_path;
 pub use groups::GroupRow;
 pub use plan::{EvalPlan, JobKey, check_seeds};
 pub use publish::publish;
 pub use report::{BackboneResults, write_report};
-pub use run::{EpisodeLine, RunStats, read_results, results_path, run};
+pub use run::{EpisodeLine, RunStats, read_results, run};

@@ -190,7 +190,7 @@ mod tests {
             lines.push_str(&serde_json::to_string(&line).unwrap());
             lines.push('\n');
         }
-        std::fs::write(super::super::run::results_path(dir), lines).unwrap();
+        std::fs::write(super::super::folder::results_path(dir), lines).unwrap();
         assert_eq!(seed_range(dir).unwrap(), "3..=9");
     }
 }

@@ -4,7 +4,7 @@
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::fs::OpenOptions;
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Mutex;
 use std::time::Instant;
 
@@ -16,7 +16,7 @@ use tempo_core::{
 
 use super::backbone::{Instance, instance};
 use super::config::SchemeSpec;
-use super::folder::{RunLock, claim};
+use super::folder::{RunLock, claim, results_path};
 use super::plan::{EvalPlan, JobKey};
 use crate::bar::progress_bar;
 use crate::pool::run_jobs;
@@ -31,11 +31,6 @@ pub struct EpisodeLine {
     /// The episode (its `scheme` is the name from the config).
     #[serde(flatten)]
     pub report: EpisodeReport,
-}
-
-/// The results file of a run folder.
-pub fn results_path(dir: &Path) -> PathBuf {
-    dir.join("results.jsonl")
 }
 
 /// Reads `results.jsonl`; a torn last line (an interrupted write) is dropped and the file rewritten

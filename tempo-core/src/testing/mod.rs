@@ -17,6 +17,7 @@ pub mod fuzz;
 mod geometry;
 mod mock_wam;
 mod oracle;
+mod state;
 mod toy_env;
 
 pub use geometry::{Geometry, ToyParams, ToyTask};

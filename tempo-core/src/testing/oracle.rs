@@ -1,6 +1,6 @@
 //! An oracle progress monitor for the toy.
 
-use super::toy_env::{SharedState, lock};
+use super::state::{SharedState, lock};
 use crate::error::{Error, Result};
 use crate::monitor::{MonitorQuery, ProgressMonitor};
 

@@ -1,6 +1,6 @@
 //! The toy environment.
 
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::{Arc, Mutex};
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -8,6 +8,7 @@ use rand_chacha::ChaCha8Rng;
 use super::geometry::{Geometry, ToyParams, ToyTask};
 use super::normal;
 use super::oracle::OracleMonitor;
+use super::state::{SharedState, ToyState, lock};
 use crate::environment::{Environment, StepOutcome};
 use crate::error::{Error, Result};
 use crate::observation::Observation;
@@ -15,31 +16,6 @@ use crate::spec::{EnvSpec, TaskInfo};
 
 /// Seeds used to measure `T_bar` from expert episodes; evaluation seeds should avoid them.
 pub const DEMO_SEEDS: std::ops::Range<u64> = 1_000_000..1_000_032;
-
-/// The true state, shared with the oracle monitor.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct ToyState {
-    pub geometry: Geometry,
-    pub pos: [f32; 2],
-    /// Remaining path length at reset (progress is measured against it).
-    pub start_remaining: f32,
-    pub done: bool,
-    pub success: bool,
-}
-
-impl ToyState {
-    /// True progress at `p`: the fraction of the start's remaining path already covered.
-    pub fn progress_at(&self, p: [f32; 2]) -> f32 {
-        (1.0 - self.geometry.remaining(p) / self.start_remaining).clamp(0.0, 1.0)
-    }
-}
-
-pub(crate) type SharedState = Arc<Mutex<ToyState>>;
-
-pub(crate) fn lock(s: &SharedState) -> MutexGuard<'_, ToyState> {
-    // Plain numbers: a panic elsewhere cannot leave them half-written.
-    s.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 /// The toy task as an [`Environment`]. Observation state: `[x, y, gap_y, goal_x, goal_y]`, positions
 /// with observation noise. Actions: a 2-D displacement, clipped to 0.03 per step.
