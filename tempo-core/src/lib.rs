@@ -43,6 +43,7 @@ mod model;
 mod monitor;
 pub mod normal;
 mod observation;
+pub mod overlap;
 pub mod quantile;
 mod rate;
 mod report;
@@ -67,6 +68,9 @@ pub use metrics::{Row, Summary, pearson};
 pub use model::{BoxModel, InferRequest, WorldActionModel};
 pub use monitor::{ConstantMonitor, FnMonitor, MonitorQuery, ProgressMonitor, fn_monitor};
 pub use observation::{Image, Observation};
+pub use overlap::{
+    LeRobotAsync, LeRobotParams, OverlapExecutor, OverlapParams, OverlapReport, PipelinedModel, SimulatedLatency,
+};
 pub use rate::{AepRate, RateContext, RateRule, RateSpan, Rates};
 pub use report::{
     ChunkEnd, ChunkRecord, DecisionRecord, EpisodeReport, StopReason, TraceWriter, write_trace,

@@ -1,0 +1,445 @@
+//! Overlapped execution of any [`ExecutionScheme`]: the robot keeps executing while the next call
+//! is out, and the call starts early when the monitor's ratio trends toward the replan threshold.
+
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+
+use super::align::{align_index, blend_weight, start_step, trends_below};
+use super::metrics::OverlapReport;
+use super::pipeline::{PipelinedModel, check_period};
+use super::timeline::{Arrival, Link, Mix, Timeline, mix_into, reset_report, start_episode};
+use crate::chunk::ChunkOutput;
+use crate::clock::{Clock, SystemClock};
+use crate::environment::Environment;
+use crate::error::{Error, Result};
+use crate::report::{ChunkEnd, ChunkRecord, DecisionRecord};
+use crate::scheme::{ChunkContext, Decision, DecisionContext, ExecutionScheme};
+use crate::spec::TaskInfo;
+
+/// The knobs of [`OverlapExecutor`]. [`OverlapParams::synchronous`] is the reference: no early
+/// start, no bridge, no blend (at latency 0 it is the synchronous [`crate::Executor`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OverlapParams {
+    /// Control period (ms): one action, or one hold, per period.
+    pub period_ms: f64,
+    /// Start calls early: when the chunk would run out before an answer (remaining actions <=
+    /// latency ticks + `margin`), and when the calibrated ratio trends below `threshold`.
+    pub early_start: bool,
+    /// Decisions of the current chunk whose ratios give the trend's slope (>= 2).
+    pub trend_window: usize,
+    /// Spare ticks: a call starts this many ticks before its answer is due.
+    pub margin: usize,
+    /// Actions over which a new chunk blends in from the old one (0: switch at once).
+    pub blend: usize,
+    /// After a replan, keep executing the discarded actions until the new chunk is there, instead
+    /// of holding.
+    pub bridge: bool,
+    /// The scheme's continue threshold on the calibrated ratio (TempoWAM: 1), for the trend.
+    pub threshold: f32,
+    /// The longest hold (ticks) before the episode fails: a model that never answers.
+    pub max_wait_ticks: usize,
+}
+
+impl Default for OverlapParams {
+    fn default() -> Self {
+        OverlapParams {
+            period_ms: 25.0,
+            early_start: true,
+            trend_window: 2,
+            margin: 1,
+            blend: 3,
+            bridge: true,
+            threshold: 1.0,
+            max_wait_ticks: 400,
+        }
+    }
+}
+
+impl OverlapParams {
+    /// The overlapped mode with its default (tuned) knobs.
+    pub fn overlapped() -> Self {
+        OverlapParams::default()
+    }
+
+    /// The synchronous reference: the robot holds while every call is out.
+    pub fn synchronous() -> Self {
+        OverlapParams { early_start: false, bridge: false, blend: 0, ..OverlapParams::default() }
+    }
+
+    /// Checks every field.
+    pub fn validate(&self) -> Result<()> {
+        check_period(self.period_ms)?;
+        if self.trend_window < 2 {
+            return Err(Error::config(
+                "overlap.trend_window",
+                format!("= {}: must be >= 2 (a slope needs two ratios)", self.trend_window),
+            ));
+        }
+        if !(self.threshold.is_finite() && self.threshold > 0.0) {
+            return Err(Error::config(
+                "overlap.threshold",
+                format!("= {}: must be positive", self.threshold),
+            ));
+        }
+        if self.max_wait_ticks == 0 {
+            return Err(Error::config("overlap.max_wait_ticks", "= 0: must be >= 1"));
+        }
+        Ok(())
+    }
+}
+
+/// The chunk being executed.
+struct Active {
+    out: ChunkOutput,
+    call: usize,
+    s0: usize,
+    start: usize,
+    i: usize,
+    prefix: usize,
+    /// Actions run while `i < budget` (the prefix, then each decided slice).
+    budget: usize,
+    /// Where the scheme's plan ends: the horizon when it decides slices, else the prefix's end.
+    plan_end: usize,
+    slice: Option<usize>,
+    ended: Option<ChunkEnd>,
+    fell_back: bool,
+    /// The step at which the trend wants the next call started.
+    early_at: Option<usize>,
+    switch_u: usize,
+}
+
+impl Active {
+    fn record(&self, end: ChunkEnd) -> ChunkRecord {
+        let horizon = self.out.actions.horizon();
+        ChunkRecord {
+            call: self.call,
+            u: self.s0,
+            horizon,
+            prefix: self.prefix,
+            executed: self.i - self.start,
+            end,
+            timing: self.out.timing,
+        }
+    }
+}
+
+/// The chunk a new one blends in from.
+struct Prev {
+    out: ChunkOutput,
+    s0: usize,
+    call: usize,
+}
+
+/// Runs episodes of an [`ExecutionScheme`] with a [`PipelinedModel`] on a control loop of one
+/// action per period, the way [`crate::Executor`] runs them (the prefix `n_p`, then slice
+/// decisions), with one request in flight that can start before the chunk is done with:
+///
+/// - **early start**: a call starts when the actions the plan has left are no more than the
+///   round trip (the longest seen this episode, in ticks) plus `margin`, and when the calibrated
+///   ratio of the chunk's last `trend_window` decisions, extrapolated to the next decision,
+///   falls below `threshold` (timed so that the answer is due at that decision);
+/// - **switch**: a chunk that came back takes over when the current one ended (replan, plan done)
+///   or at its next slice boundary; with `bridge`, the robot executes the discarded actions while
+///   it waits;
+/// - **alignment**: a chunk asked at step `s0` that takes over at step `s1` is used from index
+///   `s1 - s0` ([`align_index`]), with the first `blend` actions ramped in from the old chunk's
+///   actions for the same steps ([`blend_weight`]).
+///
+/// A chunk that a newer one takes over before the scheme ended it is recorded as `Replan`.
+pub struct OverlapExecutor<P, S> {
+    link: Link<P>,
+    scheme: S,
+    params: OverlapParams,
+    clock: Box<dyn Clock>,
+    max_steps: Option<usize>,
+    task: TaskInfo,
+    scratch: Vec<f32>,
+    window: Vec<(usize, f32)>,
+}
+
+/// Per-episode state of the loop.
+#[derive(Default)]
+struct Run {
+    active: Option<Active>,
+    prev: Option<Prev>,
+    pending: Option<Arrival>,
+    t: usize,
+    decide_time: Duration,
+}
+
+impl<P: PipelinedModel, S: ExecutionScheme> OverlapExecutor<P, S> {
+    /// Checks `params`, the model's spec and the scheme against it.
+    pub fn new(model: P, mut scheme: S, params: OverlapParams) -> Result<Self> {
+        params.validate()?;
+        model.spec().validate()?;
+        scheme.bind(model.spec())?;
+        Ok(OverlapExecutor {
+            link: Link::new(model),
+            scheme,
+            params,
+            clock: Box::new(SystemClock::default()),
+            max_steps: None,
+            task: TaskInfo::new("", "", "", 1.0),
+            scratch: Vec::new(),
+            window: Vec::new(),
+        })
+    }
+
+    /// Overrides the environment's step limit (>= 1).
+    pub fn with_max_steps(mut self, max_steps: usize) -> Result<Self> {
+        if max_steps == 0 {
+            return Err(Error::config("executor.max_steps", "= 0: must be >= 1"));
+        }
+        self.max_steps = Some(max_steps);
+        Ok(self)
+    }
+
+    /// Sets the clock that times model calls and decisions (default: [`SystemClock`]).
+    pub fn with_clock(mut self, clock: impl Clock + 'static) -> Self {
+        self.clock = Box::new(clock);
+        self
+    }
+
+    /// The knobs.
+    pub fn params(&self) -> &OverlapParams {
+        &self.params
+    }
+
+    /// The model.
+    pub fn model(&self) -> &P {
+        &self.link.model
+    }
+
+    /// The scheme (calibration state lives there).
+    pub fn scheme(&self) -> &S {
+        &self.scheme
+    }
+
+    /// Runs one episode seeded `seed`.
+    pub fn run_episode<E: Environment + ?Sized>(&mut self, env: &mut E, seed: u64) -> Result<OverlapReport> {
+        let mut report = OverlapReport::default();
+        self.run_episode_into(env, seed, &mut report)?;
+        Ok(report)
+    }
+
+    /// Runs one episode into `report`, reusing its buffers.
+    pub fn run_episode_into<E: Environment + ?Sized>(
+        &mut self,
+        env: &mut E,
+        seed: u64,
+        report: &mut OverlapReport,
+    ) -> Result<()> {
+        let max_steps = start_episode(env, seed, self.link.model.spec(), self.max_steps, &mut self.task)?;
+        let model = self.link.model.spec().name.clone();
+        reset_report(report, self.scheme.name(), &model, &self.task, seed);
+        self.link.reset();
+        self.scheme.on_episode_start(&self.task)?;
+        let mut tl = Timeline::new(max_steps, self.params.max_wait_ticks);
+        let mut run = Run::default();
+        while !tl.over() {
+            while self.settle(env, seed, &tl, &mut run, report)? {}
+            match self.next_action(&mut run, tl.u) {
+                Some(mix) => {
+                    tl.execute(env, &self.scratch, mix, report)?;
+                    if let Some(a) = run.active.as_mut() {
+                        a.i += 1;
+                    }
+                }
+                None => tl.hold(&model, self.params.period_ms)?,
+            }
+            self.link.model.tick();
+        }
+        if let Some(a) = &run.active {
+            report.episode.chunks.push(a.record(ChunkEnd::EpisodeEnd));
+        }
+        if self.link.busy() {
+            report.predicted_actions += self.link.model.spec().horizon;
+        }
+        tl.finish(report, self.params.period_ms);
+        let ep = &mut report.episode;
+        ep.calls = self.link.calls;
+        ep.model_seconds = self.link.model_time.as_secs_f64();
+        ep.decide_seconds = run.decide_time.as_secs_f64();
+        self.scheme.on_episode_end(ep.success)
+    }
+
+    /// One round of what happens between two ticks: an answer comes in, a chunk takes over, the
+    /// scheme decides a slice, a call starts. Returns whether anything happened (the loop repeats
+    /// rounds until nothing does, so a zero-latency answer is used in the tick it was asked in).
+    fn settle<E: Environment + ?Sized>(
+        &mut self,
+        env: &E,
+        seed: u64,
+        tl: &Timeline,
+        run: &mut Run,
+        report: &mut OverlapReport,
+    ) -> Result<bool> {
+        let needs = self.scheme.needs();
+        if run.pending.is_none()
+            && let Some(arr) = self.link.poll(tl.ticks, self.scheme.name(), needs, self.clock.as_ref())?
+        {
+            report.predicted_actions += arr.out.actions.horizon();
+            run.pending = Some(arr);
+            return Ok(true);
+        }
+        let free = run.active.as_ref().is_none_or(|a| a.ended.is_some() || a.i == a.budget);
+        if free && let Some(arr) = run.pending.take() {
+            self.switch(arr, tl, run, report)?;
+            return Ok(true);
+        }
+        if let Some(a) = run.active.as_mut()
+            && a.ended.is_none()
+            && a.i == a.budget
+        {
+            match a.slice.filter(|_| a.i < a.plan_end) {
+                None => a.ended = Some(ChunkEnd::Exhausted),
+                Some(slice) => {
+                    let h = a.out.actions.horizon();
+                    let n_t = slice.min(h - a.i);
+                    let t0 = self.clock.now();
+                    let cx = DecisionContext::new(
+                        env.observation(),
+                        &self.task,
+                        &a.out,
+                        a.out.actions.steps(a.i, h),
+                        n_t,
+                        tl.u,
+                        run.t,
+                    );
+                    let outcome = self.scheme.decide(&cx)?;
+                    run.decide_time += self.clock.now().saturating_sub(t0);
+                    if outcome.fallback && !a.fell_back {
+                        a.fell_back = true;
+                        report.episode.monitor_failures += 1;
+                    }
+                    report.episode.decisions.push(DecisionRecord {
+                        call: a.call,
+                        t: run.t,
+                        u: tl.u,
+                        n_t,
+                        decision: outcome.decision,
+                        stage: tl.stage.clone(),
+                        fallback: outcome.fallback,
+                        signals: outcome.signals,
+                    });
+                    run.t += 1;
+                    if outcome.decision == Decision::Continue {
+                        a.budget = a.i + n_t;
+                        a.early_at = None;
+                        let ratio = outcome.signals.ratio;
+                        if self.params.early_start && ratio.is_finite() {
+                            if self.window.len() == self.params.trend_window {
+                                self.window.remove(0);
+                            }
+                            self.window.push((tl.u, ratio));
+                            if trends_below(&self.window, n_t, self.params.threshold) {
+                                let due = tl.u + n_t;
+                                a.early_at =
+                                    Some(start_step(tl.u, due, self.link.latency, self.params.margin));
+                            }
+                        }
+                    } else {
+                        a.ended = Some(ChunkEnd::Replan);
+                    }
+                }
+            }
+            return Ok(true);
+        }
+        if self.link.busy() || run.pending.is_some() {
+            return Ok(false);
+        }
+        let need = run.active.as_ref().is_none_or(|a| a.ended.is_some());
+        let early = !need
+            && self.params.early_start
+            && run.active.as_ref().is_some_and(|a| {
+                a.plan_end.saturating_sub(a.i) <= self.link.latency + self.params.margin
+                    || a.early_at.is_some_and(|s| tl.u >= s)
+            });
+        if !(need || early) {
+            return Ok(false);
+        }
+        self.link.submit(env.observation(), &self.task, seed, needs, tl.u, tl.ticks, self.clock.as_ref())?;
+        report.early_starts += usize::from(early);
+        Ok(true)
+    }
+
+    /// `arr` takes over from the current chunk, aligned by the step the robot reached.
+    fn switch(
+        &mut self,
+        arr: Arrival,
+        tl: &Timeline,
+        run: &mut Run,
+        report: &mut OverlapReport,
+    ) -> Result<()> {
+        let h = arr.out.actions.horizon();
+        let Some(start) = align_index(arr.s0, tl.u, h) else {
+            report.dropped_chunks += 1;
+            let end = ChunkEnd::Exhausted;
+            report.episode.chunks.push(ChunkRecord {
+                call: arr.call,
+                u: arr.s0,
+                horizon: h,
+                prefix: 0,
+                executed: 0,
+                end,
+                timing: arr.out.timing,
+            });
+            return Ok(());
+        };
+        let t0 = self.clock.now();
+        let cx = ChunkContext::new(&arr.out, &self.link.obs, &self.task, tl.u, arr.call);
+        let plan = self.scheme.plan_chunk(&cx)?;
+        run.decide_time += self.clock.now().saturating_sub(t0);
+        if let Some(old) = run.active.take() {
+            let superseded = if old.i >= old.plan_end { ChunkEnd::Exhausted } else { ChunkEnd::Replan };
+            report.episode.chunks.push(old.record(old.ended.unwrap_or(superseded)));
+            run.prev = Some(Prev { out: old.out, s0: old.s0, call: old.call });
+        }
+        let prefix = plan.prefix.clamp(1, h - start);
+        let slice = plan.slice.map(|s| s.max(1));
+        run.active = Some(Active {
+            out: arr.out,
+            call: arr.call,
+            s0: arr.s0,
+            start,
+            i: start,
+            prefix,
+            budget: start + prefix,
+            plan_end: if slice.is_some() { h } else { start + prefix },
+            slice,
+            ended: None,
+            fell_back: false,
+            early_at: None,
+            switch_u: tl.u,
+        });
+        self.window.clear();
+        Ok(())
+    }
+
+    /// The action of this tick into the scratch buffer, with its mix; `None` to hold.
+    fn next_action(&mut self, run: &mut Run, u: usize) -> Option<Mix> {
+        let a = run.active.as_ref()?;
+        let h = a.out.actions.horizon();
+        let runs = match a.ended {
+            None => a.i < a.budget,
+            Some(_) => self.params.bridge && a.i < h,
+        };
+        if !runs {
+            return None;
+        }
+        let new = a.out.actions.action(a.i);
+        let j = u - a.switch_u;
+        if let Some(p) =
+            run.prev.as_ref().filter(|p| j < self.params.blend && u - p.s0 < p.out.actions.horizon())
+        {
+            let w = blend_weight(j, self.params.blend);
+            mix_into(&mut self.scratch, p.out.actions.action(u - p.s0), new, w);
+            return Some(Mix { old: p.call, new: a.call, w_new: w });
+        }
+        self.scratch.clear();
+        self.scratch.extend_from_slice(new);
+        Some(Mix::pure(a.call))
+    }
+}
