@@ -9,11 +9,12 @@
 //! | `suite::camera` | `renderer` | offscreen 64x64 RGB images of TempoBench (headless EGL) |
 //! | `monitor` | (always; runtimes by `tempo-backends` features) | the recurrent progress monitor as a `ProgressMonitor` |
 //! | `zoo` | (always; runtimes by `tempo-backends` features) | the FastWAM-style and Motus-style model adapters |
-//!
-//! The `remote` feature (remote WAMs over the openpi websocket protocol) is reserved.
+//! | `remote` | `remote` | remote WAMs over the openpi websocket protocol: the `RemoteWam` client and a policy server |
 
 pub mod dataset;
 pub mod monitor;
+#[cfg(feature = "remote")]
+pub mod remote;
 #[cfg(feature = "mujoco")]
 pub mod suite;
 pub mod zoo;
