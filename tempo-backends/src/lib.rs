@@ -16,6 +16,7 @@
 //! `tempo-adapters`; the tensor contract of each family is in `docs/ZOO.md`.
 
 pub mod card;
+mod files;
 pub mod graph;
 mod open;
 pub mod runtime;
@@ -28,7 +29,8 @@ pub mod rpm;
 #[cfg(feature = "tch")]
 pub mod tch;
 
-pub use card::{CardFiles, Family, ModelCard, Normalization, Stats, file_sha256, hex_sha256};
+pub use card::{CardFiles, Family, ModelCard, Normalization, Stats};
+pub use files::{file_sha256, hex_sha256};
 pub use graph::{Graph, Part, Tensor};
 pub use open::open_graph;
 pub use rpm::calibration::{CALIBRATION_FORMAT, Calibration, TaskCalibration};

@@ -54,6 +54,7 @@
 //! # Ok::<(), tempo_core::Error>(())
 //! ```
 
+mod check;
 mod columns;
 mod io;
 mod layout;

@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use tempo_core::{Error, KappaTable, Result, write_atomic};
 
 use super::card::{FeatureSource, MonitorCard};
-use crate::card::hex_sha256;
+use crate::files::hex_sha256;
 
 /// The calibration file's `format`.
 pub const CALIBRATION_FORMAT: &str = "tempowam-calibration/1";

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use tempo_core::{Error, Result, write_atomic};
 
-use crate::card::{file_sha256, hex_sha256, read_card_file, verified_file};
+use crate::files::{file_sha256, hex_sha256, read_card_file, verified_file};
 use crate::graph::{Graph, Tensor};
 use crate::open::{Exported, open};
 use crate::rpm::RpmConfig;

@@ -86,7 +86,7 @@ impl Checkpoint {
         let (mp, op) = (dir.join(&self.model), dir.join(&self.optimizer));
         for (name, path) in [(&self.model, &mp), (&self.optimizer, &op)] {
             if let Some(want) = self.sha256.get(name) {
-                let got = crate::card::file_sha256(path)?;
+                let got = crate::files::file_sha256(path)?;
                 if got != *want {
                     return Err(Error::model_file(
                         path,
@@ -135,7 +135,7 @@ impl Checkpoint {
         optim.save(&op).map_err(|e| Error::model_file_caused_by(&op, "cannot be written", e))?;
         let sha256 = [(&model_file, &mp), (&optim_file, &op)]
             .into_iter()
-            .map(|(name, path)| Ok((name.clone(), crate::card::file_sha256(path)?)))
+            .map(|(name, path)| Ok((name.clone(), crate::files::file_sha256(path)?)))
             .collect::<Result<_>>()?;
         let ck = Checkpoint {
             format: CHECKPOINT_FORMAT.into(),

@@ -272,7 +272,7 @@ mod tests {
             let dir = root.join("monitors").join(name);
             let card = crate::MonitorCard::load(&dir).unwrap();
             let want = std::fs::read(dir.join(SAFETENSORS_FILE)).unwrap();
-            assert_eq!(crate::card::hex_sha256(&want), card.hash(), "{name}");
+            assert_eq!(crate::files::hex_sha256(&want), card.hash(), "{name}");
             let tmp = tempfile::tempdir().unwrap();
             let out = tmp.path().to_path_buf();
             let model = TrainedRpm::load(&card.config, &dir, BurnDevice::Flex).unwrap();
