@@ -1,0 +1,311 @@
+//! Our client against our policy server on loopback: outputs equal a local call's (samples,
+//! attention, features included), an episode over the wire replays a local one exactly, and the
+//! server's HTTP side, API key, prompts, connection limit, concurrency and shutdown behave.
+
+use std::io::{Read, Write};
+use std::net::TcpStream;
+use std::sync::{Arc, Mutex};
+use std::thread;
+use std::time::{Duration, Instant};
+
+use tempo_adapters::remote::{
+    ModelFactory, PolicyServer, ReconnectConfig, RemoteConfig, RemoteWam, ServerConfig, ServerHandle,
+};
+use tempo_core::testing::{MockWam, ToyEnv, ToyTask};
+use tempo_core::{
+    AacParams, AacScheme, ActionChunk, AttentionMap, ChunkOutput, Config, Environment, EpisodeReport, Error,
+    Executor, InferRequest, KappaTable, ModelSpec, Observation, Result, SharedDeltaBook, TaskInfo,
+    WorldActionModel, block_on,
+};
+
+/// actions[i][j] = state[j % S] + 0.001 i + 0.0001 j + seed 1e-7; samples shifted by 0.5 each; a
+/// uniform attention map; features = [step, seed mod 1000, samples asked]. A state[0] above 100
+/// makes the call take 800 ms.
+struct Scripted(ModelSpec);
+
+impl WorldActionModel for Scripted {
+    fn spec(&self) -> &ModelSpec {
+        &self.0
+    }
+    fn infer(&mut self, req: &InferRequest<'_>) -> Result<ChunkOutput> {
+        let (h, d, s) = (self.0.horizon, self.0.action_dim, &req.obs.state);
+        if s.first().is_some_and(|&v| v > 100.0) {
+            thread::sleep(Duration::from_millis(800));
+        }
+        let chunk = |shift: f32| {
+            let v = (0..h * d)
+                .map(|k| s[(k % d) % s.len()] + 0.001 * (k / d) as f32 + 0.0001 * (k % d) as f32 + shift)
+                .map(|x| x + (req.seed % 1000) as f32 * 1e-7)
+                .collect();
+            ActionChunk::new(v, h, d)
+        };
+        let samples = (1..req.num_samples).map(|n| chunk(0.5 * n as f32)).collect::<Result<Vec<_>>>()?;
+        let mut out = ChunkOutput::new(chunk(0.0)?).with_samples(samples).with_features(vec![
+            req.obs.step as f32,
+            (req.seed % 1000) as f32,
+            req.num_samples as f32,
+        ]);
+        if req.attention {
+            out = out.with_attention(AttentionMap::new(vec![1.0 / h as f32; h * h], h)?);
+        }
+        Ok(out)
+    }
+}
+
+fn scripted_spec() -> ModelSpec {
+    ModelSpec::new("scripted", 2, 4, 3).with_max_samples(3).with_attention().with_feature_dim(3)
+}
+
+fn reach() -> TaskInfo {
+    TaskInfo::new("reach", "reach the cube", "clean", 40.0)
+}
+
+/// A log line sink.
+type Lines = Arc<Mutex<Vec<String>>>;
+
+fn start(factory: ModelFactory, cfg: ServerConfig, key: Option<&str>) -> (ServerHandle, Lines) {
+    let lines = Lines::default();
+    let sink = lines.clone();
+    let server = PolicyServer::bind("127.0.0.1:0", factory, cfg)
+        .expect("bind loopback")
+        .with_api_key(key.map(Into::into))
+        .with_log(move |l| sink.lock().expect("log lock").push(l.to_string()))
+        .spawn()
+        .expect("spawn the server");
+    (server, lines)
+}
+
+fn scripted_server(cfg: ServerConfig, key: Option<&str>) -> (ServerHandle, Lines) {
+    start(Arc::new(|| Ok(Box::new(Scripted(scripted_spec())) as tempo_core::BoxModel)), cfg, key)
+}
+
+fn client_config(url: &str) -> RemoteConfig {
+    RemoteConfig {
+        connect_timeout_ms: 2000,
+        call_timeout_ms: 3000,
+        features: true,
+        reconnect: ReconnectConfig { max_attempts: 1, backoff_ms: 0, max_backoff_ms: 0 },
+        ..RemoteConfig::new(url)
+    }
+}
+
+fn connect(url: &str) -> RemoteWam {
+    RemoteWam::connect(&client_config(url)).expect("connects to our server")
+}
+
+fn observation(state: Vec<f32>, instruction: &str) -> Observation {
+    let mut obs = Observation::new(state, "reach", instruction);
+    obs.step = 7;
+    obs
+}
+
+fn remote_reason(err: Error) -> String {
+    match err {
+        Error::Remote { reason, .. } => reason,
+        other => panic!("expected Error::Remote, got {other}"),
+    }
+}
+
+#[test]
+fn outputs_over_the_wire_equal_a_local_call_with_samples_attention_features_and_timing() {
+    let (server, lines) = scripted_server(ServerConfig::new(vec![reach()]), None);
+    let mut remote = connect(&server.url());
+    assert_eq!(WorldActionModel::spec(&remote), &scripted_spec(), "the spec comes from the metadata");
+    let obs = observation(vec![0.1, 0.2], "reach the cube");
+    let task = reach();
+    let mut local = Scripted(scripted_spec());
+    for (call, req) in [
+        InferRequest::new(&obs, &task, 4242),
+        InferRequest::new(&obs, &task, 17).with_samples(3).with_attention(true),
+    ]
+    .iter()
+    .enumerate()
+    {
+        let got = remote.infer(req).expect("served");
+        let want = local.infer(req).expect("local call");
+        assert_eq!(got.actions, want.actions);
+        assert_eq!(got.samples, want.samples);
+        assert_eq!(got.attention, want.attention);
+        assert_eq!(got.features, want.features, "step, seed and samples reach the model");
+        let t = got.timing.expect("a remote call is timed");
+        assert!(t.round_trip_ms > 0.0 && t.server_infer_ms.is_some() && t.policy_infer_ms.is_some(), "{t:?}");
+        assert_eq!(t.server_prev_total_ms.is_some(), call > 0, "prev_total_ms from the second response on");
+    }
+    // The async twin, driven by a runtime-free executor.
+    let req = InferRequest::new(&obs, &task, 5);
+    let got = block_on(<RemoteWam as tempo_core::AsyncWorldActionModel>::infer(&mut remote, &req))
+        .expect("served async");
+    assert_eq!(got.actions, local.infer(&req).expect("local").actions);
+    // submit + poll / wait: one call in flight at most.
+    remote.submit(&req).expect("submitted");
+    assert!(remote.in_flight());
+    assert!(matches!(remote.submit(&req), Err(Error::Refused(m)) if m.contains("lock-step")));
+    let got = remote.wait(Duration::from_secs(3)).expect("came in time").expect("served");
+    assert_eq!(got.actions, local.infer(&req).expect("local").actions);
+    assert!(remote.poll().is_none() && !remote.in_flight());
+    drop(remote);
+    let summary = server.stop().expect("stops");
+    assert_eq!((summary.connections, summary.calls), (1, 4));
+    let lines = lines.lock().expect("log lock");
+    assert!(
+        lines.len() == 1 && lines[0].contains("4 calls") && lines[0].contains("client closed (1000)"),
+        "{lines:?}"
+    );
+}
+
+/// The toy's episode, through `model`, under TempoWAM (oracle monitor) or AAC.
+fn episode<M: WorldActionModel>(model: M, aac: bool, seed: u64) -> EpisodeReport {
+    let mut env = ToyEnv::new(ToyTask::Thread, "randomized");
+    let mut report = if aac {
+        let params =
+            AacParams { translation: vec![0, 1], rotation: vec![], gripper: vec![], ..AacParams::default() };
+        let mut exec =
+            Executor::builder(model).scheme(AacScheme::new(params)).build().expect("aac fits the mock");
+        exec.run_episode(&mut env, seed).expect("episode runs")
+    } else {
+        let scheme = Config::default()
+            .tempo
+            .build(env.oracle(), KappaTable::default(), SharedDeltaBook::in_memory())
+            .expect("default config");
+        let mut exec = Executor::builder(model).scheme(scheme).build().expect("the mock fits");
+        exec.run_episode(&mut env, seed).expect("episode runs")
+    };
+    report.model_seconds = 0.0;
+    report.decide_seconds = 0.0;
+    report
+}
+
+/// The report without its timings, and whether every chunk had one.
+fn untimed(mut report: EpisodeReport) -> (EpisodeReport, bool) {
+    let timed = report.chunks.iter().all(|c| c.timing.is_some());
+    for c in &mut report.chunks {
+        c.timing = None;
+    }
+    (report, timed)
+}
+
+#[test]
+fn an_episode_over_the_wire_replays_the_local_one_exactly() {
+    let env = ToyEnv::new(ToyTask::Thread, "randomized");
+    let task = env.spec().task.clone();
+    let mock = MockWam::for_env(&env);
+    let factory: ModelFactory = {
+        let mock = mock.clone();
+        Arc::new(move || Ok(Box::new(mock.clone()) as tempo_core::BoxModel))
+    };
+    let (server, _) = start(factory, ServerConfig::new(vec![task]), None);
+    for aac in [false, true] {
+        let remote = RemoteWam::connect(&client_config(&server.url())).expect("connects");
+        let (remote_report, timed) = untimed(episode(remote, aac, 3));
+        assert!(remote_report.calls > 1 && timed, "every remote chunk records its call's timing");
+        assert_eq!(remote_report, episode(mock.clone(), aac, 3), "aac: {aac}");
+    }
+    server.stop().expect("stops");
+}
+
+/// Sends a raw HTTP request and returns the whole answer.
+fn http(addr: std::net::SocketAddr, request: &str) -> String {
+    let mut s = TcpStream::connect(addr).expect("connect");
+    s.set_read_timeout(Some(Duration::from_secs(2))).expect("timeout");
+    s.write_all(request.as_bytes()).expect("write");
+    let mut out = String::new();
+    s.read_to_string(&mut out).expect("read");
+    out
+}
+
+#[test]
+fn healthz_answers_ok_and_other_plain_gets_426() {
+    let (server, _) = scripted_server(ServerConfig::default(), Some("k"));
+    let ok = http(server.addr(), "GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n");
+    assert!(
+        ok.starts_with("HTTP/1.1 200 OK\r\n")
+            && ok.contains("Content-Type: text/plain")
+            && ok.ends_with("\r\n\r\nOK\n"),
+        "{ok}"
+    );
+    let plain = http(server.addr(), "GET / HTTP/1.1\r\nHost: x\r\n\r\n");
+    assert!(plain.starts_with("HTTP/1.1 426 Upgrade Required\r\n"), "{plain}");
+    server.stop().expect("stops");
+}
+
+#[test]
+fn the_api_key_is_checked_on_the_upgrade() {
+    let (server, lines) = scripted_server(ServerConfig::new(vec![reach()]), Some("sekrit"));
+    let cfg =
+        RemoteConfig { api_key_env: Some("TEMPO_TEST_POLICY_KEY".into()), ..client_config(&server.url()) };
+    let none = RemoteWam::connect_with_api_key(&client_config(&server.url()), None).err().expect("no key");
+    assert!(remote_reason(none).contains("wants an API key (HTTP 401): set `api_key_env`"));
+    let wrong = RemoteWam::connect_with_api_key(&cfg, Some("guess".into())).err().expect("wrong key");
+    let reason = remote_reason(wrong);
+    assert!(
+        reason.contains("refused the API key (HTTP 401)") && reason.contains("`TEMPO_TEST_POLICY_KEY`"),
+        "{reason}"
+    );
+    let mut ok = RemoteWam::connect_with_api_key(&cfg, Some("sekrit".into())).expect("the right key");
+    let obs = observation(vec![0.1, 0.2], "reach the cube");
+    ok.infer(&InferRequest::new(&obs, &reach(), 1)).expect("served");
+    drop(ok);
+    server.stop().expect("stops");
+    let lines = lines.lock().expect("log lock");
+    assert_eq!(lines.iter().filter(|l| l.contains("(401)")).count(), 2, "{lines:?}");
+}
+
+#[test]
+fn an_unknown_prompt_is_an_error_frame_listing_the_known_ones() {
+    let tasks = vec![reach(), TaskInfo::new("push", "push the block", "clean", 50.0)];
+    let (server, lines) = scripted_server(ServerConfig::new(tasks), None);
+    let mut remote = connect(&server.url());
+    let obs = observation(vec![0.1, 0.2], "dance");
+    let reason = remote_reason(remote.infer(&InferRequest::new(&obs, &reach(), 1)).expect_err("unknown"));
+    assert!(reason.contains("unknown prompt `dance`"), "{reason}");
+    assert!(
+        reason.contains("[\"reach the cube\", \"push the block\"]") && reason.contains("close 1011"),
+        "{reason}"
+    );
+    drop(remote);
+    server.stop().expect("stops");
+    assert!(lines.lock().expect("log lock")[0].contains("error: unknown prompt"));
+}
+
+#[test]
+fn a_slow_call_does_not_stall_another_connection_and_the_limit_refuses_extras() {
+    let cfg = ServerConfig { max_connections: 2, ..ServerConfig::new(vec![reach()]) };
+    let (server, lines) = scripted_server(cfg, None);
+    let (slow_obs, fast_obs) =
+        (observation(vec![500.0, 0.0], "reach the cube"), observation(vec![0.1, 0.2], "reach the cube"));
+    let task = reach();
+    let mut slow = connect(&server.url());
+    slow.submit(&InferRequest::new(&slow_obs, &task, 1)).expect("submitted");
+    let t0 = Instant::now();
+    let mut fast = connect(&server.url());
+    for seed in 0..3 {
+        fast.infer(&InferRequest::new(&fast_obs, &task, seed)).expect("served beside the slow call");
+    }
+    assert!(t0.elapsed() < Duration::from_millis(600), "the fast connection waited: {:?}", t0.elapsed());
+    assert!(slow.poll().is_none(), "the slow call is still running");
+    // A third connection is over the limit of two.
+    let busy = RemoteWam::connect(&client_config(&server.url())).err().expect("over the limit");
+    let reason = remote_reason(busy);
+    assert!(
+        reason.contains("server busy: it serves at most 2 connections") && reason.contains("close 1013"),
+        "{reason}"
+    );
+    let out = slow.wait(Duration::from_secs(3)).expect("the slow call ends").expect("served");
+    assert!(out.timing.expect("timed").server_infer_ms.expect("server timing") >= 700.0);
+    drop((slow, fast));
+    server.stop().expect("stops");
+    assert!(lines.lock().expect("log lock").iter().any(|l| l.contains("refused: server busy")));
+}
+
+#[test]
+fn shutdown_closes_open_connections_with_1001() {
+    let (server, lines) = scripted_server(ServerConfig::new(vec![reach()]), None);
+    let mut remote = connect(&server.url());
+    let t0 = Instant::now();
+    server.stop().expect("stops");
+    assert!(t0.elapsed() < Duration::from_secs(2), "{:?}", t0.elapsed());
+    let obs = observation(vec![0.1, 0.2], "reach the cube");
+    let reason = remote_reason(remote.infer(&InferRequest::new(&obs, &reach(), 1)).expect_err("closed"));
+    assert!(reason.contains("close 1001: server shutting down"), "{reason}");
+    assert!(lines.lock().expect("log lock")[0].contains("server shutdown (1001)"));
+}
