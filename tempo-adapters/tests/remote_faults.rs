@@ -258,3 +258,27 @@ fn metadata_without_sizes_needs_them_in_the_config() {
     assert!(reason.contains("names no `horizon`: set `horizon` in the remote config"), "{reason}");
     server.join().expect("server thread");
 }
+
+#[test]
+fn an_idle_client_answers_the_servers_pings() {
+    let (ponged, got_pong) = std::sync::mpsc::channel();
+    let (url, server) = misbehaving(move |ws| {
+        metadata(ws);
+        ws.send(Message::Ping(b"keepalive".to_vec().into())).expect("ping");
+        ws.get_mut().set_read_timeout(Some(Duration::from_secs(2))).expect("read timeout");
+        let pong = ws.read().expect("an answer while the client is idle");
+        ws.get_mut().set_read_timeout(None).expect("read timeout");
+        let _ = ponged.send(pong);
+        if request(ws) {
+            reply(ws, actions(&[0.25; 8], &[4, 2]));
+        }
+        drain(ws);
+    });
+    let mut model = RemoteWam::connect(&config(&url)).expect("connects");
+    // No call is out: the worker answers on its own.
+    let pong = got_pong.recv_timeout(Duration::from_secs(3)).expect("the server got an answer");
+    assert_eq!(pong, Message::Pong(b"keepalive".to_vec().into()));
+    assert_eq!(call(&mut model).expect("served after the ping").actions.as_slice(), &[0.25; 8]);
+    drop(model);
+    server.join().expect("server thread");
+}

@@ -306,6 +306,29 @@ fn shutdown_closes_open_connections_with_1001() {
     assert!(t0.elapsed() < Duration::from_secs(2), "{:?}", t0.elapsed());
     let obs = observation(vec![0.1, 0.2], "reach the cube");
     let reason = remote_reason(remote.infer(&InferRequest::new(&obs, &reach(), 1)).expect_err("closed"));
-    assert!(reason.contains("close 1001: server shutting down"), "{reason}");
+    // Noticed while idle (the next call finds nobody) or on the call itself: either way it says why.
+    assert!(reason.contains("(close 1001: server shutting down)"), "{reason}");
     assert!(lines.lock().expect("log lock")[0].contains("server shutdown (1001)"));
+}
+
+#[test]
+fn pings_are_answered_while_a_slow_call_runs() {
+    use tokio_tungstenite::tungstenite::{Message, connect};
+    let (server, _) = scripted_server(ServerConfig::new(vec![reach()]), None);
+    let (mut ws, _) = connect(server.url()).expect("a plain websocket client connects");
+    assert!(matches!(ws.read().expect("metadata"), Message::Binary(_)));
+    let slow = tempo_adapters::remote::codec::str_map(vec![
+        ("state", tempo_adapters::remote::codec::f32_array(&[500.0, 0.0], &[2])),
+        ("prompt", "reach the cube".into()),
+    ]);
+    ws.send(Message::Binary(tempo_adapters::remote::codec::to_bytes(&slow).into())).expect("request");
+    let t0 = Instant::now();
+    ws.send(Message::Ping(b"are you there".to_vec().into())).expect("ping");
+    let first = ws.read().expect("an answer");
+    assert_eq!(first, Message::Pong(b"are you there".to_vec().into()), "the pong comes before the response");
+    assert!(t0.elapsed() < Duration::from_millis(500), "{:?}", t0.elapsed());
+    assert!(matches!(ws.read().expect("the response"), Message::Binary(_)));
+    ws.close(None).expect("close");
+    drop(ws);
+    server.stop().expect("stops");
 }

@@ -308,9 +308,30 @@ fn run_worker(
         let meta = first.metadata.clone();
         let _ = ready.send(Ok((meta.clone(), first.raw_metadata.clone())));
         let mut link = Some(first);
-        while let Some(Job { request, mut reply }) = jobs.recv().await {
+        // Why the server dropped the idle connection, for the next call's error.
+        let mut lost: Option<String> = None;
+        loop {
+            // While idle, keep reading: pings are answered (openpi's server drops a client that
+            // leaves its pings unanswered for 20 s) and a server that goes away is noticed.
+            let job = match &mut link {
+                Some(l) => tokio::select! {
+                    job = jobs.recv() => Ok(job),
+                    why = l.idle() => Err(why),
+                },
+                None => Ok(jobs.recv().await),
+            };
+            let job = match job {
+                Ok(job) => job,
+                Err(why) => {
+                    link = None;
+                    lost = Some(why);
+                    continue;
+                }
+            };
+            let Some(Job { request, mut reply }) = job else { break };
             tokio::select! {
                 result = call(&s, &mut link, &meta, request) => {
+                    let result = result.map_err(|e| explain(e, lost.take()));
                     let _ = reply.send(result);
                 }
                 // The caller gave up on the call: the connection is out of step, drop it.
@@ -321,6 +342,17 @@ fn run_worker(
             l.close().await;
         }
     });
+}
+
+/// Adds to a call's error that the server had closed the idle connection before it.
+fn explain(e: Error, lost: Option<String>) -> Error {
+    match (e, lost) {
+        (Error::Remote { server, reason, source }, Some(why)) => {
+            let reason = format!("{reason}; before this call the server had closed the connection ({why})");
+            Error::Remote { server, reason, source }
+        }
+        (e, _) => e,
+    }
 }
 
 /// One call, reconnecting first when the last one dropped the connection.

@@ -188,6 +188,20 @@ impl Link {
         next_payload(&mut self.ws).await.map_err(|b| b.into_error(s, "mid-call"))
     }
 
+    /// Reads while no call is out, answering pings; resolves, saying why, when the connection is no
+    /// longer usable (closed, broken, or a frame nobody asked for).
+    pub async fn idle(&mut self) -> String {
+        loop {
+            match self.ws.next().await {
+                Some(Ok(Message::Ping(_) | Message::Pong(_) | Message::Frame(_))) => {}
+                Some(Ok(Message::Close(f))) => return describe(f).unwrap_or_else(|| "closed".into()),
+                Some(Ok(_)) => return "it sent a frame between calls".into(),
+                Some(Err(e)) => return format!("broken: {e}"),
+                None => return "closed".into(),
+            }
+        }
+    }
+
     /// Closes with 1000, waiting at most a second for the server's answer.
     pub async fn close(mut self) {
         let frame = CloseFrame { code: CloseCode::Normal, reason: "".into() };

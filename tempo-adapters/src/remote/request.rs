@@ -239,6 +239,26 @@ mod tests {
     }
 
     #[test]
+    fn the_state_entry_is_laid_out_as_openpi_writes_it() {
+        let obs = Observation::new(vec![1.0, 2.0], "t", "go");
+        let task = TaskInfo::new("t", "go", "clean", 10.0);
+        let enc = RequestEncoder {
+            keys: ObservationKeys::default(),
+            layout: ImageLayout::Hwc,
+            dtype: ImageDtype::Uint8,
+            features: false,
+        };
+        let bytes = enc.encode(&InferRequest::new(&obs, &task, 5));
+        let hex: String = bytes.iter().map(|b| format!("{b:02x}")).collect();
+        // A fixmap of 4 str keys: state (OPENPI.md's example entry, byte for byte), prompt, tempo/seed, tempo/step.
+        let state = "a5737461746584c40b5f5f6e6461727261795f5fc3c40464617461c4080000803f00000040c4056474797065a33c6634c40573686170659102";
+        assert_eq!(
+            hex,
+            format!("84{state}a670726f6d7074a2676faa74656d706f2f7365656405aa74656d706f2f7374657000")
+        );
+    }
+
+    #[test]
     fn bad_requests_say_which_key_and_what_to_send() {
         let keys = ObservationKeys::default();
         let no_state = codec::to_bytes(&str_map(vec![("prompt", Value::from("x"))]));

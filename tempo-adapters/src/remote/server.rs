@@ -3,7 +3,7 @@
 
 use std::fmt;
 use std::future::Future;
-use std::net::{SocketAddr, TcpListener as StdListener, ToSocketAddrs};
+use std::net::{SocketAddr, TcpListener as StdListener};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -88,11 +88,14 @@ pub struct PolicyServer {
 }
 
 impl PolicyServer {
-    /// Binds `addr` (port 0 picks a free one) to serve models from `factory` as `cfg` says; the API
+    /// Binds `addr` (`host:port`; port 0 picks a free one) to serve models from `factory` as `cfg` says; the API
     /// key is read from the variable `cfg.api_key_env` names.
-    pub fn bind(addr: impl ToSocketAddrs, factory: ModelFactory, cfg: ServerConfig) -> Result<Self> {
-        let listener =
-            StdListener::bind(addr).map_err(|e| Error::io("cannot listen on", "the server address", e))?;
+    pub fn bind(addr: &str, factory: ModelFactory, cfg: ServerConfig) -> Result<Self> {
+        let listener = StdListener::bind(addr).map_err(|e| {
+            Error::refused(format!(
+                "cannot listen on {addr}: {e}; pick another address or port, or stop the program that holds it"
+            ))
+        })?;
         Self::from_listener(listener, factory, cfg)
     }
 
@@ -138,7 +141,11 @@ impl PolicyServer {
             .enable_all()
             .build()
             .map_err(|e| Error::io("cannot start the server's tokio runtime for", "the server", e))?;
-        rt.block_on(self.serve(shutdown))
+        let grace = Duration::from_millis(self.cfg.shutdown_grace_ms);
+        let summary = rt.block_on(self.serve(shutdown));
+        // A model call still running past the grace is left to finish on its own.
+        rt.shutdown_timeout(grace);
+        summary
     }
 
     /// Serves on a thread of its own until the handle stops it.
@@ -376,12 +383,27 @@ impl<'a> Session<'a> {
                 return self.error(ws, e).await;
             }
             let seed = req.seed.unwrap_or_else(|| call_seed(0, self.calls));
-            let joined = tokio::task::spawn_blocking(move || {
+            let mut job = tokio::task::spawn_blocking(move || {
                 let t0 = Instant::now();
                 let out = infer(&mut model, &req, &task, seed);
                 (model, out, t0.elapsed(), req)
-            })
-            .await;
+            });
+            // Keep reading while the model runs, so pings are answered however long the call takes.
+            let joined = loop {
+                tokio::select! {
+                    done = &mut job => break done,
+                    frame = ws.next() => match frame {
+                        Some(Ok(Message::Ping(_) | Message::Pong(_) | Message::Frame(_))) => {}
+                        Some(Ok(Message::Close(_)) | Err(_)) | None => {
+                            return (self.calls, "client went away during a call".into());
+                        }
+                        Some(Ok(Message::Binary(_) | Message::Text(_))) => {
+                            let e = "got a request while the previous one was running: the protocol is lock-step, wait for each response";
+                            return self.error(ws, e.into()).await;
+                        }
+                    },
+                }
+            };
             let (back, out, took, req) = match joined {
                 Ok(done) => done,
                 Err(e) => return self.error(ws, format!("the model panicked: {e}")).await,
