@@ -38,6 +38,8 @@ mod http;
 mod request;
 mod response;
 mod server;
+mod session;
+mod worker;
 
 pub use client::RemoteWam;
 pub use config::{ImageDtype, ImageLayout, ObservationKeys, ReconnectConfig, RemoteConfig, ServerConfig};
