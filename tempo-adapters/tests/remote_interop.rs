@@ -230,6 +230,17 @@ fn the_python_client_against_our_server() {
     assert_eq!(code, 3, "{lines:?}");
     let error = lines.last().and_then(|l| l["error"].as_str()).expect("an error line");
     assert!(error.contains("unknown prompt `dance`") && error.contains("reach the cube"), "{error}");
+    // An HTTP client of Python's standard library: /healthz is 200 OK, another plain GET 426.
+    let probe = "import sys, urllib.request, urllib.error\n\
+        r = urllib.request.urlopen(sys.argv[1] + '/healthz', timeout=5)\n\
+        print(r.status, r.headers['Content-Type'], repr(r.read()))\n\
+        try:\n    urllib.request.urlopen(sys.argv[1] + '/', timeout=5)\n\
+        except urllib.error.HTTPError as e:\n    print(e.code)\n";
+    let out = Command::new(python())
+        .args(["-c", probe, &format!("http://{}", server.addr())])
+        .output()
+        .expect("run python");
+    assert_eq!(String::from_utf8_lossy(&out.stdout), "200 text/plain b'OK\\n'\n426\n", "{out:?}");
     server.stop().expect("stops");
 
     let keyed = our_server(Some("sekrit"));

@@ -274,3 +274,17 @@ async fn next_payload(ws: &mut WebSocketStream<MaybeTlsStream<TcpStream>>) -> Re
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wss_urls_get_a_rustls_connector_with_ring_and_ws_urls_a_plain_one() {
+        let tls = Settings::new(&RemoteConfig::new("wss://policy.example:443"), None).unwrap();
+        assert!(matches!(tls.tls, Connector::Rustls(_)));
+        let plain = Settings::new(&RemoteConfig::new("ws://127.0.0.1:8000"), Some("k".into())).unwrap();
+        assert!(matches!(plain.tls, Connector::Plain));
+        assert_eq!(plain.api_key.as_deref(), Some("k"));
+    }
+}

@@ -6,6 +6,28 @@
 //! a text frame (the traceback) and close 1011. An unmodified openpi server serves a [`RemoteWam`],
 //! and an unmodified openpi client calls our server.
 //!
+//! ## Quick start
+//! ```no_run
+//! use std::sync::Arc;
+//! use tempo_adapters::remote::{PolicyServer, RemoteConfig, RemoteWam, ServerConfig};
+//! use tempo_core::{BoxModel, ModelSpec, TaskInfo, WorldActionModel};
+//! # struct Toy(ModelSpec);
+//! # impl WorldActionModel for Toy {
+//! #     fn spec(&self) -> &ModelSpec { &self.0 }
+//! #     fn infer(&mut self, _: &tempo_core::InferRequest<'_>) -> tempo_core::Result<tempo_core::ChunkOutput> {
+//! #         Ok(tempo_core::ChunkOutput::new(tempo_core::ActionChunk::new(vec![0.0; 16], 8, 2)?))
+//! #     }
+//! # }
+//! // Serve a model: one per connection, from a factory; prompts select tasks.
+//! let tasks = vec![TaskInfo::new("reach", "reach the cube", "clean", 40.0)];
+//! let factory = Arc::new(|| Ok(Box::new(Toy(ModelSpec::new("toy", 2, 8, 6))) as BoxModel));
+//! let server = PolicyServer::bind("127.0.0.1:8000", factory, ServerConfig::new(tasks))?.spawn()?;
+//! // Call it (or any openpi server: then give `horizon` and `action_dim` in the config).
+//! let model = RemoteWam::connect(&RemoteConfig::new(server.url()))?;
+//! assert_eq!(model.spec().horizon, 8);
+//! # Ok::<(), tempo_core::Error>(())
+//! ```
+//!
 //! ## Request keys
 //! The observation goes under configurable keys ([`ObservationKeys`]): `state` (float32 `[S]`),
 //! `prompt` (the instruction) and, when the observation has a frame, `image` (uint8 `[H, W, 3]` or
