@@ -19,15 +19,19 @@ use tempo_core::{
 };
 
 /// actions[i][j] = state[j % S] + 0.001 i + 0.0001 j + seed 1e-7; samples shifted by 0.5 each; a
-/// uniform attention map; features = [step, seed mod 1000, samples asked]. A state[0] above 100
-/// makes the call take 800 ms.
-struct Scripted(ModelSpec);
+/// uniform attention map; features = [step, seed mod 1000, samples asked, calls since reset]. A
+/// state[0] above 100 makes the call take 800 ms.
+struct Scripted(ModelSpec, usize);
 
 impl WorldActionModel for Scripted {
     fn spec(&self) -> &ModelSpec {
         &self.0
     }
+    fn reset(&mut self) {
+        self.1 = 0;
+    }
     fn infer(&mut self, req: &InferRequest<'_>) -> Result<ChunkOutput> {
+        self.1 += 1;
         let (h, d, s) = (self.0.horizon, self.0.action_dim, &req.obs.state);
         if s.first().is_some_and(|&v| v > 100.0) {
             thread::sleep(Duration::from_millis(800));
@@ -44,6 +48,7 @@ impl WorldActionModel for Scripted {
             req.obs.step as f32,
             (req.seed % 1000) as f32,
             req.num_samples as f32,
+            self.1 as f32,
         ]);
         if req.attention {
             out = out.with_attention(AttentionMap::new(vec![1.0 / h as f32; h * h], h)?);
@@ -53,7 +58,7 @@ impl WorldActionModel for Scripted {
 }
 
 fn scripted_spec() -> ModelSpec {
-    ModelSpec::new("scripted", 2, 4, 3).with_max_samples(3).with_attention().with_feature_dim(3)
+    ModelSpec::new("scripted", 2, 4, 3).with_max_samples(3).with_attention().with_feature_dim(4)
 }
 
 fn reach() -> TaskInfo {
@@ -76,7 +81,7 @@ fn start(factory: ModelFactory, cfg: ServerConfig, key: Option<&str>) -> (Server
 }
 
 fn scripted_server(cfg: ServerConfig, key: Option<&str>) -> (ServerHandle, Lines) {
-    start(Arc::new(|| Ok(Box::new(Scripted(scripted_spec())) as tempo_core::BoxModel)), cfg, key)
+    start(Arc::new(|| Ok(Box::new(Scripted(scripted_spec(), 0)) as tempo_core::BoxModel)), cfg, key)
 }
 
 fn client_config(url: &str) -> RemoteConfig {
@@ -113,7 +118,7 @@ fn outputs_over_the_wire_equal_a_local_call_with_samples_attention_features_and_
     assert_eq!(WorldActionModel::spec(&remote), &scripted_spec(), "the spec comes from the metadata");
     let obs = observation(vec![0.1, 0.2], "reach the cube");
     let task = reach();
-    let mut local = Scripted(scripted_spec());
+    let mut local = Scripted(scripted_spec(), 0);
     for (call, req) in [
         InferRequest::new(&obs, &task, 4242),
         InferRequest::new(&obs, &task, 17).with_samples(3).with_attention(true),
@@ -131,6 +136,12 @@ fn outputs_over_the_wire_equal_a_local_call_with_samples_attention_features_and_
         assert!(t.round_trip_ms > 0.0 && t.server_infer_ms.is_some() && t.policy_infer_ms.is_some(), "{t:?}");
         assert_eq!(t.server_prev_total_ms.is_some(), call > 0, "prev_total_ms from the second response on");
     }
+    // reset() reaches the server's model with the next call.
+    WorldActionModel::reset(&mut remote);
+    local.reset();
+    let req = InferRequest::new(&obs, &task, 9);
+    let (got, want) = (remote.infer(&req).expect("served"), local.infer(&req).expect("local"));
+    assert_eq!((got.features, want.features.as_ref().map(|f| f[3])), (want.features.clone(), Some(1.0)));
     // The async twin, driven by a runtime-free executor.
     let req = InferRequest::new(&obs, &task, 5);
     let got = block_on(<RemoteWam as tempo_core::AsyncWorldActionModel>::infer(&mut remote, &req))
@@ -145,10 +156,10 @@ fn outputs_over_the_wire_equal_a_local_call_with_samples_attention_features_and_
     assert!(remote.poll().is_none() && !remote.in_flight());
     drop(remote);
     let summary = server.stop().expect("stops");
-    assert_eq!((summary.connections, summary.calls), (1, 4));
+    assert_eq!((summary.connections, summary.calls), (1, 5));
     let lines = lines.lock().expect("log lock");
     assert!(
-        lines.len() == 1 && lines[0].contains("4 calls") && lines[0].contains("client closed (1000)"),
+        lines.len() == 1 && lines[0].contains("5 calls") && lines[0].contains("client closed (1000)"),
         "{lines:?}"
     );
 }

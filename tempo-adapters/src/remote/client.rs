@@ -42,6 +42,8 @@ pub struct RemoteWam {
     encoder: RequestEncoder,
     metadata: Value,
     pending: Option<oneshot::Receiver<Exchanged>>,
+    /// The next request starts an episode (`tempo/reset`).
+    reset: bool,
     jobs: Option<mpsc::UnboundedSender<Job>>,
     worker: Option<JoinHandle<()>>,
 }
@@ -99,6 +101,7 @@ impl RemoteWam {
             },
             metadata: raw,
             pending: None,
+            reset: false,
             jobs: Some(jobs),
             worker: Some(worker),
         })
@@ -128,11 +131,12 @@ impl RemoteWam {
                 self.url
             )));
         }
-        let request = self.encoder.encode(req);
+        let request = self.encoder.encode(req, self.reset);
         let (reply, rx) = oneshot::channel();
         let jobs = self.jobs.as_ref().ok_or_else(|| self.gone())?;
         jobs.send(Job { request, reply }).map_err(|_| self.gone())?;
         self.pending = Some(rx);
+        self.reset = false;
         Ok(())
     }
 
@@ -207,6 +211,12 @@ impl WorldActionModel for RemoteWam {
         self.submit(req)?;
         self.wait_until(None).unwrap_or_else(|| Err(self.gone()))
     }
+
+    /// Nothing goes on the wire (as openpi); the next request carries `tempo/reset`, so a server of
+    /// ours resets its model before it.
+    fn reset(&mut self) {
+        self.reset = true;
+    }
 }
 
 #[async_trait]
@@ -220,6 +230,11 @@ impl AsyncWorldActionModel for RemoteWam {
         let rx = self.pending.take().ok_or_else(|| self.gone())?;
         let exchanged = rx.await.unwrap_or_else(|_| Err(self.gone()));
         self.finish(exchanged)
+    }
+
+    async fn reset(&mut self) -> Result<()> {
+        WorldActionModel::reset(self);
+        Ok(())
     }
 }
 

@@ -41,6 +41,7 @@
 //! | `tempo/num_samples` | int | above 1 (AAC) | returns the extra samples as `samples` f32 `[N-1, H, D]` |
 //! | `tempo/attention` | bool | when true (Auto-Horizon) | returns `attention` f32 `[H, H]` |
 //! | `tempo/features` | bool | when `features = true` (a monitor sharing the model's features) | returns `features` f32 `[F]` |
+//! | `tempo/reset` | bool | on the first call after `reset()` (a new episode) | calls the model's `reset` first |
 //!
 //! ## Response keys
 //! `actions` f32 `[H, D]` (any float dtype is read), the optional keys above, `server_timing`
@@ -66,8 +67,8 @@ mod worker;
 pub use client::RemoteWam;
 pub use config::{ImageDtype, ImageLayout, ObservationKeys, ReconnectConfig, RemoteConfig, ServerConfig};
 pub use request::{
-    DecodedRequest, KEY_ATTENTION, KEY_FEATURES, KEY_NUM_SAMPLES, KEY_SEED, KEY_STEP, RequestEncoder,
-    decode_request,
+    DecodedRequest, KEY_ATTENTION, KEY_FEATURES, KEY_NUM_SAMPLES, KEY_RESET, KEY_SEED, KEY_STEP,
+    RequestEncoder, decode_request,
 };
 pub use response::{ResponseError, ServerMetadata, ServerTiming, decode_response, encode_response};
 pub use server::{ConnectionLog, ModelFactory, PolicyServer, ServeSummary, ServerHandle, serve};

@@ -17,6 +17,9 @@ pub const KEY_NUM_SAMPLES: &str = "tempo/num_samples";
 pub const KEY_ATTENTION: &str = "tempo/attention";
 /// The request key asking for the observation features (bool, a monitor sharing them); sent when true.
 pub const KEY_FEATURES: &str = "tempo/features";
+/// The request key that starts a new episode (bool): our server calls the model's `reset` before
+/// this call; sent on the first call after `reset`.
+pub const KEY_RESET: &str = "tempo/reset";
 
 /// How the client writes a request.
 #[derive(Debug, Clone)]
@@ -33,8 +36,8 @@ pub struct RequestEncoder {
 
 impl RequestEncoder {
     /// The msgpack bytes of `req`: state, prompt (the instruction), the frame when the observation
-    /// has one, and the `tempo/*` keys.
-    pub fn encode(&self, req: &InferRequest<'_>) -> Vec<u8> {
+    /// has one, and the `tempo/*` keys (`reset`: the first call of an episode).
+    pub fn encode(&self, req: &InferRequest<'_>, reset: bool) -> Vec<u8> {
         let obs = req.obs;
         let mut entries = vec![
             (self.keys.state.as_str(), f32_array(&obs.state, &[obs.state.len()])),
@@ -59,6 +62,9 @@ impl RequestEncoder {
         }
         if self.features {
             entries.push((KEY_FEATURES, Value::Boolean(true)));
+        }
+        if reset {
+            entries.push((KEY_RESET, Value::Boolean(true)));
         }
         codec::to_bytes(&str_map(entries))
     }
@@ -104,6 +110,8 @@ pub struct DecodedRequest {
     pub attention: bool,
     /// `tempo/features`.
     pub features: bool,
+    /// `tempo/reset`.
+    pub reset: bool,
 }
 
 impl DecodedRequest {
@@ -171,6 +179,7 @@ pub fn decode_request(bytes: &[u8], keys: &ObservationKeys) -> Result<DecodedReq
         num_samples: usize::try_from(num_samples).map_err(|_| format!("`{KEY_NUM_SAMPLES}` is too large"))?,
         attention: flag(KEY_ATTENTION)?,
         features: flag(KEY_FEATURES)?,
+        reset: flag(KEY_RESET)?,
     })
 }
 
@@ -228,12 +237,12 @@ mod tests {
             [(ImageLayout::Hwc, None), (ImageLayout::Chw, None), (ImageLayout::Hwc, Some("images"))]
         {
             let enc = encoder(layout, images);
-            let got = decode_request(&enc.encode(&req), &enc.keys).unwrap();
+            let got = decode_request(&enc.encode(&req, true), &enc.keys).unwrap();
             assert_eq!(got.state, vec![0.5, -1.0]);
             assert_eq!(got.prompt.as_deref(), Some("reach the cube"));
             assert_eq!(got.image, obs.image, "{layout:?} {images:?}");
             assert_eq!((got.seed, got.step, got.num_samples), (Some(99), Some(12), 3));
-            assert!(got.attention && got.features);
+            assert!(got.attention && got.features && got.reset);
             assert_eq!(got.observation("reach", "reach the cube"), obs);
         }
     }
@@ -248,7 +257,7 @@ mod tests {
             dtype: ImageDtype::Uint8,
             features: false,
         };
-        let bytes = enc.encode(&InferRequest::new(&obs, &task, 5));
+        let bytes = enc.encode(&InferRequest::new(&obs, &task, 5), false);
         let hex: String = bytes.iter().map(|b| format!("{b:02x}")).collect();
         // A fixmap of 4 str keys: state (OPENPI.md's example entry, byte for byte), prompt, tempo/seed, tempo/step.
         let state = "a5737461746584c40b5f5f6e6461727261795f5fc3c40464617461c4080000803f00000040c4056474797065a33c6634c40573686170659102";

@@ -211,12 +211,16 @@ async fn stopped(rx: &mut watch::Receiver<bool>) {
     let _ = rx.wait_for(|&stop| stop).await;
 }
 
+/// One model call for a decoded request (resetting the model first when it asks).
 fn infer(
     model: &mut BoxModel,
     req: &DecodedRequest,
     task: &TaskInfo,
     seed: u64,
 ) -> Result<tempo_core::ChunkOutput> {
+    if req.reset {
+        model.reset();
+    }
     let obs = req.observation(&task.task, &task.instruction);
     let call =
         InferRequest::new(&obs, task, seed).with_samples(req.num_samples).with_attention(req.attention);

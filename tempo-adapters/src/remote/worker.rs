@@ -66,8 +66,8 @@ pub(crate) fn run_worker(
             let Some(Job { request, mut reply }) = job else { break };
             tokio::select! {
                 result = call(&s, &mut link, &meta, request) => {
-                    let result = result.map_err(|e| explain(e, lost.take()));
-                    let _ = reply.send(result);
+                    let why = lost.take();
+                    let _ = reply.send(result.map_err(|e| explain(e, why)));
                 }
                 // The caller gave up on the call: the connection is out of step, drop it.
                 () = reply.closed() => link = None,
