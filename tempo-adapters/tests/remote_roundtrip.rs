@@ -298,7 +298,9 @@ fn a_slow_call_does_not_stall_another_connection_and_the_limit_refuses_extras() 
     let busy = RemoteWam::connect(&client_config(&server.url())).err().expect("over the limit");
     let reason = remote_reason(busy);
     assert!(
-        reason.contains("server busy: it serves at most 2 connections") && reason.contains("close 1013"),
+        reason.contains("server busy: it serves at most 2 connections")
+            && reason.contains("close 1013")
+            && reason.contains("try again later if it is busy"),
         "{reason}"
     );
     let out = slow.wait(Duration::from_secs(3)).expect("the slow call ends").expect("served");

@@ -150,7 +150,8 @@ pub struct RemoteConfig {
     pub api_key_env: Option<String>,
     /// Limit, in ms, on opening the connection and, again, on the server's metadata frame.
     pub connect_timeout_ms: u64,
-    /// Limit, in ms, on one call, from sending the request to the full response.
+    /// Limit, in ms, on one call, from sending the request to the full response (reconnecting
+    /// before a call, after a failed one, is bounded by `connect_timeout_ms` and `reconnect`).
     pub call_timeout_ms: u64,
     /// Reconnection when the server refuses the connection.
     pub reconnect: ReconnectConfig,

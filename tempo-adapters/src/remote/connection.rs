@@ -185,7 +185,7 @@ impl Link {
         self.ws.send(Message::Binary(request.into())).await.map_err(|e| {
             s.fault_by("cannot send the request: the connection is gone (did the server die?); restart it, the episode cannot continue", e)
         })?;
-        next_payload(&mut self.ws).await.map_err(|b| b.into_error(s, "mid-call"))
+        next_payload(&mut self.ws).await.map_err(|b| b.into_error(s, MID_CALL))
     }
 
     /// Reads while no call is out, answering pings; resolves, saying why, when the connection is no
@@ -214,6 +214,9 @@ impl Link {
     }
 }
 
+/// When a call's frame did not come, for messages.
+const MID_CALL: &str = "mid-call";
+
 /// Why no binary frame came.
 enum Broken {
     /// The server sent a text frame (openpi's traceback), then `close`.
@@ -227,11 +230,18 @@ enum Broken {
 impl Broken {
     fn into_error(self, s: &Settings, when: &str) -> Error {
         match self {
-            Broken::ErrorFrame { text, close } => s.fault(format!(
-                "the server failed {when} and closed the connection{}; its error: {}; fix the request (keys, shapes, prompt) or the server's policy",
-                close.map(|c| format!(" ({c})")).unwrap_or_default(),
-                text.trim_end()
-            )),
+            Broken::ErrorFrame { text, close } => {
+                let hint = if when == MID_CALL {
+                    "fix the request (keys, shapes, prompt) or the server's policy"
+                } else {
+                    "it refused the connection: check its log, or try again later if it is busy"
+                };
+                s.fault(format!(
+                    "the server failed {when} and closed the connection{}; its error: {}; {hint}",
+                    close.map(|c| format!(" ({c})")).unwrap_or_default(),
+                    text.trim_end()
+                ))
+            }
             Broken::Closed(close) => s.fault(format!(
                 "the server closed the connection {when}{} (it died or was stopped); restart it, the episode cannot continue",
                 close.map(|c| format!(" ({c})")).unwrap_or_default()
