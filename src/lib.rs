@@ -37,3 +37,5 @@ pub mod monitor;
 pub mod output;
 pub mod plot;
 mod pool;
+#[cfg(feature = "remote")]
+pub mod serve;

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use tempowam::eval::{self, EvalConfig, EvalPlan, EvalRuntime, SchemeSpec, SettingName};
+use tempowam::eval::{self, EvalConfig, EvalPlan, EvalRuntime, MonitorSpec, SchemeSpec, SettingName};
 
 use super::args::Threads;
 
@@ -22,9 +22,17 @@ pub struct Eval {
     /// Override the config's first seed.
     #[arg(long)]
     seed: Option<u64>,
-    /// Override the config's backbones (repeat the flag): `mock`, `fastwam`, `motus` or a model folder.
+    /// Override the config's backbones (repeat the flag): `mock`, `fastwam`, `motus`, a model folder,
+    /// or a remote model's URL (`ws://HOST:PORT`: an openpi server, or `tempo serve`).
     #[arg(long = "backbone")]
     backbones: Vec<String>,
+    /// The progress monitor TempoWAM uses beside every `--backbone` given (a monitor folder),
+    /// instead of the config's.
+    #[arg(long, requires = "backbones")]
+    monitor: Option<PathBuf>,
+    /// The calibration file of `--monitor` (`kappa_task` per task; without one, kappa = 1).
+    #[arg(long, requires = "monitor")]
+    calibration: Option<PathBuf>,
     /// Override the config's runtimes (repeat): native (mock), ort, tch, burn, burn-ndarray, burn-wgpu.
     #[arg(long = "runtime")]
     runtimes: Vec<EvalRuntime>,
@@ -55,6 +63,17 @@ impl Eval {
             cfg.seed = s;
         }
         let model_backbone = self.backbones.iter().any(|b| b != "mock");
+        if let Some(dir) = &self.monitor {
+            for b in &self.backbones {
+                let spec = MonitorSpec {
+                    dir: dir.clone(),
+                    calibration: self.calibration.clone(),
+                    source: None,
+                    runtime: None,
+                };
+                cfg.monitors.insert(b.clone(), spec);
+            }
+        }
         replace(&mut cfg.backbones, self.backbones);
         replace(&mut cfg.runtimes, self.runtimes);
         replace(&mut cfg.schemes, self.schemes);

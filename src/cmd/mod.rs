@@ -15,6 +15,8 @@ mod experts;
 #[cfg(feature = "burn")]
 mod monitor;
 mod report;
+#[cfg(feature = "remote")]
+mod serve;
 
 use clap::{Parser, Subcommand};
 
@@ -34,6 +36,8 @@ impl Cli {
             Command::Demo(c) => c.run(),
             Command::Eval(c) => c.run(),
             Command::Report(c) => c.run(),
+            #[cfg(feature = "remote")]
+            Command::Serve(c) => c.run(),
             #[cfg(feature = "mujoco")]
             Command::Experts(c) => c.run(),
             #[cfg(feature = "mujoco")]
@@ -57,6 +61,9 @@ enum Command {
     Eval(eval::Eval),
     /// Regenerates summary.md, summary.json and the plots of run folders from their results alone.
     Report(report::Report),
+    /// Serves a model folder over the openpi websocket protocol (any openpi client can call it).
+    #[cfg(feature = "remote")]
+    Serve(serve::Serve),
     /// Runs every task's scripted expert and reports its success rate and episode length.
     #[cfg(feature = "mujoco")]
     Experts(experts::Experts),

@@ -1,8 +1,10 @@
 //! What a backbone name builds: the environment, the model and the monitor TempoWAM uses with it.
 //!
-//! `mock` is the toy's mock WAM on the toy environment (runtime `native`). Any other name is a
-//! model of the zoo: a key of the config's `models` table (`fastwam`, `motus` by default) or the
-//! folder of a model card, run on TempoBench with the runtime the config names.
+//! `mock` is the toy's mock WAM on the toy environment (runtime `native`). A `ws://` / `wss://` URL
+//! or a key of the config's `remotes` is a remote model (an openpi websocket server, feature
+//! `remote`) on TempoBench; its monitor runs here, on the runtime the config names. Any other name
+//! is a model of the zoo: a key of the config's `models` table (`fastwam`, `motus` by default) or
+//! the folder of a model card, run on TempoBench with the runtime the config names.
 
 use std::path::PathBuf;
 
@@ -37,6 +39,14 @@ pub enum BackboneKind {
         dir: PathBuf,
         /// Its card, loaded once.
         card: Box<ModelCard>,
+    },
+    /// A remote model (an openpi websocket server) on TempoBench.
+    #[cfg(all(feature = "remote", feature = "mujoco"))]
+    Remote {
+        /// How to reach it.
+        config: Box<tempo_adapters::remote::RemoteConfig>,
+        /// What it produces, as its metadata (or the config) said when it was checked.
+        spec: tempo_core::ModelSpec,
     },
 }
 
@@ -76,6 +86,9 @@ pub struct Build<'a> {
 /// Checks backbone `name` on every runtime of `cfg` and against its tasks before any episode runs,
 /// loading its model card once; errors name the backbone and the runtime.
 pub(super) fn resolve(cfg: &EvalConfig, name: &str) -> Result<BackboneKind> {
+    if cfg.is_remote(name) {
+        return resolve_remote(cfg, name);
+    }
     let dir = cfg.model_dir(name);
     let mut card = None;
     for &runtime in &cfg.runtimes {
@@ -90,6 +103,37 @@ pub(super) fn resolve(cfg: &EvalConfig, name: &str) -> Result<BackboneKind> {
         (Some(dir), Some(card)) => Ok(BackboneKind::Model { dir, card: Box::new(card) }),
         (Some(_), None) => Err(Error::config("runtimes", "is empty: list at least one")),
     }
+}
+
+/// Connects to the remote backbone `name` once: it must answer, and with TempoBench's action size;
+/// its monitor's runtimes must be compiled in.
+#[cfg(all(feature = "remote", feature = "mujoco"))]
+fn resolve_remote(cfg: &EvalConfig, name: &str) -> Result<BackboneKind> {
+    let config = cfg.remote(name).expect("a remote backbone has a remote config");
+    for &runtime in &cfg.runtimes {
+        model_runtime(runtime).and_then(|r| r.ensure_compiled_in()).context_with(|| {
+            format!("backbone `{name}` on runtime `{runtime}` (the runtime of its monitor)")
+        })?;
+    }
+    let model = tempo_adapters::remote::RemoteWam::connect(&config)
+        .context_with(|| format!("backbone `{name}`: start its server, or fix its `remotes` entry"))?;
+    let spec = tempo_core::WorldActionModel::spec(&model).clone();
+    if spec.action_dim != tempo_adapters::suite::ACTION_DIM {
+        return Err(Error::Shape {
+            what: format!("action size of remote backbone `{name}` ({})", config.url),
+            expected: tempo_adapters::suite::ACTION_DIM,
+            got: spec.action_dim,
+            hint: "serve a model trained on TempoBench's actions",
+        });
+    }
+    Ok(BackboneKind::Remote { config: Box::new(config), spec })
+}
+
+#[cfg(not(all(feature = "remote", feature = "mujoco")))]
+fn resolve_remote(_cfg: &EvalConfig, name: &str) -> Result<BackboneKind> {
+    Err(Error::refused(format!(
+        "backbone `{name}` is a remote model on TempoBench, which needs the `remote` and `mujoco` features: rebuild with `--features remote,mujoco`"
+    )))
 }
 
 fn check_mock(cfg: &EvalConfig, runtime: EvalRuntime) -> Result<()> {
@@ -195,7 +239,46 @@ pub fn instance(build: &Build<'_>) -> Result<Instance> {
     match &build.backbone.kind {
         BackboneKind::Mock => mock_instance(task, setting),
         BackboneKind::Model { dir, card } => suite_instance(build, dir, card),
+        #[cfg(all(feature = "remote", feature = "mujoco"))]
+        BackboneKind::Remote { config, spec } => remote_instance(build, config, spec),
     }
+}
+
+/// A remote backbone's connection on TempoBench, with its monitor (run here) when the job's scheme is
+/// TempoWAM; a monitor that shares the model's features gets them from the server (`tempo/features`).
+#[cfg(all(feature = "remote", feature = "mujoco"))]
+fn remote_instance(
+    build: &Build<'_>,
+    config: &tempo_adapters::remote::RemoteConfig,
+    spec: &tempo_core::ModelSpec,
+) -> Result<Instance> {
+    use tempo_adapters::suite::{BenchEnv, Setting};
+    let backbone = build.backbone;
+    let runtime = model_runtime(build.runtime)?;
+    let env = BenchEnv::new(build.task, Setting::named(build.setting.name())?)?;
+    let opts = tempo_backends::RuntimeOptions { threads: build.intra_threads };
+    let mut config = config.clone();
+    let (monitor, kappa) = match backbone.monitor.as_ref().filter(|_| build.with_monitor) {
+        Some(m) => {
+            config.features |= shares_features(m)?;
+            let (monitor, kappa) =
+                open_monitor(m, runtime, opts, (spec.horizon, build.n_p)).context_with(|| {
+                    format!("cannot load the monitor of backbone `{}` ({})", backbone.name, m.dir.display())
+                })?;
+            (Some(monitor), kappa)
+        }
+        None => (None, KappaTable::default()),
+    };
+    let model = tempo_adapters::remote::RemoteWam::connect(&config)
+        .context_with(|| format!("backbone `{}`", backbone.name))?;
+    Ok(Instance { env: Box::new(env), model: Box::new(model), monitor, kappa })
+}
+
+/// Whether monitor `m` reads the backbone's own features (rather than encoding them itself).
+#[cfg(all(feature = "remote", feature = "mujoco"))]
+fn shares_features(m: &MonitorSpec) -> Result<bool> {
+    let card = tempo_backends::MonitorCard::load(&m.dir)?;
+    Ok(m.source.unwrap_or(card.features.source) == tempo_backends::FeatureSource::Shared)
 }
 
 /// The toy's environment for `task` with its mock WAM and oracle monitor.

@@ -194,6 +194,11 @@ pub struct EvalConfig {
     pub models: BTreeMap<String, PathBuf>,
     /// Progress monitors by backbone name (for the `tempowam` scheme).
     pub monitors: BTreeMap<String, MonitorSpec>,
+    /// Remote models (openpi websocket servers) by backbone name: their URL, request keys,
+    /// timeouts and API key variable. A backbone named by a `ws://` or `wss://` URL needs no entry.
+    #[cfg(feature = "remote")]
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub remotes: BTreeMap<String, tempo_adapters::remote::RemoteConfig>,
     /// Intra-op threads of each model instance (one instance per worker).
     pub intra_threads: usize,
     /// Schemes; the first is the baseline the tables compare against.
@@ -240,6 +245,8 @@ impl Default for EvalConfig {
                     },
                 ),
             ]),
+            #[cfg(feature = "remote")]
+            remotes: BTreeMap::new(),
             intra_threads: 1,
             schemes: vec![SchemeSpec::Fixed(Some(24)), SchemeSpec::Fixed(Some(12)), SchemeSpec::Tempo(None)],
             backbone_schemes: BTreeMap::new(),
@@ -254,10 +261,26 @@ impl EvalConfig {
     /// The model folder a backbone name stands for (a key of `models`, else the name as a folder),
     /// if it is not the mock.
     pub fn model_dir(&self, backbone: &str) -> Option<PathBuf> {
-        if backbone == "mock" {
+        if backbone == "mock" || self.is_remote(backbone) {
             return None;
         }
         Some(self.models.get(backbone).cloned().unwrap_or_else(|| PathBuf::from(backbone)))
+    }
+
+    /// Whether `backbone` is a remote model: a `ws://` / `wss://` URL or a key of `remotes`.
+    pub fn is_remote(&self, backbone: &str) -> bool {
+        #[cfg(feature = "remote")]
+        if self.remotes.contains_key(backbone) {
+            return true;
+        }
+        is_url(backbone)
+    }
+
+    /// The remote model config of `backbone`: its `remotes` entry, or a config of the URL it is.
+    #[cfg(feature = "remote")]
+    pub fn remote(&self, backbone: &str) -> Option<tempo_adapters::remote::RemoteConfig> {
+        let url = || is_url(backbone).then(|| tempo_adapters::remote::RemoteConfig::new(backbone));
+        self.remotes.get(backbone).cloned().or_else(url)
     }
 
     /// Reads a TOML file (unknown keys and unknown scheme, runtime or setting names are errors).
@@ -337,6 +360,11 @@ impl EvalConfig {
     pub fn schemes_of(&self, backbone: &str) -> &[SchemeSpec] {
         self.backbone_schemes.get(backbone).unwrap_or(&self.schemes)
     }
+}
+
+/// Whether `name` is a websocket URL (`ws://...` or `wss://...`).
+pub fn is_url(name: &str) -> bool {
+    name.starts_with("ws://") || name.starts_with("wss://")
 }
 
 /// For a one-off run of a model backbone without a config file: replaces the toy's defaults that

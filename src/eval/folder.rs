@@ -28,12 +28,23 @@ fn inputs(plan: &EvalPlan) -> Result<Inputs> {
     let mut out = BTreeMap::new();
     for b in plan.backbones() {
         let mut hashes = BTreeMap::new();
-        if let BackboneKind::Model { card, .. } = &b.kind {
-            hashes.insert("model".to_string(), card.hash().to_string());
+        match &b.kind {
+            BackboneKind::Mock => {}
+            BackboneKind::Model { card, .. } => {
+                hashes.insert("model".to_string(), card.hash().to_string());
+            }
+            // A remote model's weights are out of reach: the folder records what the server said it
+            // serves, so a resume against another model is refused.
+            #[cfg(all(feature = "remote", feature = "mujoco"))]
+            BackboneKind::Remote { spec, .. } => {
+                let served =
+                    format!("{} (horizon {}, action dim {})", spec.name, spec.horizon, spec.action_dim);
+                hashes.insert("remote model".to_string(), served);
+            }
         }
         if let Some(m) = &b.monitor
             && b.schemes.iter().any(|s| s.is_tempo())
-            && matches!(b.kind, BackboneKind::Model { .. })
+            && !matches!(b.kind, BackboneKind::Mock)
         {
             let card = tempo_backends::MonitorCard::load(&m.dir)
                 .context_with(|| format!("the monitor of backbone `{}`", b.name))?;

@@ -71,4 +71,6 @@ pub use request::{
     RequestEncoder, decode_request,
 };
 pub use response::{ResponseError, ServerMetadata, ServerTiming, decode_response, encode_response};
-pub use server::{ConnectionLog, ModelFactory, PolicyServer, ServeSummary, ServerHandle, serve};
+pub use server::{
+    ConnectionLog, ModelFactory, PolicyServer, ServeSummary, ServerHandle, serve, shutdown_signal,
+};

@@ -19,6 +19,30 @@ use super::session::connection;
 /// Makes one model per connection (called off the event loop; loading may take a while).
 pub type ModelFactory = Arc<dyn Fn() -> Result<BoxModel> + Send + Sync>;
 
+/// Resolves on the first SIGINT or SIGTERM (Ctrl-C where there are no Unix signals): the shutdown
+/// of a server run from a command line, `PolicyServer::run(shutdown_signal())`. It must be polled
+/// on a tokio runtime with signals enabled, which [`PolicyServer::run`] is.
+pub async fn shutdown_signal() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        if let (Ok(mut int), Ok(mut term)) =
+            (signal(SignalKind::interrupt()), signal(SignalKind::terminate()))
+        {
+            tokio::select! {
+                _ = int.recv() => {}
+                _ = term.recv() => {}
+            }
+            return;
+        }
+    }
+    // Without Unix signals (or when they cannot be registered), Ctrl-C alone; should even that
+    // fail, the server runs until it is killed.
+    if tokio::signal::ctrl_c().await.is_err() {
+        std::future::pending::<()>().await;
+    }
+}
+
 /// One finished connection, for the log.
 #[derive(Debug, Clone, PartialEq)]
 #[non_exhaustive]
