@@ -22,6 +22,8 @@ pub mod bench_env;
 pub mod bench_eval;
 pub mod bench_model;
 pub mod bench_monitor;
+#[cfg(feature = "remote")]
+pub mod bench_remote;
 #[cfg(feature = "mujoco")]
 pub mod dagger;
 #[cfg(feature = "demo")]

@@ -10,6 +10,10 @@ use tempowam::eval::SettingName;
 
 use super::args::{Json, RuntimeName};
 
+#[cfg(feature = "remote")]
+#[path = "bench_remote.rs"]
+mod remote;
+
 /// What to benchmark.
 #[derive(clap::Subcommand)]
 pub enum Bench {
@@ -25,6 +29,10 @@ pub enum Bench {
     /// TempoBench environment steps per second, per task, on 1 and 2 threads.
     #[cfg(feature = "mujoco")]
     Env(EnvBench),
+    /// Round trip of one call to a model served over the openpi protocol on loopback, against the
+    /// same model in-process, and the share taken by encoding and decoding.
+    #[cfg(feature = "remote")]
+    Remote(remote::RemoteBench),
 }
 
 impl Bench {
@@ -36,6 +44,8 @@ impl Bench {
             Bench::Monitor(b) => b.run(),
             #[cfg(feature = "mujoco")]
             Bench::Env(b) => b.run(),
+            #[cfg(feature = "remote")]
+            Bench::Remote(b) => b.run(),
         }
     }
 }
