@@ -295,3 +295,63 @@ fn a_resume_with_a_changed_model_or_a_second_writer_is_refused() {
     assert!(e.contains("made with other inputs") && e.contains("the model of backbone"), "{e}");
     assert_eq!(lines(&out), 1, "nothing appended");
 }
+
+/// `value` without its timings (they differ between runs), at every depth.
+fn without_timings(value: &mut serde_json::Value) {
+    match value {
+        serde_json::Value::Object(o) => {
+            o.retain(|k, _| !(k.contains("_ms") || k.ends_with("_seconds") || k == "check"));
+            o.values_mut().for_each(without_timings);
+        }
+        serde_json::Value::Array(a) => a.iter_mut().for_each(without_timings),
+        _ => {}
+    }
+}
+
+#[test]
+fn shards_merge_into_the_unsharded_run() {
+    let tmp = scratch("shards");
+    let path = |name: &str| tmp.path().join(name).to_str().unwrap().to_string();
+    ok(&tempo(&["eval", "--out", &path("whole"), "--trials", "4", "--threads", "2"]));
+    for i in 1..=3 {
+        let shard = format!("{i}/3");
+        let text =
+            ok(&tempo(&["eval", "--out", &path(&format!("s{i}")), "--trials", "4", "--shard", &shard]));
+        // 12 jobs of 4 trials, every third job.
+        assert!(text.contains("16 episodes run"), "{text}");
+    }
+    // A shard's folder is that shard's only.
+    let e = common::err(&tempo(&["eval", "--out", &path("s1"), "--trials", "4", "--shard", "2/3"]));
+    assert!(e.contains("holds shard 1/3 and this run is shard 2/3"), "{e}");
+    let e = common::err(&tempo(&["eval", "--out", &path("s1"), "--trials", "4"]));
+    assert!(e.contains("this run is the whole grid"), "{e}");
+    let e = common::err(&tempo(&["eval", "--out", &path("x"), "--shard", "4/3"]));
+    assert!(e.contains("1 <= I <= N"), "{e}");
+    // A merge needs every shard of the split, once, and a folder without results.
+    let e = common::err(&tempo(&["report", &path("s1"), &path("s2"), "--merge", &path("m")]));
+    assert!(e.contains("missing: 3/3"), "{e}");
+    let e = common::err(&tempo(&["report", &path("s1"), &path("s1"), &path("s2"), "--merge", &path("m")]));
+    assert!(e.contains("are both shard 1/3"), "{e}");
+    let e = common::err(&tempo(&["report", &path("whole"), &path("s1"), "--merge", &path("m")]));
+    assert!(e.contains("is not a shard"), "{e}");
+    let text = ok(&tempo(&["report", &path("s3"), &path("s1"), &path("s2"), "--merge", &path("m")]));
+    assert!(text.contains("merged 3 shards (48 episodes)"), "{text}");
+    let e = common::err(&tempo(&["report", &path("s1"), &path("s2"), &path("s3"), "--merge", &path("m")]));
+    assert!(e.contains("already holds results"), "{e}");
+
+    // The merged report is the unsharded run's, but for the timings.
+    let summary = |dir: &str| {
+        let mut v: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(tmp.path().join(dir).join("summary.json")).unwrap(),
+        )
+        .unwrap();
+        without_timings(&mut v);
+        v
+    };
+    assert_eq!(summary("whole"), summary("m"));
+    let md = |dir: &str| std::fs::read_to_string(tmp.path().join(dir).join("summary.md")).unwrap();
+    assert_eq!(md("whole").lines().count(), md("m").lines().count());
+    // And the merged folder resumes as a finished unsharded run.
+    let text = ok(&tempo(&["eval", "--out", &path("m"), "--trials", "4"]));
+    assert!(text.contains("0 episodes run, 48 found done"), "{text}");
+}

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use tempowam::eval::{self, EvalConfig, EvalPlan, EvalRuntime, MonitorSpec, SchemeSpec, SettingName};
+use tempowam::eval::{self, EvalConfig, EvalPlan, EvalRuntime, MonitorSpec, SchemeSpec, SettingName, Shard};
 
 use super::args::Threads;
 
@@ -45,6 +45,10 @@ pub struct Eval {
     /// Override the config's settings (repeat): clean, randomized.
     #[arg(long = "setting", value_enum, hide_possible_values = true)]
     settings: Vec<SettingName>,
+    /// Run one shard of the grid, `I/N` (1-based): every N-th job, whole (all trials of a cell, in
+    /// seed order); `tempo report SHARDS... --merge OUT` puts the shards' folders together.
+    #[arg(long)]
+    shard: Option<Shard>,
     #[command(flatten)]
     threads: Threads,
 }
@@ -88,9 +92,12 @@ impl Eval {
     /// Runs (or resumes) the evaluation, writes its report and prints it.
     pub fn run(self) -> anyhow::Result<()> {
         let threads = self.threads.get();
-        let out = self.out.clone();
+        let (out, shard) = (self.out.clone(), self.shard);
         let cfg = self.config()?;
-        let plan = EvalPlan::resolve(&cfg).context("tempo eval failed")?;
+        let mut plan = EvalPlan::resolve(&cfg).context("tempo eval failed")?;
+        if let Some(s) = shard {
+            plan = plan.sharded(s);
+        }
         let stats = eval::run(&plan, &out, threads, super::tty()).context("tempo eval failed")?;
         let md = eval::write_report(&out)?;
         println!(

@@ -15,11 +15,24 @@ pub struct Report {
     /// headed by its seed range.
     #[arg(long)]
     publish: Option<PathBuf>,
+    /// Merge the folders, every shard of one `tempo eval --shard I/N` split, into this new run
+    /// folder and report it as one run (with `--publish`, the page shows the merged run).
+    #[arg(long)]
+    merge: Option<PathBuf>,
 }
 
 impl Report {
     /// Writes the reports and prints them.
-    pub fn run(self) -> anyhow::Result<()> {
+    pub fn run(mut self) -> anyhow::Result<()> {
+        if let Some(out) = &self.merge {
+            let n = tempowam::eval::merge(&self.dirs, out).context("tempo report --merge failed")?;
+            println!(
+                "tempo report: merged {} shards ({n} episodes) into {}\n",
+                self.dirs.len(),
+                out.display()
+            );
+            self.dirs = vec![out.clone()];
+        }
         if let Some(target) = &self.publish {
             let md = tempowam::eval::publish(&self.dirs, target).context("tempo report failed")?;
             super::print_report(&md);

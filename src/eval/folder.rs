@@ -66,6 +66,7 @@ pub fn claim(plan: &EvalPlan, out: &Path) -> Result<()> {
     let resolved = plan.config().to_toml();
     let (cfg_path, inputs_path) = (out.join("config.toml"), out.join("inputs.json"));
     let now = inputs(plan)?;
+    super::shard::claim(out, plan.shard(), !results_path(out).exists())?;
     let inputs = serde_json::to_string_pretty(&now).map_err(|e| Error::backend("serde_json", e))?;
     match std::fs::read_to_string(&cfg_path) {
         Ok(old) if old != resolved => {

@@ -17,6 +17,7 @@ mod progress;
 mod publish;
 mod report;
 mod run;
+mod shard;
 
 pub use backbone::{BACKBONES, BackboneKind, Build, Instance, PlannedBackbone, instance, open_monitor};
 pub use config::{EvalConfig, EvalRuntime, MonitorSpec, SchemeSpec, SettingName, default_model_lists};
@@ -26,3 +27,4 @@ pub use plan::{EvalPlan, JobKey, check_seeds};
 pub use publish::publish;
 pub use report::{BackboneResults, write_report};
 pub use run::{EpisodeLine, RunStats, read_results, run};
+pub use shard::{Shard, merge, read_shard, shard_path};

@@ -7,6 +7,7 @@ use tempo_core::Result;
 
 use super::backbone::{self, Build, PlannedBackbone};
 use super::config::{EvalConfig, EvalRuntime, SchemeSpec, SettingName};
+use super::shard::Shard;
 
 /// One unit of work, every trial of one combination: indices into the plan's backbones, runtimes,
 /// the backbone's schemes, tasks and settings.
@@ -30,6 +31,7 @@ pub struct EvalPlan {
     cfg: EvalConfig,
     backbones: Vec<PlannedBackbone>,
     jobs: Vec<JobKey>,
+    shard: Option<Shard>,
 }
 
 impl EvalPlan {
@@ -59,7 +61,23 @@ impl EvalPlan {
                 }
             }
         }
-        Ok(EvalPlan { cfg: cfg.clone(), backbones, jobs })
+        Ok(EvalPlan { cfg: cfg.clone(), backbones, jobs, shard: None })
+    }
+
+    /// The plan of one shard: the jobs `shard` owns, by their position in this (whole) plan.
+    pub fn sharded(mut self, shard: Shard) -> EvalPlan {
+        let mut j = 0;
+        self.jobs.retain(|_| {
+            j += 1;
+            shard.owns(j - 1)
+        });
+        self.shard = Some(shard);
+        self
+    }
+
+    /// The shard this plan runs (`None`: the whole grid).
+    pub fn shard(&self) -> Option<Shard> {
+        self.shard
     }
 
     /// The config the plan was resolved from.

@@ -38,6 +38,11 @@ pub struct EpisodeLine {
 /// its number and skipped, so the valid episodes of every other line stay usable (a resume runs
 /// the skipped episode again); the file itself is left as it is.
 pub fn read_results(dir: &Path) -> Result<Vec<EpisodeLine>> {
+    Ok(read_result_lines(dir)?.into_iter().map(|(_, l)| l).collect())
+}
+
+/// [`read_results`] with each episode's line as it is in the file (its checksum included).
+pub(super) fn read_result_lines(dir: &Path) -> Result<Vec<(String, EpisodeLine)>> {
     let path = results_path(dir);
     let text = match std::fs::read_to_string(&path) {
         Ok(t) => t,
@@ -50,7 +55,7 @@ pub fn read_results(dir: &Path) -> Result<Vec<EpisodeLine>> {
         match verified(line)
             .and_then(|body| serde_json::from_str::<EpisodeLine>(&body).map_err(|e| e.to_string()))
         {
-            Ok(l) => out.push(l),
+            Ok(l) => out.push((line.to_string(), l)),
             Err(_) if i + 1 == lines.len() && !text.ends_with('\n') => {
                 let kept: String = lines[..i].iter().map(|l| format!("{l}\n")).collect();
                 write_atomic(&path, kept.as_bytes())?;
