@@ -296,18 +296,6 @@ fn a_resume_with_a_changed_model_or_a_second_writer_is_refused() {
     assert_eq!(lines(&out), 1, "nothing appended");
 }
 
-/// `value` without its timings (they differ between runs), at every depth.
-fn without_timings(value: &mut serde_json::Value) {
-    match value {
-        serde_json::Value::Object(o) => {
-            o.retain(|k, _| !(k.contains("_ms") || k.ends_with("_seconds") || k == "check"));
-            o.values_mut().for_each(without_timings);
-        }
-        serde_json::Value::Array(a) => a.iter_mut().for_each(without_timings),
-        _ => {}
-    }
-}
-
 #[test]
 fn shards_merge_into_the_unsharded_run() {
     let tmp = scratch("shards");
@@ -345,7 +333,7 @@ fn shards_merge_into_the_unsharded_run() {
             &std::fs::read_to_string(tmp.path().join(dir).join("summary.json")).unwrap(),
         )
         .unwrap();
-        without_timings(&mut v);
+        common::without_timings(&mut v);
         v
     };
     assert_eq!(summary("whole"), summary("m"));

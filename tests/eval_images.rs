@@ -34,19 +34,7 @@ fn the_image_model_runs_closed_loop_on_rendered_frames() {
     run(&dir.join("a"));
     run(&dir.join("b"));
     // Each episode without its timings.
-    let read = |sub: &str| -> Vec<serde_json::Value> {
-        let text = std::fs::read_to_string(dir.join(sub).join("results.jsonl")).unwrap();
-        text.lines()
-            .map(|l| {
-                let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
-                let o = v.as_object_mut().unwrap();
-                // Timing differs between runs, and with it each line's checksum.
-                o.retain(|k, _| !k.ends_with("_seconds") && k != "check");
-                v
-            })
-            .collect()
-    };
-    let (a, b) = (read("a"), read("b"));
+    let (a, b) = (common::episodes(&dir.join("a")), common::episodes(&dir.join("b")));
     assert_eq!(a.len(), 2, "{a:?}");
     assert!(a.iter().all(|e| e["model"] == "fastwam-img" && e["calls"].as_u64().unwrap() >= 1), "{a:?}");
     // The same seeds give the same episodes: rendering and the CNN are deterministic.

@@ -77,20 +77,13 @@ impl Drop for Server {
 }
 
 /// The episodes of a run folder without what differs between a local and a remote run: the
-/// backbone's name, the timings and the checksum (which covers the timings).
+/// backbone's name and the timings.
 fn episodes(dir: &Path) -> Vec<serde_json::Value> {
-    let text = std::fs::read_to_string(dir.join("results.jsonl")).unwrap();
-    text.lines()
-        .map(|l| {
-            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
-            let o = v.as_object_mut().unwrap();
-            o.retain(|k, _| !k.ends_with("_seconds") && k != "check" && k != "backbone");
-            for chunk in o["chunks"].as_array_mut().unwrap() {
-                chunk.as_object_mut().unwrap().remove("timing");
-            }
-            v
-        })
-        .collect()
+    let mut eps = common::episodes(dir);
+    for e in &mut eps {
+        e.as_object_mut().unwrap().remove("backbone");
+    }
+    eps
 }
 
 #[test]

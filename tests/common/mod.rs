@@ -29,3 +29,28 @@ pub fn err(out: &Output) -> String {
     assert!(!out.status.success(), "should fail: {}", String::from_utf8_lossy(&out.stdout));
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
+
+/// `value` without what differs between two runs of the same episodes, at every depth: timings
+/// (`*_ms`, `*_seconds`, a chunk's `timing`) and each results line's checksum, which covers them.
+pub fn without_timings(value: &mut serde_json::Value) {
+    match value {
+        serde_json::Value::Object(o) => {
+            o.retain(|k, _| !(k.contains("_ms") || k.ends_with("_seconds") || k == "check" || k == "timing"));
+            o.values_mut().for_each(without_timings);
+        }
+        serde_json::Value::Array(a) => a.iter_mut().for_each(without_timings),
+        _ => {}
+    }
+}
+
+/// The episodes of a run folder's `results.jsonl`, in file order, [`without_timings`].
+pub fn episodes(dir: &std::path::Path) -> Vec<serde_json::Value> {
+    let text = std::fs::read_to_string(dir.join("results.jsonl")).expect("a run folder's results");
+    text.lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).expect("an episode line");
+            without_timings(&mut v);
+            v
+        })
+        .collect()
+}
