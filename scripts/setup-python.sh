@@ -14,8 +14,8 @@ die() { echo "setup-python: $*" >&2; exit 1; }
 
 set_name=${1:-train}
 case "$set_name" in
-    test) req=python/requirements-test.txt; imports="numpy, websockets, msgpack, pytest" ;;
-    train) req=python/requirements.txt; imports="torch, onnx, onnxruntime, safetensors, numpy, pyarrow, tqdm, PIL, websockets, msgpack, pytest" ;;
+    test) req=python/requirements-test.txt; imports="numpy, websockets, msgpack, pytest, ray" ;;
+    train) req=python/requirements.txt; imports="torch, onnx, onnxruntime, safetensors, numpy, pyarrow, tqdm, PIL, websockets, msgpack, pytest, ray" ;;
     *) die "unknown set \`$set_name\`: pick test or train" ;;
 esac
 venv=.venv

@@ -38,8 +38,11 @@ step "offscreen rendering (feature renderer, headless EGL), and the image model 
 cargo test --locked -p tempo-adapters --features renderer --test camera
 cargo test --locked --features renderer --test eval_images
 
-step "Python: the openpi-style interop peer (pytest)"
-.venv/bin/python -B -m pytest -p no:cacheprovider python/tests -q
+step "Python: the openpi-style interop peer, the Ray driver of sharded evaluation (pytest)"
+# The Ray driver's test runs this build of the binary (target_directory: CARGO_TARGET_DIR may be
+# outside the clone).
+target_dir=$(cargo metadata --locked --format-version 1 --no-deps | .venv/bin/python -c 'import json, sys; print(json.load(sys.stdin)["target_directory"])')
+TEMPO_BIN="$target_dir/debug/tempo" .venv/bin/python -B -m pytest -p no:cacheprovider python/tests -q
 
 step "examples (smoke tests)"
 cargo run --locked --example quickstart -- 5
