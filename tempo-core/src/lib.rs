@@ -69,7 +69,8 @@ pub use model::{BoxModel, InferRequest, WorldActionModel};
 pub use monitor::{ConstantMonitor, FnMonitor, MonitorQuery, ProgressMonitor, fn_monitor};
 pub use observation::{Image, Observation};
 pub use overlap::{
-    LeRobotAsync, LeRobotParams, OverlapExecutor, OverlapParams, OverlapReport, PipelinedModel, SimulatedLatency,
+    LeRobotAsync, LeRobotParams, OverlapExecutor, OverlapParams, OverlapReport, PipelinedModel,
+    SimulatedLatency,
 };
 pub use rate::{AepRate, RateContext, RateRule, RateSpan, Rates};
 pub use report::{

@@ -34,10 +34,10 @@ pub fn ratio_slope(points: &[(usize, f32)]) -> Option<f64> {
 }
 
 /// Whether the ratio trends toward the replan threshold: the last ratio of `points` plus the
-/// slope over them, extrapolated `ahead` steps (to the next decision), falls below `threshold`.
-pub fn trends_below(points: &[(usize, f32)], ahead: usize, threshold: f32) -> bool {
+/// slope over them, extrapolated to step `at` (the next decision), falls below `threshold`.
+pub fn trends_below(points: &[(usize, f32)], at: usize, threshold: f32) -> bool {
     match (ratio_slope(points), points.last()) {
-        (Some(slope), Some(&(_, r))) => f64::from(r) + slope * (ahead as f64) < f64::from(threshold),
+        (Some(slope), Some(&(u, r))) => f64::from(r) + slope * (at as f64 - u as f64) < f64::from(threshold),
         _ => false,
     }
 }
@@ -73,13 +73,13 @@ mod tests {
         // Ratios 1.5 at step 10 and 1.2 at step 20: -0.03 per step; 10 steps on: 0.9 < 1.
         let falling = [(10, 1.5f32), (20, 1.2)];
         assert!((ratio_slope(&falling).unwrap() + 0.03).abs() < 1e-6);
-        assert!(trends_below(&falling, 10, 1.0));
-        assert!(!trends_below(&falling, 5, 1.0), "1.2 - 0.15 = 1.05 stays above");
+        assert!(trends_below(&falling, 30, 1.0));
+        assert!(!trends_below(&falling, 25, 1.0), "1.2 - 0.15 = 1.05 stays above");
         // 1.5 then 1.4: 1.3 at the next decision.
-        assert!(!trends_below(&[(10, 1.5), (20, 1.4)], 10, 1.0));
+        assert!(!trends_below(&[(10, 1.5), (20, 1.4)], 30, 1.0));
         // Least squares over three: 2.0, 1.0, 1.5 at 0, 10, 20 -> slope -0.025.
         assert!((ratio_slope(&[(0, 2.0), (10, 1.0), (20, 1.5)]).unwrap() + 0.025).abs() < 1e-9);
-        assert!(!trends_below(&[(10, 0.5)], 10, 1.0), "one point has no trend");
+        assert!(!trends_below(&[(10, 0.5)], 20, 1.0), "one point has no trend");
         assert_eq!(ratio_slope(&[(10, 1.0), (10, 2.0)]), None);
     }
 

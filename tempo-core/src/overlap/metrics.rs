@@ -16,6 +16,9 @@ pub struct OverlapReport {
     pub ticks: usize,
     /// Ticks the robot held because it had no action left.
     pub starved_ticks: usize,
+    /// Those of them before the first action: the first call's round trip, which no loop hides
+    /// (the floor of the wall time counts it).
+    pub startup_ticks: usize,
     /// Actions the model predicted: the sum of the horizons of the chunks that came back, plus
     /// the model's horizon for a request still in flight at the end.
     pub predicted_actions: usize,

@@ -39,6 +39,7 @@ mod align;
 mod lerobot;
 mod metrics;
 mod overlapped;
+mod params;
 mod pipeline;
 #[cfg(test)]
 mod tests;
@@ -47,7 +48,8 @@ mod timeline;
 pub use align::{align_index, blend_weight, ratio_slope, start_step, trends_below};
 pub use lerobot::{LeRobotAsync, LeRobotParams, lerobot_merge, lerobot_ready};
 pub use metrics::{JerkSums, OverlapReport, jerk};
-pub use overlapped::{OverlapExecutor, OverlapParams};
+pub use overlapped::OverlapExecutor;
+pub use params::OverlapParams;
 pub use pipeline::{PipelinedModel, SimulatedLatency, latency_ticks};
 
 /// The pipelined interface stays usable as `dyn`.

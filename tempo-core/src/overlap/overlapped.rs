@@ -3,11 +3,10 @@
 
 use std::time::Duration;
 
-use serde::{Deserialize, Serialize};
-
 use super::align::{align_index, blend_weight, start_step, trends_below};
 use super::metrics::OverlapReport;
-use super::pipeline::{PipelinedModel, check_period};
+use super::params::OverlapParams;
+use super::pipeline::PipelinedModel;
 use super::timeline::{Arrival, Link, Mix, Timeline, mix_into, reset_report, start_episode};
 use crate::chunk::ChunkOutput;
 use crate::clock::{Clock, SystemClock};
@@ -16,79 +15,6 @@ use crate::error::{Error, Result};
 use crate::report::{ChunkEnd, ChunkRecord, DecisionRecord};
 use crate::scheme::{ChunkContext, Decision, DecisionContext, ExecutionScheme};
 use crate::spec::TaskInfo;
-
-/// The knobs of [`OverlapExecutor`]. [`OverlapParams::synchronous`] is the reference: no early
-/// start, no bridge, no blend (at latency 0 it is the synchronous [`crate::Executor`]).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct OverlapParams {
-    /// Control period (ms): one action, or one hold, per period.
-    pub period_ms: f64,
-    /// Start calls early: when the chunk would run out before an answer (remaining actions <=
-    /// latency ticks + `margin`), and when the calibrated ratio trends below `threshold`.
-    pub early_start: bool,
-    /// Decisions of the current chunk whose ratios give the trend's slope (>= 2).
-    pub trend_window: usize,
-    /// Spare ticks: a call starts this many ticks before its answer is due.
-    pub margin: usize,
-    /// Actions over which a new chunk blends in from the old one (0: switch at once).
-    pub blend: usize,
-    /// After a replan, keep executing the discarded actions until the new chunk is there, instead
-    /// of holding.
-    pub bridge: bool,
-    /// The scheme's continue threshold on the calibrated ratio (TempoWAM: 1), for the trend.
-    pub threshold: f32,
-    /// The longest hold (ticks) before the episode fails: a model that never answers.
-    pub max_wait_ticks: usize,
-}
-
-impl Default for OverlapParams {
-    fn default() -> Self {
-        OverlapParams {
-            period_ms: 25.0,
-            early_start: true,
-            trend_window: 2,
-            margin: 1,
-            blend: 3,
-            bridge: true,
-            threshold: 1.0,
-            max_wait_ticks: 400,
-        }
-    }
-}
-
-impl OverlapParams {
-    /// The overlapped mode with its default (tuned) knobs.
-    pub fn overlapped() -> Self {
-        OverlapParams::default()
-    }
-
-    /// The synchronous reference: the robot holds while every call is out.
-    pub fn synchronous() -> Self {
-        OverlapParams { early_start: false, bridge: false, blend: 0, ..OverlapParams::default() }
-    }
-
-    /// Checks every field.
-    pub fn validate(&self) -> Result<()> {
-        check_period(self.period_ms)?;
-        if self.trend_window < 2 {
-            return Err(Error::config(
-                "overlap.trend_window",
-                format!("= {}: must be >= 2 (a slope needs two ratios)", self.trend_window),
-            ));
-        }
-        if !(self.threshold.is_finite() && self.threshold > 0.0) {
-            return Err(Error::config(
-                "overlap.threshold",
-                format!("= {}: must be positive", self.threshold),
-            ));
-        }
-        if self.max_wait_ticks == 0 {
-            return Err(Error::config("overlap.max_wait_ticks", "= 0: must be >= 1"));
-        }
-        Ok(())
-    }
-}
 
 /// The chunk being executed.
 struct Active {
@@ -134,20 +60,21 @@ struct Prev {
 
 /// Runs episodes of an [`ExecutionScheme`] with a [`PipelinedModel`] on a control loop of one
 /// action per period, the way [`crate::Executor`] runs them (the prefix `n_p`, then slice
-/// decisions), with one request in flight that can start before the chunk is done with:
+/// decisions, the same decisions in the same places), with one request in flight that can start
+/// before the chunk is done with:
 ///
 /// - **early start**: a call starts when the actions the plan has left are no more than the
 ///   round trip (the longest seen this episode, in ticks) plus `margin`, and when the calibrated
-///   ratio of the chunk's last `trend_window` decisions, extrapolated to the next decision,
-///   falls below `threshold` (timed so that the answer is due at that decision);
-/// - **switch**: a chunk that came back takes over when the current one ended (replan, plan done)
-///   or at its next slice boundary; with `bridge`, the robot executes the discarded actions while
-///   it waits;
+///   ratio of the episode's last `trend_window` decisions, extrapolated to the chunk's next
+///   decision, falls below `threshold`, timed so that the answer is there at that decision;
+/// - **switch**: a chunk that came back takes over when the current one has ended (the scheme
+///   replanned or its plan ran out), at once if it is already there; with `bridge` the robot
+///   executes the discarded actions while it waits, else it holds. A chunk started early for a
+///   replan that the scheme did not make is dropped (counted in `dropped_chunks`), unless the
+///   current chunk runs out before another call could come back;
 /// - **alignment**: a chunk asked at step `s0` that takes over at step `s1` is used from index
-///   `s1 - s0` ([`align_index`]), with the first `blend` actions ramped in from the old chunk's
+///   `s1 - s0` ([`align_index`]), with its first `blend` actions ramped in from the old chunk's
 ///   actions for the same steps ([`blend_weight`]).
-///
-/// A chunk that a newer one takes over before the scheme ended it is recorded as `Replan`.
 pub struct OverlapExecutor<P, S> {
     link: Link<P>,
     scheme: S,
@@ -167,6 +94,8 @@ struct Run {
     pending: Option<Arrival>,
     t: usize,
     decide_time: Duration,
+    /// The answer in flight is to be dropped (the replan it was started for did not come).
+    stale: bool,
 }
 
 impl<P: PipelinedModel, S: ExecutionScheme> OverlapExecutor<P, S> {
@@ -238,6 +167,7 @@ impl<P: PipelinedModel, S: ExecutionScheme> OverlapExecutor<P, S> {
         self.scheme.on_episode_start(&self.task)?;
         let mut tl = Timeline::new(max_steps, self.params.max_wait_ticks);
         let mut run = Run::default();
+        self.window.clear();
         while !tl.over() {
             while self.settle(env, seed, &tl, &mut run, report)? {}
             match self.next_action(&mut run, tl.u) {
@@ -281,11 +211,19 @@ impl<P: PipelinedModel, S: ExecutionScheme> OverlapExecutor<P, S> {
             && let Some(arr) = self.link.poll(tl.ticks, self.scheme.name(), needs, self.clock.as_ref())?
         {
             report.predicted_actions += arr.out.actions.horizon();
-            run.pending = Some(arr);
+            // An answer the scheme's continue made unneeded is still the freshest chunk if the
+            // scheme has replanned since.
+            let running = run.active.as_ref().is_some_and(|a| a.ended.is_none());
+            if std::mem::take(&mut run.stale) && running {
+                dropped(report, &arr);
+            } else {
+                run.pending = Some(arr);
+            }
             return Ok(true);
         }
-        let free = run.active.as_ref().is_none_or(|a| a.ended.is_some() || a.i == a.budget);
-        if free && let Some(arr) = run.pending.take() {
+        if run.active.as_ref().is_none_or(|a| a.ended.is_some())
+            && let Some(arr) = run.pending.take()
+        {
             self.switch(arr, tl, run, report)?;
             return Ok(true);
         }
@@ -325,21 +263,25 @@ impl<P: PipelinedModel, S: ExecutionScheme> OverlapExecutor<P, S> {
                         signals: outcome.signals,
                     });
                     run.t += 1;
+                    let ratio = outcome.signals.ratio;
+                    if self.params.early_start && ratio.is_finite() {
+                        if self.window.len() == self.params.trend_window {
+                            self.window.remove(0);
+                        }
+                        self.window.push((tl.u, ratio));
+                    }
                     if outcome.decision == Decision::Continue {
                         a.budget = a.i + n_t;
-                        a.early_at = None;
-                        let ratio = outcome.signals.ratio;
-                        if self.params.early_start && ratio.is_finite() {
-                            if self.window.len() == self.params.trend_window {
-                                self.window.remove(0);
+                        // An early chunk was insurance against this replan: drop it unless the
+                        // chunk runs out before another could come back.
+                        let lead = self.link.latency + self.params.margin;
+                        if a.plan_end - a.i > lead {
+                            if let Some(arr) = run.pending.take() {
+                                dropped(report, &arr);
                             }
-                            self.window.push((tl.u, ratio));
-                            if trends_below(&self.window, n_t, self.params.threshold) {
-                                let due = tl.u + n_t;
-                                a.early_at =
-                                    Some(start_step(tl.u, due, self.link.latency, self.params.margin));
-                            }
+                            run.stale = self.link.busy();
                         }
+                        a.early_at = self.early_at(tl.u, tl.u + n_t);
                     } else {
                         a.ended = Some(ChunkEnd::Replan);
                     }
@@ -354,7 +296,7 @@ impl<P: PipelinedModel, S: ExecutionScheme> OverlapExecutor<P, S> {
         let early = !need
             && self.params.early_start
             && run.active.as_ref().is_some_and(|a| {
-                a.plan_end.saturating_sub(a.i) <= self.link.latency + self.params.margin
+                a.plan_end - a.i <= self.link.latency + self.params.margin
                     || a.early_at.is_some_and(|s| tl.u >= s)
             });
         if !(need || early) {
@@ -362,10 +304,20 @@ impl<P: PipelinedModel, S: ExecutionScheme> OverlapExecutor<P, S> {
         }
         self.link.submit(env.observation(), &self.task, seed, needs, tl.u, tl.ticks, self.clock.as_ref())?;
         report.early_starts += usize::from(early);
+        if let Some(a) = run.active.as_mut() {
+            a.early_at = None;
+        }
         Ok(true)
     }
 
-    /// `arr` takes over from the current chunk, aligned by the step the robot reached.
+    /// When to start a call whose answer is due at the decision at step `due`, if the ratio trends
+    /// below the threshold by then (`None`: no early start).
+    fn early_at(&self, now: usize, due: usize) -> Option<usize> {
+        (self.params.early_start && trends_below(&self.window, due, self.params.threshold))
+            .then(|| start_step(now, due, self.link.latency, self.params.margin))
+    }
+
+    /// `arr` takes over from the chunk that ended, aligned by the step the robot reached.
     fn switch(
         &mut self,
         arr: Arrival,
@@ -375,17 +327,7 @@ impl<P: PipelinedModel, S: ExecutionScheme> OverlapExecutor<P, S> {
     ) -> Result<()> {
         let h = arr.out.actions.horizon();
         let Some(start) = align_index(arr.s0, tl.u, h) else {
-            report.dropped_chunks += 1;
-            let end = ChunkEnd::Exhausted;
-            report.episode.chunks.push(ChunkRecord {
-                call: arr.call,
-                u: arr.s0,
-                horizon: h,
-                prefix: 0,
-                executed: 0,
-                end,
-                timing: arr.out.timing,
-            });
+            dropped(report, &arr);
             return Ok(());
         };
         let t0 = self.clock.now();
@@ -393,12 +335,12 @@ impl<P: PipelinedModel, S: ExecutionScheme> OverlapExecutor<P, S> {
         let plan = self.scheme.plan_chunk(&cx)?;
         run.decide_time += self.clock.now().saturating_sub(t0);
         if let Some(old) = run.active.take() {
-            let superseded = if old.i >= old.plan_end { ChunkEnd::Exhausted } else { ChunkEnd::Replan };
-            report.episode.chunks.push(old.record(old.ended.unwrap_or(superseded)));
+            report.episode.chunks.push(old.record(old.ended.unwrap_or(ChunkEnd::Replan)));
             run.prev = Some(Prev { out: old.out, s0: old.s0, call: old.call });
         }
         let prefix = plan.prefix.clamp(1, h - start);
         let slice = plan.slice.map(|s| s.max(1));
+        let early_at = slice.and_then(|_| self.early_at(tl.u, tl.u + prefix));
         run.active = Some(Active {
             out: arr.out,
             call: arr.call,
@@ -411,10 +353,9 @@ impl<P: PipelinedModel, S: ExecutionScheme> OverlapExecutor<P, S> {
             slice,
             ended: None,
             fell_back: false,
-            early_at: None,
+            early_at,
             switch_u: tl.u,
         });
-        self.window.clear();
         Ok(())
     }
 
@@ -442,4 +383,20 @@ impl<P: PipelinedModel, S: ExecutionScheme> OverlapExecutor<P, S> {
         self.scratch.extend_from_slice(new);
         Some(Mix::pure(a.call))
     }
+}
+
+/// Records a chunk that is not used: it came back after its last step, or as insurance against a
+/// replan that did not happen.
+fn dropped(report: &mut OverlapReport, arr: &Arrival) {
+    report.dropped_chunks += 1;
+    let (call, u, horizon, timing) = (arr.call, arr.s0, arr.out.actions.horizon(), arr.out.timing);
+    report.episode.chunks.push(ChunkRecord {
+        call,
+        u,
+        horizon,
+        prefix: 0,
+        executed: 0,
+        end: ChunkEnd::Exhausted,
+        timing,
+    });
 }

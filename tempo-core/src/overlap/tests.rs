@@ -81,6 +81,7 @@ fn the_synchronous_loop_holds_for_every_call_and_counts_the_holds_as_starved() {
     // tick 6, held 6-7, steps 4-7 at ticks 8-11.
     let r = fixed_run(50.0, OverlapParams::synchronous());
     assert_eq!((r.executed_actions(), r.starved_ticks, r.ticks, r.episode.calls), (8, 4, 12, 2));
+    assert_eq!(r.startup_ticks, 2, "the first call's two held ticks");
     assert_eq!(r.wall_ms(), 300.0);
     assert_eq!(r.wall_ms(), (r.executed_actions() + r.starved_ticks) as f64 * 25.0);
     assert_eq!(r.predicted_actions, 12);
@@ -142,17 +143,26 @@ impl ExecutionScheme for Script {
 #[test]
 fn a_falling_ratio_starts_the_next_call_before_the_replan() {
     // Ratios 1.5 at step 2 and 1.2 at step 4: -0.15 per step, 0.9 at the next decision (step 6),
-    // so call 1 starts at step 4 (its 2-tick answer is due at step 6), arrives at step 6 and takes
-    // over there, from index 2, without a starved tick.
-    let model = SimulatedLatency::new(ramp(12), 50.0, 25.0).unwrap();
-    let params = OverlapParams { margin: 0, blend: 0, ..OverlapParams::overlapped() };
-    let mut exec = OverlapExecutor::new(model, Script(vec![1.5, 1.2], 0), params).unwrap();
-    let r = exec.run_episode(&mut Line::new(8), 0).unwrap();
-    assert_eq!((r.early_starts, r.starved_ticks), (1, 2));
+    // so call 1 starts at step 4 (its 2-tick answer is due at step 6) and is there when the scheme
+    // replans at step 6 (ratio 0.8): it takes over from index 2, without a starved tick.
+    let run = |ratios: Vec<f32>| {
+        let model = SimulatedLatency::new(ramp(12), 50.0, 25.0).unwrap();
+        let params = OverlapParams { margin: 0, blend: 0, ..OverlapParams::overlapped() };
+        let mut exec = OverlapExecutor::new(model, Script(ratios, 0), params).unwrap();
+        exec.run_episode(&mut Line::new(8), 0).unwrap()
+    };
+    let r = run(vec![1.5, 1.2, 0.8]);
+    // The ratios still fall (1.2, 0.8): call 2 starts at once for the new chunk's first decision.
+    assert_eq!((r.early_starts, r.starved_ticks, r.dropped_chunks), (2, 2, 0));
     let c = &r.episode.chunks;
     assert_eq!((c[0].executed, c[0].end), (6, ChunkEnd::Replan));
     assert_eq!((c[1].u, c[1].executed), (4, 2));
     assert_eq!(r.actions[5..], [5.0, 102.0, 103.0]);
+    // The scheme continues at step 6 instead: the early chunk is dropped, the old one runs on.
+    let r = run(vec![1.5, 1.2, 2.0]);
+    assert_eq!((r.early_starts, r.dropped_chunks, r.episode.calls), (1, 1, 2));
+    assert_eq!(r.actions, [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]);
+    assert_eq!((r.episode.chunks[0].executed, r.episode.chunks[0].end), (0, ChunkEnd::Exhausted));
 }
 
 #[test]

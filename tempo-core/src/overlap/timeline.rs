@@ -46,6 +46,8 @@ pub(crate) struct Timeline {
     pub ticks: usize,
     /// Ticks the robot held for want of an action.
     pub starved: usize,
+    /// Those before the first action.
+    startup: usize,
     /// Steps executed (`u`).
     pub u: usize,
     pub max_steps: usize,
@@ -63,6 +65,7 @@ impl Timeline {
         Timeline {
             ticks: 0,
             starved: 0,
+            startup: 0,
             u: 0,
             max_steps,
             max_wait,
@@ -110,6 +113,7 @@ impl Timeline {
     pub fn hold(&mut self, model: &str, period_ms: f64) -> Result<()> {
         self.ticks += 1;
         self.starved += 1;
+        self.startup += usize::from(self.u == 0);
         self.waited += 1;
         if self.waited > self.max_wait {
             return Err(Error::Refused(format!(
@@ -132,6 +136,7 @@ impl Timeline {
         report.period_ms = period_ms;
         report.ticks = self.ticks;
         report.starved_ticks = self.starved;
+        report.startup_ticks = self.startup;
     }
 }
 
@@ -273,6 +278,7 @@ pub(crate) fn reset_report(r: &mut OverlapReport, scheme: &str, model: &str, tas
     };
     r.ticks = 0;
     r.starved_ticks = 0;
+    r.startup_ticks = 0;
     r.predicted_actions = 0;
     r.early_starts = 0;
     r.dropped_chunks = 0;
