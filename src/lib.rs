@@ -22,6 +22,7 @@ pub mod bench_env;
 pub mod bench_eval;
 pub mod bench_model;
 pub mod bench_monitor;
+pub mod bench_overlap;
 #[cfg(feature = "remote")]
 pub mod bench_remote;
 #[cfg(feature = "mujoco")]

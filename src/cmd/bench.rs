@@ -10,6 +10,8 @@ use tempowam::eval::SettingName;
 
 use super::args::{Json, RuntimeName};
 
+#[path = "overlap.rs"]
+mod overlap;
 #[cfg(feature = "remote")]
 #[path = "bench_remote.rs"]
 mod remote;
@@ -29,6 +31,9 @@ pub enum Bench {
     /// TempoBench environment steps per second, per task, on 1 and 2 threads.
     #[cfg(feature = "mujoco")]
     Env(EnvBench),
+    /// Overlapped inference in simulated time: TempoWAM synchronous and overlapped, and LeRobot's
+    /// async client, per call latency; SR, wall time against its floor, starved ticks, jerk.
+    Overlap(overlap::OverlapBench),
     /// Round trip of one call to a model served over the openpi protocol on loopback, against the
     /// same model in-process, and the share taken by encoding and decoding.
     #[cfg(feature = "remote")]
@@ -44,6 +49,7 @@ impl Bench {
             Bench::Monitor(b) => b.run(),
             #[cfg(feature = "mujoco")]
             Bench::Env(b) => b.run(),
+            Bench::Overlap(b) => b.run(),
             #[cfg(feature = "remote")]
             Bench::Remote(b) => b.run(),
         }
