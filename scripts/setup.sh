@@ -130,5 +130,6 @@ fi
 # The Python the tests need (the openpi-style interop peer and pytest; no torch) in .venv. The
 # training tools are the larger set of `scripts/setup-python.sh train`.
 ./scripts/setup-python.sh test
+./scripts/setup-tempo-py.sh
 
 echo "setup: rustc $rust_version, $(python3 --version), MuJoCo $MUJOCO_VERSION in $mj_dir, libtorch $TORCH_VERSION in $torch_dir, ONNX Runtime $ORT_VERSION in $ort_dir"
