@@ -244,7 +244,9 @@ impl Error {
         let mut cur: Option<&(dyn std::error::Error + 'static)> = std::error::Error::source(self);
         while let Some(e) = cur {
             let text = e.to_string();
-            if !out.ends_with(&format!("({text})")) {
+            // A message that already ends with its cause (`{backend} failed: {source}`, or the
+            // cause in parentheses) does not repeat it.
+            if !out.ends_with(&text) && !out.ends_with(&format!("({text})")) {
                 out.push_str(": ");
                 out.push_str(&text);
             }
@@ -315,6 +317,12 @@ mod tests {
             err.chain(),
             "backbone `ws://127.0.0.1:9`: remote model ws://127.0.0.1:9: connection refused; start the server"
         );
+    }
+
+    #[test]
+    fn chain_does_not_repeat_a_backend_s_cause() {
+        let err = Error::backend("ort", std::io::Error::other("bad graph"));
+        assert_eq!(err.chain(), "ort failed: bad graph");
     }
 
     #[test]
