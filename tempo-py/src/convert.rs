@@ -106,8 +106,16 @@ pub fn with_overrides<T: Clone + Serialize + DeserializeOwned>(
     let Some(overrides) = overrides.filter(|d| !d.is_empty()) else {
         return Ok(base.clone());
     };
+    // One key at a time, so that an error names the key (`tempo.rate_span`) as a config file's
+    // would; an unknown key is an error at the section (`unknown field ...`, with the valid ones).
     let mut value = to_json(base, section).py()?;
-    merge(&mut value, py_to_json(overrides.as_any())?);
+    for (key, over) in overrides.iter() {
+        let key: String = key.extract().map_err(|_| PyTypeError::new_err("keyword names must be str"))?;
+        let known = value.get(&key).is_some();
+        merge(&mut value, Value::Object(Map::from_iter([(key.clone(), py_to_json(&over)?)])));
+        let field = if known { format!("{section}.{key}") } else { section.to_owned() };
+        from_json::<T>(&field, value.clone()).py()?;
+    }
     from_json(section, value).py()
 }
 

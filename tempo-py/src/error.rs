@@ -132,7 +132,8 @@ pub fn from_python(py: Python<'_>, call: &str, err: PyErr) -> Error {
 }
 
 fn format_traceback(py: Python<'_>, err: &PyErr) -> PyResult<String> {
-    let lines = py.import("traceback")?.getattr("format_exception")?.call1((err.value(py),))?;
+    let format = py.import("traceback")?.getattr("format_exception")?;
+    let lines = format.call1((err.get_type(py), err.value(py), err.traceback(py)))?;
     Ok(lines.extract::<Vec<String>>()?.concat())
 }
 
