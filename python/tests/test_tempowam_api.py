@@ -54,7 +54,8 @@ def test_config_errors_name_the_field_and_the_file(tmp_path):
 
 def test_schemes_from_the_config_and_from_keyword_arguments():
     cfg = tw.Config("[fixed]\nk = 8\n[aac]\nsamples = 3\n[auto_horizon]\nhold_thr = 0.5\n")
-    assert tw.fixed().params() == {"k": 24}
+    assert tw.fixed().params() == {"k": None}  # the model's execution horizon
+    assert tw.fixed(config=tw.Config()).params() == {"k": 24}
     assert tw.fixed(config=cfg).params() == {"k": 8}
     assert tw.fixed(12, config=cfg).params() == {"k": 12}
     assert tw.aac(config=cfg).params()["samples"] == 3

@@ -63,6 +63,8 @@ def test_a_python_model_under_fixed_k_on_tempobench():
     assert first.state.dtype == np.float32 and first.state.shape == (16,) and first.image is None
     assert [c.executed for c in r.chunks[:-1]] == [4] * (r.calls - 1)
     assert r.decisions == []
+    # without k, fixed runs the model's own execution horizon
+    assert tw.Executor(LineWam(horizon=16, execution=6), tw.fixed()).scheme == "fixed-6"
 
 
 def test_a_python_model_under_tempowam_on_tempobench():

@@ -173,7 +173,9 @@ pub struct EnvOptions {
 /// `info["t_bar"]`), `instruction`, `setting`, `max_steps` (else `info["max_steps"]`, else
 /// `env.spec.max_episode_steps`), `action_dim` (else `env.action_space.shape[0]`) and the stages
 /// that are hard (`info["stage"]` names the stage; `info["hard"]`, else membership in
-/// `hard_stages`, says whether it is hard). Success is `info["success"]` (or `info["is_success"]`).
+/// `hard_stages`, says whether it is hard). Success is `info["success"]` (or `info["is_success"]`);
+/// `terminated` without success is a failure; `truncated` at `max_steps` is the step limit, and
+/// earlier it ends the episode as a failure.
 /// An observation is a state array, or a dict with `state` and optionally `image` (uint8 [H, W, C]).
 /// A plain Python environment given to `Executor.run_episode` is used with no options.
 #[pyclass(module = "tempowam", frozen)]
@@ -404,7 +406,10 @@ impl CoreEnv for PyEnvironment {
                     (t.get_item(0)?, t.get_item(1)?, t.get_item(2)?, t.get_item(3)?, t.get_item(4)?);
                 self.read_obs(&obs)?;
                 let (stage, success) = self.stage(info.cast::<PyDict>().ok())?;
-                let done = terminated.is_truthy()? || truncated.is_truthy()?;
+                // Truncation at the step limit is the executor's own stop (`step_limit`), as on a
+                // native environment; an environment that truncates earlier ends the episode.
+                let early = self.obs.step + 1 < self.spec.max_steps;
+                let done = terminated.is_truthy()? || (truncated.is_truthy()? && early);
                 Ok(StepOutcome { reward: reward.extract()?, done, success, stage })
             })();
             let outcome = parsed.map_err(|e| {

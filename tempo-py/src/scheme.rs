@@ -150,7 +150,8 @@ impl ProgressMonitor for SharedMonitor {
 
 /// What a `Scheme` builds.
 enum Recipe {
-    Fixed(FixedConfig),
+    /// `None`: the model's execution horizon.
+    Fixed(Option<FixedConfig>),
     Tempo {
         cfg: TempoConfig,
         monitor: Arc<Mutex<CoreRpm>>,
@@ -172,7 +173,8 @@ impl Scheme {
     /// The scheme for a model of `spec`.
     pub fn build(&self, spec: &ModelSpec) -> Result<BoxScheme> {
         Ok(match &self.recipe {
-            Recipe::Fixed(cfg) => Box::new(cfg.build()?),
+            Recipe::Fixed(Some(cfg)) => Box::new(cfg.build()?),
+            Recipe::Fixed(None) => Box::new(FixedConfig { k: spec.default_execution }.build()?),
             Recipe::Aac(p) => Box::new(AacScheme::new(p.clone())),
             Recipe::AutoHorizon(p) => Box::new(AutoHorizonScheme::new(*p)),
             Recipe::Tempo { cfg, monitor, calibration, book } => {
@@ -205,7 +207,12 @@ impl Scheme {
     /// The scheme's constants (its config table) as a dict.
     fn params<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         match &self.recipe {
-            Recipe::Fixed(c) => to_py(py, c, "fixed"),
+            Recipe::Fixed(Some(c)) => to_py(py, c, "fixed"),
+            Recipe::Fixed(None) => {
+                let d = PyDict::new(py);
+                d.set_item("k", py.None())?;
+                Ok(d.into_any())
+            }
             Recipe::Tempo { cfg, .. } => to_py(py, cfg, "tempo"),
             Recipe::Aac(p) => to_py(py, p, "aac"),
             Recipe::AutoHorizon(p) => to_py(py, p, "auto_horizon"),
@@ -231,16 +238,20 @@ fn config_or_default(config: Option<&Config>) -> CoreConfig {
     config.map(|c| c.cfg.clone()).unwrap_or_default()
 }
 
-/// Fixed-k: run `k` actions of every chunk, then call the model again. `k` defaults to the
-/// config's `[fixed] k` (24).
+/// Fixed-k: run `k` actions of every chunk, then call the model again. Without `k`, the config's
+/// `[fixed] k` when a config is given, else the model's own execution horizon (its native scheme;
+/// `params()` shows `k` as None).
 #[pyfunction]
 #[pyo3(signature = (k=None, *, config=None))]
 pub fn fixed(k: Option<usize>, config: Option<&Config>) -> PyResult<Scheme> {
-    let mut cfg = config_or_default(config).fixed;
-    if let Some(k) = k {
-        cfg.k = k;
+    let cfg = match (k, config) {
+        (Some(k), _) => Some(FixedConfig { k }),
+        (None, Some(c)) => Some(c.cfg.fixed.clone()),
+        (None, None) => None,
+    };
+    if let Some(c) = &cfg {
+        c.validate().py()?;
     }
-    cfg.validate().py()?;
     Ok(Scheme { recipe: Recipe::Fixed(cfg) })
 }
 
