@@ -171,3 +171,20 @@ def test_call_seed_and_runtimes():
     assert tw.call_seed(7, 0) != tw.call_seed(7, 1)
     assert tw.call_seed(7, 2) == tw.call_seed(7, 2)
     assert {"ort", "burn"} <= set(tw.runtimes())
+
+
+def test_the_monitor_runs_on_every_runtime_compiled_in():
+    import gymnasium
+
+    env = gymnasium.make("tempowam/pick_place-v0")
+    model = tw.Model.open(ZOO, runtime="ort")
+    first = {}
+    for runtime in tw.runtimes():
+        monitor = tw.RpmMonitor(MONITOR, runtime=runtime)
+        scheme = tw.tempowam(monitor, f"{MONITOR}/calibration.json")
+        r = tw.Executor(model, scheme, max_steps=12).run_episode(env, 0)
+        assert r.stop == "step_limit" and r.steps == 12
+        first[runtime] = r.decisions[0].v_t
+    assert {"ort", "burn"} <= set(first)
+    for runtime, v in first.items():
+        assert abs(v - first["ort"]) < 1e-3, (runtime, first)

@@ -75,7 +75,8 @@ impl Config {
 /// The trained recurrent progress monitor in folder `dir` (its `monitor.json`) on `runtime`, with
 /// the feature source its card names (`source="own"` runs the encoder of the model it was trained
 /// with, so it works beside any backbone, a Python one included; `"shared"` reads the backbone's
-/// features).
+/// features). Executors made from schemes over one monitor share it, and its recurrent state: run
+/// them one at a time, and open another `RpmMonitor` for an executor that runs in another thread.
 #[pyclass(module = "tempowam", frozen)]
 pub struct RpmMonitor {
     monitor: Arc<Mutex<CoreRpm>>,
