@@ -10,10 +10,11 @@ use std::time::Instant;
 
 use anyhow::Context;
 use serde::Serialize;
-use tempo_backends::{ModelCard, Runtime, RuntimeOptions};
+use tempo_backends::{BurnDevice, Family, ModelCard, Part, Runtime, RuntimeOptions};
 use tempo_core::quantile::nearest_rank;
 use tempo_core::{BoxModel, Image, InferRequest, Observation, TaskInfo};
 
+use crate::floor::Streams;
 use crate::output::{Table, write_json};
 
 /// The batch sizes measured: one chunk, and AAC's five samples in one batched forward.
@@ -43,6 +44,28 @@ pub struct LatencyRow {
     pub p99_ms: f64,
     /// Mean latency (ms).
     pub mean_ms: f64,
+    /// p50 over the model's floor on this machine ([`ModelFloor`]).
+    pub p50_over_floor: f64,
+}
+
+/// The floor of one batch-1 call of a model on this machine: its weights streamed once per pass
+/// they take in a call (FastWAM-style: the encoder once and the flow head once per flow step;
+/// Motus-style: once), each as a buffer of its size read again and again between the calls
+/// ([`crate::floor::Streams`]).
+#[derive(Debug, Clone, Serialize)]
+pub struct ModelFloor {
+    /// Model name.
+    pub model: String,
+    /// Bytes of its fp32 weights (the safetensors file).
+    pub weight_bytes: usize,
+    /// Bytes read again by each further flow step (the weights without the encoder's).
+    pub per_step_bytes: usize,
+    /// Passes over those per call beyond the first (FastWAM-style: flow steps - 1).
+    pub extra_steps: usize,
+    /// The floor, median round (ms).
+    pub floor_ms: f64,
+    /// The floor, best round (ms).
+    pub best_ms: f64,
 }
 
 /// The benchmark's result.
@@ -56,6 +79,30 @@ pub struct ModelBench {
     pub runtimes: Vec<String>,
     /// One row per cell.
     pub rows: Vec<LatencyRow>,
+    /// This machine's CPU.
+    pub cpu: String,
+    /// Each model's floor, measured in rounds between the calls.
+    pub floors: Vec<ModelFloor>,
+}
+
+/// A model's weight buffers: `(all weights, the part each further flow step reads again, steps
+/// beyond the first)`, in f32 values.
+fn weight_split(card: &ModelCard) -> anyhow::Result<(usize, usize, usize)> {
+    let size = |part: Part| -> anyhow::Result<usize> {
+        let path = card.weights(part, Runtime::Burn(BurnDevice::Flex))?;
+        Ok(std::fs::metadata(&path).with_context(|| format!("cannot read {}", path.display()))?.len()
+            as usize
+            / 4)
+    };
+    let all = size(Part::Model)?;
+    Ok(match card.family {
+        Family::Fastwam => {
+            let steps = card.fastwam_arch()?.flow_steps;
+            let encoder = if card.encoder.is_some() { size(Part::Encoder)? } else { 0 };
+            (all, all.saturating_sub(encoder), steps.saturating_sub(1))
+        }
+        Family::Motus => (all, 0, 0),
+    })
 }
 
 struct Cell {
@@ -82,8 +129,11 @@ pub fn run(
     );
     let opts = RuntimeOptions { threads: 1 };
     let mut cells = Vec::new();
+    let mut streams = Vec::new();
     for dir in models {
         let card = ModelCard::load(dir)?;
+        let split = weight_split(&card)?;
+        streams.push((card.name.clone(), split, Streams::new(&[split.0, split.1.max(16)])));
         let instruction = card.instructions[0].clone();
         // A typical state: the training data's mean.
         let mut obs = Observation::new(card.normalization.state.mean.clone(), "bench", instruction.clone());
@@ -137,20 +187,40 @@ pub fn run(
                 c.times.push(ms);
             }
         }
+        for (_, _, s) in &mut streams {
+            s.round(20);
+        }
     }
+    let floors: Vec<ModelFloor> = streams
+        .iter()
+        .map(|(model, (all, step, extra), s)| {
+            let (floor_ms, best_ms) = s.floor(&[1.0, *extra as f64]);
+            ModelFloor {
+                model: model.clone(),
+                weight_bytes: all * 4,
+                per_step_bytes: step * 4,
+                extra_steps: *extra,
+                floor_ms,
+                best_ms,
+            }
+        })
+        .collect();
+    let floor_of = |name: &str| floors.iter().find(|f| f.model == name).map_or(f64::NAN, |f| f.floor_ms);
     let rows = cells
         .into_iter()
         .map(|mut c| {
             c.times.sort_by(f64::total_cmp);
+            let p50 = nearest_rank(&c.times, 0.5);
             LatencyRow {
                 model: c.card.name.clone(),
                 family: c.card.family.to_string(),
                 runtime: c.runtime.to_string(),
                 batch: c.batch,
                 calls: c.times.len(),
-                p50_ms: nearest_rank(&c.times, 0.5),
+                p50_ms: p50,
                 p99_ms: nearest_rank(&c.times, 0.99),
                 mean_ms: c.times.iter().sum::<f64>() / c.times.len() as f64,
+                p50_over_floor: p50 / floor_of(&c.card.name),
             }
         })
         .collect();
@@ -159,6 +229,8 @@ pub fn run(
         models: models.to_vec(),
         runtimes: runtimes.iter().map(|r| r.to_string()).collect(),
         rows,
+        cpu: crate::output::cpu_model(),
+        floors,
     };
     if let Some(path) = json {
         write_json(path, &bench)?;
@@ -172,7 +244,7 @@ impl ModelBench {
     pub fn to_markdown(&self) -> String {
         let mut t = Table::left_right(
             &["model", "runtime"],
-            &["batch", "p50 (ms)", "p99 (ms)", "mean (ms)", "p50 / best p50"],
+            &["batch", "p50 (ms)", "p99 (ms)", "mean (ms)", "p50 / best p50", "p50 / floor"],
         );
         for r in &self.rows {
             let best = self
@@ -189,8 +261,28 @@ impl ModelBench {
                 format!("{:.3}", r.p99_ms),
                 format!("{:.3}", r.mean_ms),
                 format!("{:.2}", r.p50_ms / best),
+                format!("{:.1}", r.p50_over_floor),
             ]);
         }
-        t.finish()
+        let mut f = Table::left_right(
+            &["model"],
+            &["weights (MB)", "re-read per flow step (MB)", "extra steps", "floor (ms)", "best round (ms)"],
+        );
+        for x in &self.floors {
+            f.row([
+                x.model.clone(),
+                format!("{:.2}", x.weight_bytes as f64 / 1e6),
+                format!("{:.2}", x.per_step_bytes as f64 / 1e6),
+                x.extra_steps.to_string(),
+                format!("{:.4}", x.floor_ms),
+                format!("{:.4}", x.best_ms),
+            ]);
+        }
+        format!(
+            "{}\nEach model's floor on this machine (CPU {}): its weights streamed once per pass a call takes over them, measured between the calls.\n\n{}",
+            t.finish(),
+            self.cpu,
+            f.finish()
+        )
     }
 }

@@ -15,6 +15,7 @@ use tempo_core::quantile::nearest_rank;
 use tempo_core::{InferRequest, MonitorQuery, Observation, ProgressMonitor, TaskInfo};
 
 use crate::bench_model::compiled_runtimes;
+use crate::floor::Streams;
 use crate::output::{Table, write_json};
 
 /// One (runtime, feature source) cell.
@@ -30,10 +31,12 @@ pub struct MonitorRow {
     pub p99_ms: f64,
     /// p50 over one FastWAM-style call's p50 on the same runtime (%).
     pub pct_of_wam_call: f64,
-    /// p50 over the weight-streaming floor.
+    /// p50 over the one-read floor (median round).
     pub p50_over_floor: f64,
-    /// p99 over the floor.
+    /// p99 over the one-read floor.
     pub p99_over_floor: f64,
+    /// p50 over the floor with the recurrent weights' re-reads.
+    pub p50_over_reread_floor: f64,
     /// Median latency with a one-action slice (ms): the decision without the action encoder's
     /// recurrence, which runs `n_t` sequential GRU steps over the same weights.
     pub p50_n1_ms: f64,
@@ -50,10 +53,10 @@ pub struct MonitorBench {
     pub parameters: usize,
     /// Decisions timed per cell.
     pub decisions: usize,
-    /// Median time to read the fp32 weights once from memory (ms), and the bandwidth it implies.
-    pub floor_ms: f64,
-    /// GB/s of that read.
-    pub floor_gb_per_s: f64,
+    /// This machine's CPU.
+    pub cpu: String,
+    /// The floor of one decision here, measured between the decisions.
+    pub floor: Floor,
     /// FastWAM-style call p50 per runtime (ms).
     pub wam_call_ms: Vec<(String, f64)>,
     /// Rows.
@@ -66,27 +69,50 @@ fn quantiles(mut t: Vec<f64>) -> (f64, f64) {
     (nearest_rank(&t, 0.5), nearest_rank(&t, 0.99))
 }
 
-/// Median over 200 passes of reading `params` f32 values once; the buffer is 4x the weights and
-/// each pass reads the next quarter, so the values come from memory, not from the cache.
-fn weight_floor(params: usize) -> f64 {
-    let buf: Vec<f32> = (0..params * 4).map(|i| i as f32).collect();
-    let mut times = Vec::with_capacity(200);
-    let mut sink = 0.0f32;
-    for pass in 0..200 {
-        let part = &buf[(pass % 4) * params..(pass % 4 + 1) * params];
-        let t = Instant::now();
-        // 16 independent lanes, so the read is bandwidth-bound, not bound by one add chain.
-        let mut lanes = [0.0f32; 16];
-        for c in part.chunks_exact(16) {
-            for (l, v) in lanes.iter_mut().zip(c) {
-                *l += v;
-            }
+/// The floor of one decision on this machine: a buffer the size of the monitor's weights read once,
+/// and with the action encoder's recurrent weights read again by each of the slice's further
+/// actions ([`crate::floor::Streams`], measured in rounds between the decisions).
+#[derive(Debug, Clone, Serialize)]
+pub struct Floor {
+    /// Bytes of the monitor's fp32 weights (what one decision reads at least once).
+    pub weight_bytes: usize,
+    /// Bytes of the action encoder's recurrent weights (read again by each further action).
+    pub recurrent_bytes: usize,
+    /// Rounds it was measured in, between the decisions.
+    pub rounds: usize,
+    /// One read of the weights: the median round (ms).
+    pub one_read_ms: f64,
+    /// One read: the best round (ms).
+    pub one_read_best_ms: f64,
+    /// One read plus `n_t - 1` reads of the recurrent weights: the median round (ms).
+    pub rereads_ms: f64,
+    /// The same, best round (ms).
+    pub rereads_best_ms: f64,
+    /// The bandwidth of the one read, median round (GB/s).
+    pub gb_per_s: f64,
+}
+
+impl Floor {
+    fn of(s: &Streams, n_t: usize) -> Floor {
+        let (one_read_ms, one_read_best_ms) = s.floor(&[1.0, 0.0]);
+        let (rereads_ms, rereads_best_ms) = s.floor(&[1.0, (n_t.max(1) - 1) as f64]);
+        Floor {
+            weight_bytes: s.bytes(0),
+            recurrent_bytes: s.bytes(1),
+            rounds: s.rounds(),
+            one_read_ms,
+            one_read_best_ms,
+            rereads_ms,
+            rereads_best_ms,
+            gb_per_s: s.bytes(0) as f64 / (one_read_ms * 1e-3) / 1e9,
         }
-        sink += lanes.iter().sum::<f32>();
-        times.push(t.elapsed().as_secs_f64() * 1e3);
     }
-    std::hint::black_box(sink);
-    quantiles(times).0
+}
+
+/// The weights the action encoder's recurrence reads on every action: its hidden-to-hidden matrix
+/// (`gates x d x d`) and bias.
+fn recurrent_weights(cfg: &tempo_backends::rpm::RpmConfig) -> usize {
+    3 * cfg.d * (cfg.d + 1)
 }
 
 /// Runs the benchmark for the monitor at `dir` beside the model at `wam`.
@@ -95,7 +121,8 @@ pub fn run(dir: &Path, wam: &Path, decisions: usize, json: Option<&Path>) -> any
     let card = MonitorCard::load(dir)?;
     let cfg = card.config;
     let opts = RuntimeOptions { threads: 1 };
-    let floor_ms = weight_floor(card.parameters);
+    let mut streams = Streams::new(&[card.parameters, recurrent_weights(&cfg)]);
+    streams.round(100);
     let instruction = card.instructions[0].clone();
     let task = TaskInfo::new("bench", instruction.clone(), "clean", 100.0);
     let mut rng = ChaCha8Rng::seed_from_u64(3);
@@ -154,26 +181,35 @@ pub fn run(dir: &Path, wam: &Path, decisions: usize, json: Option<&Path>) -> any
                 Ok(quantiles(times))
             };
             let (p50, p99) = time(card.n_p)?;
+            streams.round(100);
             let (p50_n1, _) = time(1)?;
+            streams.round(100);
             rows.push(MonitorRow {
                 runtime: runtime.to_string(),
                 source: format!("{source:?}").to_lowercase(),
                 p50_ms: p50,
                 p99_ms: p99,
                 pct_of_wam_call: 100.0 * p50 / wam_ms,
-                p50_over_floor: p50 / floor_ms,
-                p99_over_floor: p99 / floor_ms,
+                p50_over_floor: f64::NAN,
+                p99_over_floor: f64::NAN,
+                p50_over_reread_floor: f64::NAN,
                 p50_n1_ms: p50_n1,
                 act_step_ms: (p50 - p50_n1) / (card.n_p.max(2) - 1) as f64,
             });
         }
     }
+    let floor = Floor::of(&streams, card.n_p);
+    for r in &mut rows {
+        r.p50_over_floor = r.p50_ms / floor.one_read_ms;
+        r.p99_over_floor = r.p99_ms / floor.one_read_ms;
+        r.p50_over_reread_floor = r.p50_ms / floor.rereads_ms;
+    }
     let bench = MonitorBench {
         monitor: card.name.clone(),
         parameters: card.parameters,
         decisions,
-        floor_ms,
-        floor_gb_per_s: card.parameters as f64 * 4.0 / (floor_ms * 1e-3) / 1e9,
+        cpu: crate::output::cpu_model(),
+        floor,
         wam_call_ms: wam_calls,
         rows,
     };
@@ -194,6 +230,7 @@ impl MonitorBench {
                 "% of a WAM call",
                 "p50 / floor",
                 "p99 / floor",
+                "p50 / floor with re-reads",
                 "p50 at n_t = 1 (ms)",
                 "per extra action (ms)",
             ],
@@ -207,17 +244,26 @@ impl MonitorBench {
                 format!("{:.2}", r.pct_of_wam_call),
                 format!("{:.2}", r.p50_over_floor),
                 format!("{:.2}", r.p99_over_floor),
+                format!("{:.2}", r.p50_over_reread_floor),
                 format!("{:.3}", r.p50_n1_ms),
                 format!("{:.4}", r.act_step_ms),
             ]);
         }
+        let f = &self.floor;
         format!(
-            "monitor {} ({} parameters), {} decisions per cell, n_t = n_p; weight-streaming floor {:.3} ms ({:.1} GB/s)\n\n{}",
+            "monitor {} ({} parameters), {} decisions per cell, n_t = n_p; CPU {}\n\nfloor of one decision, measured in {} rounds between the decisions: one read of the {:.1} MB of weights {:.3} ms (best round {:.3}; {:.1} GB/s), with the {:.1} MB of recurrent weights read again by each further action {:.3} ms (best {:.3})\n\n{}",
             self.monitor,
             self.parameters,
             self.decisions,
-            self.floor_ms,
-            self.floor_gb_per_s,
+            self.cpu,
+            f.rounds,
+            f.weight_bytes as f64 / 1e6,
+            f.one_read_ms,
+            f.one_read_best_ms,
+            f.gb_per_s,
+            f.recurrent_bytes as f64 / 1e6,
+            f.rereads_ms,
+            f.rereads_best_ms,
             t.finish()
         )
     }

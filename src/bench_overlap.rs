@@ -263,18 +263,6 @@ pub struct OverlapBench {
     pub groups: Vec<Group>,
 }
 
-/// The CPU model from `/proc/cpuinfo` (`unknown` where there is none).
-pub fn cpu_model() -> String {
-    std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|t| {
-            t.lines().find_map(|l| {
-                l.strip_prefix("model name").map(|v| v.trim_start_matches([' ', '\t', ':']).to_string())
-            })
-        })
-        .unwrap_or_else(|| "unknown".into())
-}
-
 /// The evaluation config the backbone's instances are built from.
 fn eval_config(setup: &OverlapSetup) -> EvalConfig {
     let mut cfg = EvalConfig {
@@ -356,7 +344,7 @@ pub fn run(
         runtime: cfg.runtimes[0].to_string(),
         tempo: cfg.core.tempo.clone(),
         tuning: TUNING,
-        cpu: cpu_model(),
+        cpu: crate::output::cpu_model(),
         wall_seconds: start.elapsed().as_secs_f64(),
         rows,
         groups,

@@ -22,9 +22,9 @@ pub mod bench_env;
 pub mod bench_eval;
 pub mod bench_model;
 pub mod bench_monitor;
-pub mod bench_overlap;
 #[cfg(feature = "remote")]
 pub mod bench_remote;
+pub mod bench_overlap;
 #[cfg(feature = "mujoco")]
 pub mod dagger;
 #[cfg(feature = "demo")]
@@ -36,6 +36,7 @@ pub mod diagnose;
 pub mod eval;
 #[cfg(feature = "mujoco")]
 pub mod experts;
+pub mod floor;
 pub mod monitor;
 pub mod output;
 pub mod plot;
