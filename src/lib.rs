@@ -22,9 +22,9 @@ pub mod bench_env;
 pub mod bench_eval;
 pub mod bench_model;
 pub mod bench_monitor;
+pub mod bench_overlap;
 #[cfg(feature = "remote")]
 pub mod bench_remote;
-pub mod bench_overlap;
 #[cfg(feature = "mujoco")]
 pub mod dagger;
 #[cfg(feature = "demo")]
