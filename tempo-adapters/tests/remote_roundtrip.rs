@@ -14,8 +14,8 @@ use tempo_adapters::remote::{
 use tempo_core::testing::{MockWam, ToyEnv, ToyTask};
 use tempo_core::{
     AacParams, AacScheme, ActionChunk, AttentionMap, ChunkOutput, Config, Environment, EpisodeReport, Error,
-    Executor, InferRequest, KappaTable, ModelSpec, Observation, Result, SharedDeltaBook, TaskInfo,
-    WorldActionModel, block_on,
+    Executor, InferRequest, KappaTable, ModelSpec, Observation, OverlapExecutor, OverlapParams, Result,
+    SharedDeltaBook, TaskInfo, WorldActionModel, block_on,
 };
 
 /// actions[i][j] = state[j % S] + 0.001 i + 0.0001 j + seed 1e-7; samples shifted by 0.5 each; a
@@ -215,6 +215,43 @@ fn an_episode_over_the_wire_replays_the_local_one_exactly() {
 }
 
 /// Sends a raw HTTP request and returns the whole answer.
+#[test]
+fn the_overlapped_loop_runs_over_the_wire_and_its_synchronous_mode_replays_the_executor() {
+    let env = ToyEnv::new(ToyTask::Thread, "randomized");
+    let task = env.spec().task.clone();
+    let mock = MockWam::for_env(&env);
+    let factory: ModelFactory = {
+        let mock = mock.clone();
+        Arc::new(move || Ok(Box::new(mock.clone()) as tempo_core::BoxModel))
+    };
+    let (server, _) = start(factory, ServerConfig::new(vec![task]), None);
+    let scheme = |env: &ToyEnv| {
+        Config::default()
+            .tempo
+            .build(env.oracle(), KappaTable::default(), SharedDeltaBook::in_memory())
+            .expect("default config")
+    };
+    for (params, synchronous) in [(OverlapParams::synchronous(), true), (OverlapParams::overlapped(), false)]
+    {
+        let mut env = ToyEnv::new(ToyTask::Thread, "randomized");
+        // Ticks of 5 ms on the wall clock: a loopback call to the mock comes back within one.
+        let remote = RemoteWam::connect(&client_config(&server.url()))
+            .expect("connects")
+            .with_control_period(std::time::Duration::from_millis(5));
+        let mut exec = OverlapExecutor::new(remote, scheme(&env), params).expect("the mock fits");
+        let report = exec.run_episode(&mut env, 3).expect("episode runs");
+        assert!(report.episode.calls > 1 && report.episode.steps > 0, "{:?}", report.episode);
+        if synchronous {
+            // The robot holds while each call is out: the episode is the blocking executor's.
+            let (mut remote_episode, _) = untimed(report.episode);
+            remote_episode.model_seconds = 0.0;
+            remote_episode.decide_seconds = 0.0;
+            assert_eq!(remote_episode, episode(mock.clone(), false, 3));
+        }
+    }
+    server.stop().expect("stops");
+}
+
 fn http(addr: std::net::SocketAddr, request: &str) -> String {
     let mut s = TcpStream::connect(addr).expect("connect");
     s.set_read_timeout(Some(Duration::from_secs(2))).expect("timeout");

@@ -42,6 +42,10 @@ pub struct RemoteWam {
     encoder: RequestEncoder,
     metadata: Value,
     pending: Option<oneshot::Receiver<Exchanged>>,
+    /// An answer a control tick waited for, not taken yet.
+    arrived: Option<Result<ChunkOutput>>,
+    /// The control period an overlapped loop runs at ([`with_control_period`](Self::with_control_period)).
+    period: Option<Duration>,
     /// The next request starts an episode (`tempo/reset`).
     reset: bool,
     jobs: Option<mpsc::UnboundedSender<Job>>,
@@ -101,6 +105,8 @@ impl RemoteWam {
             },
             metadata: raw,
             pending: None,
+            arrived: None,
+            period: None,
             reset: false,
             jobs: Some(jobs),
             worker: Some(worker),
@@ -119,13 +125,21 @@ impl RemoteWam {
 
     /// Whether a submitted call has not been taken yet.
     pub fn in_flight(&self) -> bool {
-        self.pending.is_some()
+        self.pending.is_some() || self.arrived.is_some()
+    }
+
+    /// Paces an overlapped loop ([`tempo_core::OverlapExecutor`]) on the wall clock: each control
+    /// tick with a call out waits for its answer up to `period` (the robot moved for one period),
+    /// so a call of latency L takes about L / period ticks, as on the robot.
+    pub fn with_control_period(mut self, period: Duration) -> Self {
+        self.period = Some(period);
+        self
     }
 
     /// Sends `req` without waiting for the answer; take it with [`poll`](Self::poll) or
     /// [`wait`](Self::wait). Fails when a call is already in flight.
     pub fn submit(&mut self, req: &InferRequest<'_>) -> Result<()> {
-        if self.pending.is_some() {
+        if self.in_flight() {
             return Err(Error::refused(format!(
                 "a call to {} is already in flight: take its result with poll or wait first (the openpi protocol is lock-step)",
                 self.url
@@ -142,13 +156,13 @@ impl RemoteWam {
 
     /// The submitted call's result, if it has come; `None` while it is out (or when none was submitted).
     pub fn poll(&mut self) -> Option<Result<ChunkOutput>> {
-        self.wait_until(Some(Instant::now()))
+        self.arrived.take().or_else(|| self.wait_until(Some(Instant::now())))
     }
 
     /// Waits up to `timeout` for the submitted call's result; `None` if it has not come by then (it
     /// stays in flight) or none was submitted.
     pub fn wait(&mut self, timeout: Duration) -> Option<Result<ChunkOutput>> {
-        self.wait_until(Some(Instant::now() + timeout))
+        self.arrived.take().or_else(|| self.wait_until(Some(Instant::now() + timeout)))
     }
 
     /// Waits for the call in flight until `deadline` (`None`: until it ends, which the worker bounds
@@ -215,6 +229,40 @@ impl WorldActionModel for RemoteWam {
     /// Nothing goes on the wire (as openpi); the next request carries `tempo/reset`, so a server of
     /// ours resets its model before it.
     fn reset(&mut self) {
+        self.reset = true;
+    }
+}
+
+/// Overlapped inference ([`tempo_core::OverlapExecutor`]): the one call the protocol allows kept in
+/// flight while the robot moves.
+impl tempo_core::PipelinedModel for RemoteWam {
+    fn spec(&self) -> &ModelSpec {
+        &self.spec
+    }
+
+    fn submit(&mut self, req: &InferRequest<'_>) -> Result<()> {
+        RemoteWam::submit(self, req)
+    }
+
+    fn poll(&mut self) -> Option<Result<ChunkOutput>> {
+        RemoteWam::poll(self)
+    }
+
+    /// With a control period set, waits up to one period for the call out (none: returns at once).
+    fn tick(&mut self) {
+        if let Some(period) = self.period
+            && self.arrived.is_none()
+            && self.pending.is_some()
+        {
+            self.arrived = self.wait_until(Some(Instant::now() + period));
+        }
+    }
+
+    /// Drops a call still in flight (the worker then drops the connection, which is out of step, and
+    /// the next call reconnects); the next request carries `tempo/reset`.
+    fn reset(&mut self) {
+        self.pending = None;
+        self.arrived = None;
         self.reset = true;
     }
 }
