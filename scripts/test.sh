@@ -45,6 +45,8 @@ target_dir=$(cargo metadata --locked --format-version 1 --no-deps | .venv/bin/py
 TEMPO_BIN="$target_dir/debug/tempo" .venv/bin/python -B -m pytest -p no:cacheprovider python/tests -q
 
 step "examples (smoke tests)"
+.venv/bin/python python/examples/python_wam.py 3
+TEMPO_BIN="$target_dir/debug/tempo" .venv/bin/python python/examples/ray_sharded_eval.py 2 4
 cargo run --locked --example quickstart -- 5
 cargo run --locked --example custom_wam -- 3
 cargo run --locked --example swap_monitor_backend -- tempo-backends/tests/fixtures/rpm 2
