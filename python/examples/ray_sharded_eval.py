@@ -22,16 +22,6 @@ from pathlib import Path
 from tempowam import ray_eval
 
 
-def without_timings(v):
-    """`v` without what differs between two runs of the same episodes."""
-    if isinstance(v, dict):
-        return {k: without_timings(x) for k, x in v.items()
-                if not ("_ms" in k or k.endswith("_seconds") or k in ("check", "timing"))}
-    if isinstance(v, list):
-        return [without_timings(x) for x in v]
-    return v
-
-
 def main() -> None:
     shards = int(sys.argv[1]) if len(sys.argv) > 1 else 2
     trials = int(sys.argv[2]) if len(sys.argv) > 2 else 4
@@ -48,7 +38,7 @@ def main() -> None:
         print(result["report"].splitlines()[0])
         merged = json.loads((Path(result["merged"]) / "summary.json").read_text())
         alone = json.loads((single / "summary.json").read_text())
-        same = without_timings(merged) == without_timings(alone)
+        same = ray_eval.without_timings(merged) == ray_eval.without_timings(alone)
         print(f"merged summary equals the single-process one: {same}")
         if not same:
             sys.exit(1)

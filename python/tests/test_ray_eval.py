@@ -17,23 +17,13 @@ ray_eval = importlib.util.module_from_spec(SPEC)
 SPEC.loader.exec_module(ray_eval)
 
 
-def without_timings(v):
-    """`v` without what differs between two runs of the same episodes (as the Rust tests strip it)."""
-    if isinstance(v, dict):
-        return {k: without_timings(x) for k, x in v.items()
-                if not ("_ms" in k or k.endswith("_seconds") or k in ("check", "timing"))}
-    if isinstance(v, list):
-        return [without_timings(x) for x in v]
-    return v
-
-
 @pytest.fixture(scope="module")
 def tempo() -> str:
     return ray_eval.find_tempo()
 
 
 def summary(folder: Path):
-    return without_timings(json.loads((folder / "summary.json").read_text()))
+    return ray_eval.without_timings(json.loads((folder / "summary.json").read_text()))
 
 
 def test_sharded_over_ray_equals_the_single_process_run(tmp_path, tempo):

@@ -195,8 +195,8 @@ fn untimed(mut report: EpisodeReport) -> (EpisodeReport, bool) {
     (report, timed)
 }
 
-#[test]
-fn an_episode_over_the_wire_replays_the_local_one_exactly() {
+/// The toy's mock WAM (on `Thread`, `randomized`) and a server of it.
+fn mock_server() -> (MockWam, ServerHandle) {
     let env = ToyEnv::new(ToyTask::Thread, "randomized");
     let task = env.spec().task.clone();
     let mock = MockWam::for_env(&env);
@@ -205,6 +205,12 @@ fn an_episode_over_the_wire_replays_the_local_one_exactly() {
         Arc::new(move || Ok(Box::new(mock.clone()) as tempo_core::BoxModel))
     };
     let (server, _) = start(factory, ServerConfig::new(vec![task]), None);
+    (mock, server)
+}
+
+#[test]
+fn an_episode_over_the_wire_replays_the_local_one_exactly() {
+    let (mock, server) = mock_server();
     for aac in [false, true] {
         let remote = RemoteWam::connect(&client_config(&server.url())).expect("connects");
         let (remote_report, timed) = untimed(episode(remote, aac, 3));
@@ -217,14 +223,7 @@ fn an_episode_over_the_wire_replays_the_local_one_exactly() {
 /// Sends a raw HTTP request and returns the whole answer.
 #[test]
 fn the_overlapped_loop_runs_over_the_wire_and_its_synchronous_mode_replays_the_executor() {
-    let env = ToyEnv::new(ToyTask::Thread, "randomized");
-    let task = env.spec().task.clone();
-    let mock = MockWam::for_env(&env);
-    let factory: ModelFactory = {
-        let mock = mock.clone();
-        Arc::new(move || Ok(Box::new(mock.clone()) as tempo_core::BoxModel))
-    };
-    let (server, _) = start(factory, ServerConfig::new(vec![task]), None);
+    let (mock, server) = mock_server();
     let scheme = |env: &ToyEnv| {
         Config::default()
             .tempo

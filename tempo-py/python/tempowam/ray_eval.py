@@ -46,6 +46,18 @@ def shard_dir(out: Path, index: int, count: int) -> Path:
     return out / f"shard-{index}-of-{count}"
 
 
+def without_timings(v):
+    """A summary or episode (parsed JSON) without what differs between two runs of the same
+    episodes: timings (`*_ms`, `*_seconds`, a chunk's `timing`) and the results lines' checksums. A
+    merged sharded run and the single-process run agree on everything else."""
+    if isinstance(v, dict):
+        return {k: without_timings(x) for k, x in v.items()
+                if not ("_ms" in k or k.endswith("_seconds") or k in ("check", "timing"))}
+    if isinstance(v, list):
+        return [without_timings(x) for x in v]
+    return v
+
+
 def run_shard(tempo: str, config: str, index: int, count: int, out: str, threads: int, extra: list[str],
               cwd: str, fail_once: str | None = None) -> dict:
     """Runs (or resumes) one shard with the binary; raises when it fails, so that Ray retries it.
