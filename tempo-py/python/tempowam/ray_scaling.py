@@ -4,7 +4,10 @@
 
 Four ways to run the same grid, alternated over --rounds rounds so that drift of the machine's
 speed touches them alike: `tempo eval --threads 1`, `--threads 2`, and the Ray driver with a local
-cluster of 1 and of 2 CPUs (one single-threaded shard per CPU at a time, --shards shards in all).
+cluster of 1 and of 2 CPUs (one single-threaded shard per CPU at a time, --shards-per-worker shards
+per CPU in all: each shard is a process that loads its models and waits for a Ray worker, so a few
+large shards amortise that, and many small ones pay it per shard; rerun with another
+--shards-per-worker to see it).
 Writes OUT/scaling.json (every round, the CPU, the commands), OUT/scaling.md (the table) and
 OUT/scaling.svg (episodes per second, the median of the rounds, with each round's value marked).
 """
@@ -103,16 +106,16 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--config", required=True, help="the evaluation config (TOML)")
     ap.add_argument("--out", required=True, help="folder for scaling.{json,md,svg}")
     ap.add_argument("--rounds", type=int, default=3, help="rounds of the four ways, alternated")
-    ap.add_argument("--shards", type=int, default=8, help="shards of the Ray runs")
+    ap.add_argument("--shards-per-worker", type=int, default=2, help="shards per Ray worker (CPU)")
     ap.add_argument("--tempo", help="the tempo binary (default: as tempowam.ray_eval finds it)")
     args = ap.parse_args(argv)
     tempo = ray_eval.find_tempo(args.tempo)
     cwd = os.getcwd()
     ways = {
         "tempo eval --threads 1": lambda s: threaded(tempo, args.config, 1, s, cwd),
-        "Ray, 1 worker": lambda s: sharded(tempo, args.config, 1, args.shards, s, cwd),
+        "Ray, 1 worker": lambda s: sharded(tempo, args.config, 1, args.shards_per_worker, s, cwd),
         "tempo eval --threads 2": lambda s: threaded(tempo, args.config, 2, s, cwd),
-        "Ray, 2 workers": lambda s: sharded(tempo, args.config, 2, args.shards, s, cwd),
+        "Ray, 2 workers": lambda s: sharded(tempo, args.config, 2, 2 * args.shards_per_worker, s, cwd),
     }
     per_round: dict[str, list[float]] = {k: [] for k in ways}
     episodes = 0
@@ -125,14 +128,16 @@ def main(argv: list[str] | None = None) -> None:
     rows = [{"way": k, "config": args.config, "median": statistics.median(v), "per_round": v} for k, v in per_round.items()]
     med = {r["way"]: r["median"] for r in rows}
     ratio = med["Ray, 2 workers"] / med["tempo eval --threads 2"]
-    result = {"config": args.config, "episodes": episodes, "rounds": args.rounds, "shards": args.shards,
+    result = {"config": args.config, "episodes": episodes, "rounds": args.rounds,
+              "shards_per_worker": args.shards_per_worker,
               "cpu": cpu_model(), "cores": os.cpu_count(), "tempo": tempo, "rows": rows,
               "ray2_over_threads2": ratio, "target": ">= 0.90"}
     md = ["| way | episodes / s (median) | per round |", "|---|---:|---|"]
     md += [f"| {r['way']} | {r['median']:.1f} | {', '.join(f'{v:.1f}' for v in r['per_round'])} |" for r in rows]
     md.append("")
     md.append(f"Ray at 2 workers / `tempo eval --threads 2`: {ratio:.3f} (target >= 0.90). {episodes} episodes of "
-              f"`{args.config}` per run, {args.rounds} rounds, {args.shards} shards; CPU: {result['cpu']}.")
+              f"`{args.config}` per run, {args.rounds} rounds, {args.shards_per_worker} shards per Ray worker; "
+              f"CPU: {result['cpu']}.")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     write_atomic(out / "scaling.json", json.dumps(result, indent=2) + "\n")
