@@ -225,29 +225,7 @@ impl<M: WorldActionModel, S: ExecutionScheme> Executor<M, S> {
         seed: u64,
         report: &mut EpisodeReport,
     ) -> Result<()> {
-        env.reset(seed)?;
-        let spec = env.spec();
-        let action_dim = self.model.spec().action_dim;
-        if spec.action_dim != action_dim {
-            return Err(Error::Shape {
-                what: format!(
-                    "action dim of environment task `{}` vs model `{}`",
-                    spec.task.task,
-                    self.model.spec().name
-                ),
-                expected: spec.action_dim,
-                got: action_dim,
-                hint: "use a model trained for this environment's action space",
-            });
-        }
-        spec.task.validate()?;
-        let t = &mut self.task;
-        t.task.clone_from(&spec.task.task);
-        t.instruction.clone_from(&spec.task.instruction);
-        t.setting.clone_from(&spec.task.setting);
-        t.t_bar = spec.task.t_bar;
-        let max_steps = self.max_steps.unwrap_or(spec.max_steps);
-
+        let max_steps = start_episode(env, seed, self.model.spec(), self.max_steps, &mut self.task)?;
         reset_report(report, self.scheme.name(), &self.model.spec().name, &self.task, seed);
         self.model.reset();
         self.scheme.on_episode_start(&self.task)?;
@@ -360,7 +338,36 @@ impl<M: WorldActionModel, S: ExecutionScheme> Executor<M, S> {
     }
 }
 
-fn reset_report(r: &mut EpisodeReport, scheme: &str, model: &str, task: &TaskInfo, seed: u64) {
+/// Resets `env` for the episode seeded `seed`, checks it against `model` and copies its task into
+/// `task` (reusing its strings); returns the step limit (`max_steps`, else the environment's). The
+/// executor and the overlapped loops start their episodes with it.
+pub(crate) fn start_episode<E: Environment + ?Sized>(
+    env: &mut E,
+    seed: u64,
+    model: &crate::spec::ModelSpec,
+    max_steps: Option<usize>,
+    task: &mut TaskInfo,
+) -> Result<usize> {
+    env.reset(seed)?;
+    let spec = env.spec();
+    if spec.action_dim != model.action_dim {
+        return Err(Error::Shape {
+            what: format!("action dim of environment task `{}` vs model `{}`", spec.task.task, model.name),
+            expected: spec.action_dim,
+            got: model.action_dim,
+            hint: "use a model trained for this environment's action space",
+        });
+    }
+    spec.task.validate()?;
+    task.task.clone_from(&spec.task.task);
+    task.instruction.clone_from(&spec.task.instruction);
+    task.setting.clone_from(&spec.task.setting);
+    task.t_bar = spec.task.t_bar;
+    Ok(max_steps.unwrap_or(spec.max_steps))
+}
+
+/// Resets `r` for the episode seeded `seed`, keeping its buffers.
+pub(crate) fn reset_report(r: &mut EpisodeReport, scheme: &str, model: &str, task: &TaskInfo, seed: u64) {
     fn set(s: &mut String, v: &str) {
         s.clear();
         s.push_str(v);

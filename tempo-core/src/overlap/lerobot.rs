@@ -8,11 +8,12 @@ use serde::{Deserialize, Serialize};
 
 use super::metrics::OverlapReport;
 use super::pipeline::{PipelinedModel, check_period};
-use super::timeline::{Link, Mix, Timeline, reset_report, start_episode};
+use super::timeline::{Link, Mix, Timeline, reset_report};
 use crate::chunk::ActionChunk;
 use crate::clock::{Clock, SystemClock};
 use crate::environment::Environment;
 use crate::error::{Error, Result};
+use crate::executor::start_episode;
 use crate::report::{ChunkEnd, ChunkRecord};
 use crate::scheme::SchemeNeeds;
 use crate::spec::TaskInfo;

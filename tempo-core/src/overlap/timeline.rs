@@ -10,7 +10,7 @@ use crate::error::{Error, Result};
 use crate::executor::call_seed;
 use crate::model::InferRequest;
 use crate::observation::Observation;
-use crate::report::{EpisodeReport, StopReason};
+use crate::report::StopReason;
 use crate::scheme::SchemeNeeds;
 use crate::spec::TaskInfo;
 
@@ -262,20 +262,7 @@ impl<P: PipelinedModel> Link<P> {
 
 /// Resets `r` for a new episode, keeping its buffers.
 pub(crate) fn reset_report(r: &mut OverlapReport, scheme: &str, model: &str, task: &TaskInfo, seed: u64) {
-    let ep = std::mem::take(&mut r.episode);
-    let (mut chunks, mut decisions) = (ep.chunks, ep.decisions);
-    chunks.clear();
-    decisions.clear();
-    r.episode = EpisodeReport {
-        scheme: scheme.into(),
-        model: model.into(),
-        task: task.task.clone(),
-        setting: task.setting.clone(),
-        seed,
-        chunks,
-        decisions,
-        ..EpisodeReport::default()
-    };
+    crate::executor::reset_report(&mut r.episode, scheme, model, task, seed);
     r.ticks = 0;
     r.starved_ticks = 0;
     r.startup_ticks = 0;
@@ -284,30 +271,6 @@ pub(crate) fn reset_report(r: &mut OverlapReport, scheme: &str, model: &str, tas
     r.dropped_chunks = 0;
     r.actions.clear();
     r.transitions.clear();
-}
-
-/// Checks the environment against the model and copies its task into `task`; returns the step
-/// limit.
-pub(crate) fn start_episode<E: Environment + ?Sized>(
-    env: &mut E,
-    seed: u64,
-    model: &crate::spec::ModelSpec,
-    max_steps: Option<usize>,
-    task: &mut TaskInfo,
-) -> Result<usize> {
-    env.reset(seed)?;
-    let spec = env.spec();
-    if spec.action_dim != model.action_dim {
-        return Err(Error::Shape {
-            what: format!("action dim of environment task `{}` vs model `{}`", spec.task.task, model.name),
-            expected: spec.action_dim,
-            got: model.action_dim,
-            hint: "use a model trained for this environment's action space",
-        });
-    }
-    spec.task.validate()?;
-    task.clone_from(&spec.task);
-    Ok(max_steps.unwrap_or(spec.max_steps))
 }
 
 #[cfg(test)]
