@@ -46,6 +46,13 @@ def shard_dir(out: Path, index: int, count: int) -> Path:
     return out / f"shard-{index}-of-{count}"
 
 
+def write_atomic(path: Path, text: str) -> None:
+    """Writes `text` to `path` through a temp file and a rename, so a reader never sees half of it."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
 def without_timings(v):
     """A summary or episode (parsed JSON) without what differs between two runs of the same
     episodes: timings (`*_ms`, `*_seconds`, a chunk's `timing`) and the results lines' checksums. A
@@ -142,10 +149,8 @@ def main(argv: list[str] | None = None) -> None:
         print(f"shard {s['shard']}: {s['seconds']:.1f} s: {s['summary']}")
     print(f"{len(result['shards'])} shards in {result['wall_seconds']:.1f} s")
     print(result["report"])
-    target = Path(result["merged"]) / "ray.json"
-    tmp = target.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps({k: v for k, v in result.items() if k != "report"}, indent=2) + "\n")
-    os.replace(tmp, target)
+    summary = {k: v for k, v in result.items() if k != "report"}
+    write_atomic(Path(result["merged"]) / "ray.json", json.dumps(summary, indent=2) + "\n")
 
 
 if __name__ == "__main__":

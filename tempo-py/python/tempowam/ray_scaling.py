@@ -95,12 +95,6 @@ def svg(rows: list[dict]) -> str:
     return "\n".join(out) + "\n"
 
 
-def write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", required=True, help="the evaluation config (TOML)")
@@ -140,9 +134,9 @@ def main(argv: list[str] | None = None) -> None:
               f"CPU: {result['cpu']}.")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    write_atomic(out / "scaling.json", json.dumps(result, indent=2) + "\n")
-    write_atomic(out / "scaling.md", "\n".join(md) + "\n")
-    write_atomic(out / "scaling.svg", svg(rows))
+    ray_eval.write_atomic(out / "scaling.json", json.dumps(result, indent=2) + "\n")
+    ray_eval.write_atomic(out / "scaling.md", "\n".join(md) + "\n")
+    ray_eval.write_atomic(out / "scaling.svg", svg(rows))
     print("\n".join(md))
 
 
