@@ -37,6 +37,7 @@ pub mod eval;
 #[cfg(feature = "mujoco")]
 pub mod experts;
 pub mod floor;
+pub mod machine;
 pub mod monitor;
 pub mod output;
 pub mod plot;
