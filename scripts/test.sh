@@ -4,6 +4,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./scripts/setup.sh
+# LeRobot and the torch it pins, in a venv of their own, for the LeRobot-policy test and example
+./scripts/setup-python.sh lerobot
 
 step() { echo; echo "== $*"; }
 
@@ -44,8 +46,12 @@ step "Python: the openpi-style interop peer, the Ray driver of sharded evaluatio
 target_dir=$(cargo metadata --locked --format-version 1 --no-deps | .venv/bin/python -c 'import json, sys; print(json.load(sys.stdin)["target_directory"])')
 TEMPO_BIN="$target_dir/debug/tempo" .venv/bin/python -B -m pytest -p no:cacheprovider python/tests -q
 
+step "Python: a LeRobot policy as a WAM under Fixed-k and TempoWAM (pytest in .venv-lerobot)"
+.venv-lerobot/bin/python -B -m pytest -p no:cacheprovider python/tests-lerobot -q
+
 step "examples (smoke tests)"
 .venv/bin/python python/examples/python_wam.py 3
+.venv-lerobot/bin/python python/examples/lerobot_policy.py --episodes 2 --task pick_place
 TEMPO_BIN="$target_dir/debug/tempo" .venv/bin/python python/examples/ray_sharded_eval.py 2 4
 cargo run --locked --example quickstart -- 5
 cargo run --locked --example custom_wam -- 3
