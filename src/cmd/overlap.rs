@@ -1,7 +1,7 @@
 //! `tempo bench overlap`: its flags.
 
 use anyhow::Context;
-use tempo_core::overlap::{LeRobotParams, OverlapParams};
+use tempo_core::overlap::{BlendShape, LeRobotParams, OverlapParams};
 use tempowam::bench_overlap::{OverlapScheme, OverlapSetup};
 use tempowam::eval::SettingName;
 
@@ -42,6 +42,10 @@ pub struct OverlapBench {
     /// Overlapped mode: actions a new chunk blends in over.
     #[arg(long, default_value_t = OverlapParams::default().blend)]
     blend: usize,
+    /// Overlapped mode: how the new chunk's weight rises over the blend, `linear` or `smooth`
+    /// (smootherstep).
+    #[arg(long, default_value = "linear")]
+    blend_shape: BlendShape,
     /// tempowam-overlap: hold after a replan instead of running the discarded actions meanwhile
     /// (what tempowam-overlap-hold always does).
     #[arg(long)]
@@ -74,6 +78,7 @@ impl OverlapBench {
                 trend_window: self.trend_window,
                 margin: self.margin,
                 blend: self.blend,
+                blend_shape: self.blend_shape,
                 bridge: !self.no_bridge,
                 ..OverlapParams::overlapped()
             },

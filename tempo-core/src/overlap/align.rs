@@ -1,6 +1,8 @@
 //! The arithmetic of switching chunks: alignment by step index, the blend's weights and the
 //! monitor's trend toward the replan threshold.
 
+use serde::{Deserialize, Serialize};
+
 /// The index of a chunk predicted at step `s0` that the robot uses first when it arrives at step
 /// `s1`: `s1 - s0` (the actions for the steps already executed are skipped). `None` when the robot
 /// has passed the chunk's last step.
@@ -13,10 +15,50 @@ pub fn align_index(s0: usize, s1: usize, horizon: usize) -> Option<usize> {
     (a < horizon).then_some(a)
 }
 
-/// The new chunk's weight in blend step `j` (0-based) of a blend over `len` actions:
-/// `(j + 1) / (len + 1)`, a linear ramp that starts past the old action and ends before the new.
-pub fn blend_weight(j: usize, len: usize) -> f32 {
-    ((j + 1) as f64 / (len + 1) as f64) as f32
+/// How a new chunk's weight rises over a blend.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BlendShape {
+    /// `x = (j + 1) / (len + 1)`: a straight ramp, whose slope jumps at both ends.
+    #[default]
+    Linear,
+    /// `6x^5 - 15x^4 + 10x^3` of the same `x` (smootherstep): its first and second derivatives
+    /// vanish at both ends, so the blend adds less to the third difference of the actions (jerk).
+    Smooth,
+}
+
+impl BlendShape {
+    /// The name the command line and TOML use.
+    pub fn name(self) -> &'static str {
+        match self {
+            BlendShape::Linear => "linear",
+            BlendShape::Smooth => "smooth",
+        }
+    }
+}
+
+impl std::str::FromStr for BlendShape {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "linear" => Ok(BlendShape::Linear),
+            "smooth" => Ok(BlendShape::Smooth),
+            other => Err(format!("unknown blend shape `{other}`: pick linear or smooth")),
+        }
+    }
+}
+
+/// The new chunk's weight in blend step `j` (0-based) of a blend over `len` actions, at
+/// `x = (j + 1) / (len + 1)`, which starts past the old action and ends before the new: `x` itself
+/// ([`BlendShape::Linear`]) or its smootherstep ([`BlendShape::Smooth`]).
+pub fn blend_weight(j: usize, len: usize, shape: BlendShape) -> f32 {
+    let x = (j + 1) as f64 / (len + 1) as f64;
+    let w = match shape {
+        BlendShape::Linear => x,
+        BlendShape::Smooth => x * x * x * (x * (6.0 * x - 15.0) + 10.0),
+    };
+    w as f32
 }
 
 /// The least-squares slope of the ratio per step over `points` `(u, ratio)`; `None` with fewer
@@ -63,9 +105,26 @@ mod tests {
 
     #[test]
     fn blend_weights_ramp_linearly_inside_the_overlap() {
-        let w: Vec<f32> = (0..3).map(|j| blend_weight(j, 3)).collect();
+        let w: Vec<f32> = (0..3).map(|j| blend_weight(j, 3, BlendShape::Linear)).collect();
         assert_eq!(w, [0.25, 0.5, 0.75]);
-        assert_eq!(blend_weight(0, 1), 0.5);
+        assert_eq!(blend_weight(0, 1, BlendShape::Linear), 0.5);
+    }
+
+    #[test]
+    fn smooth_blend_weights_follow_smootherstep() {
+        // x = 1/4: 6/1024 - 15/256 + 10/64 = 0.103515625; x = 1/2: 0.5; x = 3/4: 1 - 0.103515625.
+        let w: Vec<f32> = (0..3).map(|j| blend_weight(j, 3, BlendShape::Smooth)).collect();
+        assert_eq!(w, [0.103_515_625, 0.5, 0.896_484_4]);
+        // Flatter than the linear ramp at both ends, symmetric about the middle.
+        let lin = blend_weight(0, 6, BlendShape::Linear);
+        assert!(blend_weight(0, 6, BlendShape::Smooth) < lin);
+        let (a, b) = (blend_weight(1, 6, BlendShape::Smooth), blend_weight(4, 6, BlendShape::Smooth));
+        assert!((a + b - 1.0).abs() < 1e-6);
+        assert_eq!(serde_json::to_string(&BlendShape::Smooth).unwrap(), "\"smooth\"");
+        assert_eq!(BlendShape::default(), BlendShape::Linear);
+        assert_eq!("smooth".parse::<BlendShape>(), Ok(BlendShape::Smooth));
+        assert_eq!(BlendShape::Linear.name().parse::<BlendShape>(), Ok(BlendShape::Linear));
+        assert!("cubic".parse::<BlendShape>().unwrap_err().contains("pick linear or smooth"));
     }
 
     #[test]

@@ -45,7 +45,7 @@ mod pipeline;
 mod tests;
 mod timeline;
 
-pub use align::{align_index, blend_weight, ratio_slope, start_step, trends_below};
+pub use align::{BlendShape, align_index, blend_weight, ratio_slope, start_step, trends_below};
 pub use lerobot::{LeRobotAsync, LeRobotParams, lerobot_merge, lerobot_ready};
 pub use metrics::{JerkSums, OverlapReport, jerk};
 pub use overlapped::OverlapExecutor;

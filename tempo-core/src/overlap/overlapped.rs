@@ -376,7 +376,7 @@ impl<P: PipelinedModel, S: ExecutionScheme> OverlapExecutor<P, S> {
         if let Some(p) =
             run.prev.as_ref().filter(|p| j < self.params.blend && u - p.s0 < p.out.actions.horizon())
         {
-            let w = blend_weight(j, self.params.blend);
+            let w = blend_weight(j, self.params.blend, self.params.blend_shape);
             mix_into(&mut self.scratch, p.out.actions.action(u - p.s0), new, w);
             return Some(Mix { old: p.call, new: a.call, w_new: w });
         }

@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::align::BlendShape;
 use super::pipeline::check_period;
 use crate::error::{Error, Result};
 
@@ -22,6 +23,8 @@ pub struct OverlapParams {
     pub margin: usize,
     /// Actions over which a new chunk blends in from the old one (0: switch at once).
     pub blend: usize,
+    /// How the new chunk's weight rises over the blend.
+    pub blend_shape: BlendShape,
     /// After a replan, keep executing the discarded actions until the new chunk is there, instead
     /// of holding.
     pub bridge: bool,
@@ -39,6 +42,7 @@ impl Default for OverlapParams {
             trend_window: 3,
             margin: 0,
             blend: 0,
+            blend_shape: BlendShape::Linear,
             bridge: true,
             threshold: 1.0,
             max_wait_ticks: 400,
@@ -101,5 +105,8 @@ mod tests {
         let back: OverlapParams = toml::from_str("blend = 5\n").unwrap();
         assert_eq!(back, OverlapParams { blend: 5, ..OverlapParams::default() });
         assert!(toml::from_str::<OverlapParams>("blnd = 5\n").is_err());
+        let smooth: OverlapParams = toml::from_str("blend = 4\nblend_shape = \"smooth\"\n").unwrap();
+        assert_eq!(smooth.blend_shape, BlendShape::Smooth);
+        assert!(toml::from_str::<OverlapParams>("blend_shape = \"cubic\"\n").is_err());
     }
 }
