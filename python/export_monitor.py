@@ -11,6 +11,14 @@ single file, dynamic axis 1 of `slice`), checks both against eager PyTorch (and 
 against the literal equations) within 1e-5 for several n_t, t, first and task values, then adds
 "torchscript" / "onnx" to the card's "files" and their sha256 to "sha256", leaving every other
 field as it was (monitor.json is replaced atomically, last).
+
+It also writes the reduced-precision step graphs (python/quantize_monitor.py; `--precisions`,
+default both): DIR/rpm_step_int8.onnx (card "files.onnx_int8", ONNX Runtime's dynamic int8
+quantisation) and DIR/rpm_step_bf16.pt (card "files.torchscript_bf16", libtorch in bfloat16), each
+checked against fp32 over autoregressive episodes within its tolerance on v (2e-2).
+`--variants-only` writes only those, from the folder's existing fp32 ONNX graph (hash-checked),
+leaving rpm_step.pt / rpm_step.onnx as they are. The card's "precision" (fp32 when absent) is left
+as it is: it picks which graph a runtime loads.
 """
 
 from __future__ import annotations
@@ -29,6 +37,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import quantize_monitor  # noqa: E402
 import rpm_model  # noqa: E402
 from rpm_model import INPUT_NAMES, OUTPUT_NAMES, RpmConfig, RpmStep  # noqa: E402
 from wam_export import _atomic, sha256_file, write_json_atomic  # noqa: E402
@@ -211,19 +220,57 @@ def export_step(step: RpmStep, out_dir: Path) -> dict[str, float]:
     return diffs
 
 
-def export_monitor(monitor_dir: str | Path) -> tuple[dict, dict[str, float]]:
+PRECISIONS = ("int8", "bf16")
+# The card's "files" key and file name of each reduced precision.
+VARIANTS = {"int8": ("onnx_int8", quantize_monitor.INT8_FILE),
+            "bf16": ("torchscript_bf16", quantize_monitor.BF16_FILE)}
+
+
+def export_variants(step: RpmStep, monitor_dir: Path, precisions) -> dict[str, float]:
+    """Writes each reduced-precision step graph of `precisions` (each atomically) from the
+    folder's fp32 ONNX graph / the weights, and checks it against fp32; returns {precision: max
+    |v - v_fp32|}."""
+    diffs = {}
+    for precision in precisions:
+        path = monitor_dir / VARIANTS[precision][1]
+        if precision == "int8":
+            _atomic(path, lambda p: quantize_monitor.write_int8(monitor_dir / ONNX_FILE, p))
+        else:
+            inputs = quantize_monitor.trace_inputs(step.config)
+            _atomic(path, lambda p: quantize_monitor.write_bf16(step, inputs, p))
+        try:
+            diffs[precision] = quantize_monitor.check_variant(precision, path, step)
+        except quantize_monitor.PrecisionError as e:
+            path.unlink(missing_ok=True)
+            raise MonitorError(str(e)) from None
+    return diffs
+
+
+def export_monitor(monitor_dir: str | Path, precisions=PRECISIONS,
+                   variants_only: bool = False) -> tuple[dict, dict[str, float]]:
     """The whole export of one monitor folder; returns (the updated card, the measured diffs)."""
     monitor_dir = Path(monitor_dir)
     card = read_card(monitor_dir)
     step = load_step(monitor_dir, card)
-    diffs = export_step(step, monitor_dir)
-    # Only "files" and "sha256" gain entries; every other field (and key order) is kept.
     files = card.setdefault("files", {})
-    files["torchscript"] = TORCHSCRIPT_FILE
-    files["onnx"] = ONNX_FILE
     sha = card.setdefault("sha256", {})
-    sha[TORCHSCRIPT_FILE] = sha256_file(monitor_dir / TORCHSCRIPT_FILE)
-    sha[ONNX_FILE] = sha256_file(monitor_dir / ONNX_FILE)
+    if variants_only:
+        onnx_path = monitor_dir / ONNX_FILE
+        if files.get("onnx") != ONNX_FILE or not onnx_path.is_file() or sha.get(ONNX_FILE) != sha256_file(onnx_path):
+            raise MonitorError(f"{onnx_path}: missing or not the card's (run without --variants-only first)")
+        diffs = {}
+    else:
+        diffs = export_step(step, monitor_dir)
+        # Only "files" and "sha256" gain entries; every other field (and key order) is kept.
+        files["torchscript"] = TORCHSCRIPT_FILE
+        files["onnx"] = ONNX_FILE
+        sha[TORCHSCRIPT_FILE] = sha256_file(monitor_dir / TORCHSCRIPT_FILE)
+        sha[ONNX_FILE] = sha256_file(monitor_dir / ONNX_FILE)
+    diffs.update(export_variants(step, monitor_dir, precisions))
+    for precision in precisions:
+        key, name = VARIANTS[precision]
+        files[key] = name
+        sha[name] = sha256_file(monitor_dir / name)
     write_json_atomic(monitor_dir / "monitor.json", card)
     return card, diffs
 
@@ -232,17 +279,31 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--monitor", required=True, help="monitor folder (monitor.json and rpm.safetensors)")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--precisions", default=",".join(PRECISIONS),
+                    help="reduced-precision step graphs to write, comma-separated: int8, bf16 (or none)")
+    ap.add_argument("--variants-only", action="store_true",
+                    help="write only the reduced-precision graphs, keeping the fp32 ones")
     args = ap.parse_args(argv)
+    precisions = [p for p in args.precisions.split(",") if p and p != "none"]
+    bad = [p for p in precisions if p not in PRECISIONS]
+    if bad:
+        raise SystemExit(f"export_monitor: --precisions {bad}: pick from {list(PRECISIONS)} (or none)")
     torch.set_num_threads(args.threads)
     try:
-        card, diffs = export_monitor(args.monitor)
+        card, diffs = export_monitor(args.monitor, precisions, args.variants_only)
     except MonitorError as e:
         raise SystemExit(f"export_monitor: {e}") from None
     cfg = card["config"]
-    print(f"{args.monitor}: wrote {TORCHSCRIPT_FILE} and {ONNX_FILE} ({cfg['core']}, d {cfg['d']}); "
-          f"checked at n_t {check_lengths(cfg['n_max'])}: max abs diff vs eager PyTorch "
-          f"torchscript {diffs['torchscript']:.2g}, onnx {diffs['onnx']:.2g} "
-          f"(eager vs reference equations {diffs['reference']:.2g}); monitor.json updated")
+    if not args.variants_only:
+        print(f"{args.monitor}: wrote {TORCHSCRIPT_FILE} and {ONNX_FILE} ({cfg['core']}, d {cfg['d']}); "
+              f"checked at n_t {check_lengths(cfg['n_max'])}: max abs diff vs eager PyTorch "
+              f"torchscript {diffs['torchscript']:.2g}, onnx {diffs['onnx']:.2g} "
+              f"(eager vs reference equations {diffs['reference']:.2g}); monitor.json updated")
+    for p in precisions:
+        name = VARIANTS[p][1]
+        print(f"{args.monitor}: wrote {name} ({p}, {(Path(args.monitor) / name).stat().st_size / 1e6:.2f} MB); "
+              f"max |v - v_fp32| over the check episodes {diffs[p]:.2g} "
+              f"(tolerance {quantize_monitor.TOLERANCE[p]})")
 
 
 if __name__ == "__main__":

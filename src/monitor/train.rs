@@ -206,6 +206,8 @@ pub fn run(a: &TrainArgs) -> anyhow::Result<TrainSummary> {
         burn: Some(rpm::BURN_FILE.into()),
         torchscript: None,
         onnx: None,
+        onnx_int8: None,
+        torchscript_bf16: None,
     };
     let training = json!({
         "datasets": a.datasets,

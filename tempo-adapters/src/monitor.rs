@@ -12,7 +12,7 @@
 use std::path::Path;
 
 use tempo_backends::{
-    FeatureSource, Graph, MonitorCard, Runtime, RuntimeOptions, StepInput, open_monitor_step,
+    FeatureSource, Graph, MonitorCard, Precision, Runtime, RuntimeOptions, StepInput, open_monitor_step,
 };
 use tempo_core::{Error, MonitorQuery, ProgressMonitor, Result, check_finite};
 
@@ -36,7 +36,23 @@ impl RpmMonitor {
         opts: RuntimeOptions,
         source: Option<FeatureSource>,
     ) -> Result<Self> {
-        let card = MonitorCard::load(dir)?;
+        Self::open_at(dir, runtime, opts, source, None)
+    }
+
+    /// [`RpmMonitor::open`] with the step graph at `precision` instead of the card's own
+    /// (`precision` in `monitor.json`, `fp32` when absent); a precision `runtime` cannot run is an
+    /// error naming the runtimes that can.
+    pub fn open_at(
+        dir: impl AsRef<Path>,
+        runtime: Runtime,
+        opts: RuntimeOptions,
+        source: Option<FeatureSource>,
+        precision: Option<Precision>,
+    ) -> Result<Self> {
+        let mut card = MonitorCard::load(dir)?;
+        if let Some(p) = precision {
+            card = card.with_precision(p);
+        }
         let step = open_monitor_step(&card, runtime, opts)?;
         let encoder = match source.unwrap_or(card.features.source) {
             FeatureSource::Shared => None,

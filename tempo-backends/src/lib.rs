@@ -33,6 +33,7 @@ pub use card::{CardFiles, Family, ModelCard, Normalization, Stats};
 pub use files::{file_sha256, hex_sha256};
 pub use graph::{Graph, Part, Tensor};
 pub use open::open_graph;
+pub use rpm::Precision;
 pub use rpm::calibration::{CALIBRATION_FORMAT, Calibration, TaskCalibration};
 pub use rpm::card::{FeatureInfo, FeatureSource, MonitorCard, MonitorFiles, StepInput, open_monitor_step};
 pub use runtime::{BurnDevice, Runtime, RuntimeOptions};

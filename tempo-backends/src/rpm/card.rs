@@ -9,7 +9,7 @@ use tempo_core::{Error, Result, write_atomic};
 use crate::files::{file_sha256, hex_sha256, read_card_file, verified_file};
 use crate::graph::{Graph, Tensor};
 use crate::open::{Exported, open};
-use crate::rpm::RpmConfig;
+use crate::rpm::{Precision, RpmConfig};
 use crate::runtime::{Runtime, RuntimeOptions};
 
 /// The `format` every monitor card carries.
@@ -60,6 +60,44 @@ pub struct MonitorFiles {
     /// The ONNX step graph (ort), once exported.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub onnx: Option<String>,
+    /// The ONNX step graph with 8-bit weights (precision `int8`, ort).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub onnx_int8: Option<String>,
+    /// The TorchScript step graph in bfloat16 (precision `bf16`, tch).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub torchscript_bf16: Option<String>,
+}
+
+impl MonitorFiles {
+    /// The file of `precision` for `runtime` (`None` where the card lists none), with what makes
+    /// it; the pair must run ([`Precision::runs_on`]).
+    fn of(&self, runtime: Runtime, precision: Precision) -> (Option<&String>, &'static str) {
+        const EXPORT: &str = "export it with `python/export_monitor.py --monitor DIR`";
+        match (precision, runtime) {
+            (Precision::Fp32, Runtime::Burn(_)) => {
+                (Some(&self.safetensors), "train it with `tempo monitor train`")
+            }
+            (Precision::Fp32, Runtime::Tch) => (self.torchscript.as_ref(), EXPORT),
+            (Precision::Fp32, Runtime::Ort) => (self.onnx.as_ref(), EXPORT),
+            (Precision::Int8, Runtime::Ort) => (self.onnx_int8.as_ref(), EXPORT),
+            (Precision::Bf16, Runtime::Tch) => (self.torchscript_bf16.as_ref(), EXPORT),
+            _ => (None, EXPORT),
+        }
+    }
+
+    /// Every file the card lists.
+    fn all(&self) -> impl Iterator<Item = &String> {
+        [
+            Some(&self.safetensors),
+            self.burn.as_ref(),
+            self.torchscript.as_ref(),
+            self.onnx.as_ref(),
+            self.onnx_int8.as_ref(),
+            self.torchscript_bf16.as_ref(),
+        ]
+        .into_iter()
+        .flatten()
+    }
 }
 
 /// A monitor card. A field it does not know is an error, at every level.
@@ -80,6 +118,10 @@ pub struct MonitorCard {
     pub features: FeatureInfo,
     /// The unconditional prefix the training decision sequences used.
     pub n_p: usize,
+    /// The precision the step graph runs at (`fp32` when absent); a config may override it
+    /// ([`MonitorCard::with_precision`]).
+    #[serde(default)]
+    pub precision: Precision,
     /// Weight files.
     pub files: MonitorFiles,
     /// SHA-256 (hex) of every weight file, by file name.
@@ -116,6 +158,7 @@ impl MonitorCard {
             instructions,
             features,
             n_p,
+            precision: Precision::Fp32,
             files,
             sha256: BTreeMap::new(),
             training,
@@ -142,13 +185,8 @@ impl MonitorCard {
 
     /// Hashes every weight file present, then writes the card atomically into its folder.
     pub fn save(&mut self) -> Result<PathBuf> {
-        let names = [
-            Some(&self.files.safetensors),
-            self.files.burn.as_ref(),
-            self.files.torchscript.as_ref(),
-            self.files.onnx.as_ref(),
-        ];
-        for name in names.into_iter().flatten() {
+        let names: Vec<String> = self.files.all().cloned().collect();
+        for name in &names {
             let path = self.dir.join(name);
             if path.exists() {
                 self.sha256.insert(name.clone(), file_sha256(&path)?);
@@ -192,22 +230,26 @@ impl MonitorCard {
         })
     }
 
-    /// The file `runtime` loads, checked against its recorded hash.
+    /// The same card with its step graph at `precision` (a config's override of the card's own).
+    pub fn with_precision(mut self, precision: Precision) -> Self {
+        self.precision = precision;
+        self
+    }
+
+    /// The file `runtime` loads at the card's precision, checked against its recorded hash; a
+    /// precision the runtime cannot run is [`Error::Config`] naming the runtimes that can.
     pub fn weights(&self, runtime: Runtime) -> Result<PathBuf> {
-        let (name, how) = match runtime {
-            Runtime::Burn(_) => (Some(&self.files.safetensors), "train it with `tempo monitor train`"),
-            Runtime::Tch => {
-                (self.files.torchscript.as_ref(), "export it with `python/export_monitor.py --monitor DIR`")
-            }
-            Runtime::Ort => {
-                (self.files.onnx.as_ref(), "export it with `python/export_monitor.py --monitor DIR`")
-            }
-        };
+        self.precision.ensure_runs_on(runtime, &self.name)?;
+        let (name, how) = self.files.of(runtime, self.precision);
         let card = self.dir.join(MONITOR_FILE);
+        let what = match self.precision {
+            Precision::Fp32 => runtime.to_string(),
+            p => format!("{runtime} at precision {p}"),
+        };
         let name = name.ok_or_else(|| {
-            Error::model_file(&card, format!("lists no weight file for the {runtime} runtime: {how}"))
+            Error::model_file(&card, format!("lists no weight file for the {what} runtime: {how}"))
         })?;
-        let missing = format!("is missing (listed in {MONITOR_FILE} for {runtime}): {how}");
+        let missing = format!("is missing (listed in {MONITOR_FILE} for {what}): {how}");
         verified_file(self.dir.join(name), self.sha256.get(name), &missing, how)
     }
 

@@ -37,6 +37,7 @@ mod loss;
 mod model;
 #[cfg(feature = "burn")]
 mod options;
+mod precision;
 #[cfg(feature = "burn")]
 mod step;
 #[cfg(feature = "burn")]
@@ -57,6 +58,7 @@ pub use data::{Decision, EpisodeSeq, SeqBatch};
 pub use model::{Prev, Rpm, SeqControl, SeqOutput};
 #[cfg(feature = "burn")]
 pub use options::{EpochReport, Progress, TrainOptions};
+pub use precision::Precision;
 #[cfg(feature = "burn")]
 pub use step::BurnRpmStep;
 #[cfg(feature = "burn")]

@@ -1,0 +1,155 @@
+//! The monitor card's `precision` and the reduced-precision step graphs against PyTorch's fp32
+//! outputs: the committed fixtures (`tests/fixtures/rpm`, `rpm-lstm`) carry `rpm_step_int8.onnx`
+//! and `rpm_step_bf16.pt` (written by `python/export_monitor.py --variants-only`). Each runtime
+//! that runs a precision replays io.json's episodes one decision per call, carrying its own state
+//! and estimates, and must stay within that precision's tolerance of PyTorch's fp32 `v`
+//! (`python/quantize_monitor.py` checks the same bound at export).
+
+#![cfg_attr(not(any(feature = "tch", feature = "ort")), allow(dead_code, unused_imports))]
+
+use std::path::PathBuf;
+
+use serde::Deserialize;
+use tempo_backends::{
+    BurnDevice, MonitorCard, Precision, Runtime, RuntimeOptions, StepInput, open_monitor_step,
+};
+use tempo_core::Error;
+
+/// Max |v - v_fp32| per decision, by precision (v in [0, 1]).
+fn tolerance(p: Precision) -> f32 {
+    match p {
+        Precision::Fp32 => 1e-4,
+        Precision::Bf16 | Precision::Int8 => 2e-2,
+    }
+}
+
+#[derive(Deserialize)]
+struct Decision {
+    features: Vec<f32>,
+    slice: Vec<f32>,
+    n_t: usize,
+    t: usize,
+}
+
+#[derive(Deserialize)]
+struct Episode {
+    task: usize,
+    decisions: Vec<Decision>,
+    v: Vec<f32>,
+}
+
+#[derive(Deserialize)]
+struct Io {
+    episodes: Vec<Episode>,
+}
+
+fn fixture(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)
+}
+
+/// A copy of the GRU fixture's card and weights in a temporary folder, with `edit` applied to
+/// its JSON and the files in `files` copied beside it.
+fn edited_fixture(files: &[&str], edit: impl FnOnce(&mut serde_json::Value)) -> tempfile::TempDir {
+    let tmp = tempfile::tempdir().unwrap();
+    for f in files {
+        std::fs::copy(fixture("rpm").join(f), tmp.path().join(f)).unwrap();
+    }
+    let text = std::fs::read_to_string(fixture("rpm").join("monitor.json")).unwrap();
+    let mut card: serde_json::Value = serde_json::from_str(&text).unwrap();
+    edit(&mut card);
+    std::fs::write(tmp.path().join("monitor.json"), serde_json::to_string(&card).unwrap()).unwrap();
+    tmp
+}
+
+#[cfg(any(feature = "tch", feature = "ort"))]
+#[test]
+fn reduced_precision_graphs_follow_pytorch_within_their_tolerance() {
+    let mut ran = 0;
+    for name in ["rpm", "rpm-lstm"] {
+        let io: Io =
+            serde_json::from_str(&std::fs::read_to_string(fixture(name).join("io.json")).unwrap()).unwrap();
+        for precision in [Precision::Int8, Precision::Bf16] {
+            for runtime in Runtime::compiled().into_iter().filter(|&r| precision.runs_on(r)) {
+                let card = MonitorCard::load(fixture(name)).unwrap().with_precision(precision);
+                let cfg = card.config;
+                let mut step = open_monitor_step(&card, runtime, RuntimeOptions::default())
+                    .unwrap_or_else(|e| panic!("{name} {precision} on {runtime}: {e}"));
+                let mut worst = 0.0f32;
+                for (e, ep) in io.episodes.iter().enumerate() {
+                    let (mut state, mut v_prev) = (vec![0.0; card.state_dim()], 0.0);
+                    for (i, d) in ep.decisions.iter().enumerate() {
+                        let inputs = StepInput {
+                            features: d.features.clone(),
+                            slice: d.slice.clone(),
+                            n_t: d.n_t,
+                            v_prev: (i > 0).then_some(v_prev),
+                            t: d.t,
+                            task: ep.task,
+                            state: state.clone(),
+                        }
+                        .tensors(&cfg);
+                        let out = step.run(&inputs).unwrap();
+                        let (v, diff) = (out[0].data[0], (out[0].data[0] - ep.v[i]).abs());
+                        assert!(
+                            diff <= tolerance(precision),
+                            "{name} {precision} on {runtime}: episode {e} decision {i}: v = {v}, PyTorch fp32 {} (diff {diff}, tolerance {})",
+                            ep.v[i],
+                            tolerance(precision)
+                        );
+                        worst = worst.max(diff);
+                        state.clone_from(&out[1].data);
+                        v_prev = v;
+                    }
+                }
+                eprintln!("{name} {precision} on {runtime}: max |v - v_torch_fp32| = {worst:.2e}");
+                ran += 1;
+            }
+        }
+    }
+    assert!(ran > 0, "no runtime of this build runs int8 or bf16");
+}
+
+#[test]
+fn a_card_without_precision_is_fp32_and_an_unknown_one_lists_the_valid_ones() {
+    let card = MonitorCard::load(fixture("rpm")).unwrap();
+    assert_eq!(card.precision, Precision::Fp32);
+    let tmp = edited_fixture(&["rpm.safetensors"], |c| c["precision"] = "fp16".into());
+    let e = MonitorCard::load(tmp.path()).unwrap_err();
+    let chain = tempo_core::Error::chain(&e);
+    assert!(chain.contains("fp16") && chain.contains("fp32") && chain.contains("int8"), "{chain}");
+    let tmp = edited_fixture(&["rpm.safetensors"], |c| c["precision"] = "int8".into());
+    assert_eq!(MonitorCard::load(tmp.path()).unwrap().precision, Precision::Int8);
+}
+
+#[test]
+fn a_precision_a_runtime_cannot_run_names_the_runtimes_that_can() {
+    let card = MonitorCard::load(fixture("rpm")).unwrap();
+    let cases = [
+        (Precision::Int8, Runtime::Burn(BurnDevice::Flex), "int8 runs on ort only"),
+        (Precision::Int8, Runtime::Tch, "int8 runs on ort only"),
+        (Precision::Bf16, Runtime::Ort, "bf16 runs on tch only"),
+    ];
+    for (p, r, says) in cases {
+        let e = card.clone().with_precision(p).weights(r).unwrap_err();
+        assert!(matches!(&e, Error::Config { field, .. } if field == "precision"), "{p} on {r}: {e}");
+        assert!(e.to_string().contains(says), "{p} on {r}: {e}");
+    }
+    assert!(card.clone().with_precision(Precision::Int8).weights(Runtime::Ort).is_ok());
+}
+
+#[test]
+fn a_missing_or_unlisted_reduced_precision_file_says_how_to_export_it() {
+    // Listed but absent: the card names the file, it is not there.
+    let tmp = edited_fixture(&["rpm.safetensors", "rpm_step.onnx"], |_| {});
+    let card = MonitorCard::load(tmp.path()).unwrap().with_precision(Precision::Int8);
+    let e = card.weights(Runtime::Ort).unwrap_err().to_string();
+    assert!(e.contains("is missing") && e.contains("ort at precision int8"), "{e}");
+    assert!(e.contains("python/export_monitor.py"), "{e}");
+    // Not listed at all (a card exported before precisions existed).
+    let tmp = edited_fixture(&["rpm.safetensors"], |c| {
+        c["files"].as_object_mut().unwrap().remove("onnx_int8");
+    });
+    let card = MonitorCard::load(tmp.path()).unwrap().with_precision(Precision::Int8);
+    let e = card.weights(Runtime::Ort).unwrap_err().to_string();
+    assert!(e.contains("lists no weight file for the ort at precision int8 runtime"), "{e}");
+}
