@@ -1,25 +1,90 @@
-//! `tempo bench env`: TempoBench environment throughput on 1 and 2 threads.
+//! `tempo bench env`: TempoBench environment throughput on 1 and 2 threads, in rounds interleaved
+//! across the tasks and MuJoCo's own `mj_step` on a contact-free reference scene, so that every
+//! figure is also a ratio to a reference measured in the same run; and where each task's step
+//! spends its time ([`crate::bench_env_profile`]).
 
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::Instant;
 
+use anyhow::Context;
 use serde::Serialize;
+use tempo_adapters::suite::reference::{ReferenceScene, STEPS_PER_CONTROL};
 use tempo_adapters::suite::{self, ACTION_DIM, BenchEnv, Setting, SuiteTask, expert_episode};
 use tempo_core::Environment;
 
+use crate::bench_env_profile::{TaskProfile, profile};
+use crate::machine::Machine;
 use crate::output::{Table, write_json};
 
-/// One task's throughput.
+/// Median and range of one figure over the rounds.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Spread {
+    /// Median over the rounds.
+    pub median: f64,
+    /// Smallest round.
+    pub min: f64,
+    /// Largest round.
+    pub max: f64,
+    /// Every round, in order.
+    pub rounds: Vec<f64>,
+}
+
+impl Spread {
+    /// The spread of `rounds` (non-empty).
+    pub fn of(rounds: Vec<f64>) -> Spread {
+        let mut sorted = rounds.clone();
+        sorted.sort_by(f64::total_cmp);
+        Spread {
+            median: tempo_core::quantile::linear(&sorted, 0.5),
+            min: sorted[0],
+            max: sorted[sorted.len() - 1],
+            rounds,
+        }
+    }
+
+    /// The per-round ratio `self / other` (rounds paired in order).
+    pub fn ratio(&self, other: &Spread) -> Spread {
+        Spread::of(self.rounds.iter().zip(&other.rounds).map(|(a, b)| a / b).collect())
+    }
+
+    /// `median [min, max]` with `digits` decimals.
+    fn show(&self, digits: usize) -> String {
+        format!("{:.digits$} [{:.digits$}, {:.digits$}]", self.median, self.min, self.max)
+    }
+}
+
+/// One task's throughput and profile.
 #[derive(Debug, Clone, Serialize)]
 pub struct EnvRate {
     /// Task id.
     pub task: String,
-    /// Environment steps per second on one thread (state observations; median of 3 runs).
+    /// Environment steps per second on one thread (state observations; median over the rounds).
     pub steps_per_s_1_thread: f64,
-    /// Environment steps per second over two threads together.
+    /// The same per round.
+    pub one_thread: Spread,
+    /// Steps per second over `reach`'s in the same round.
+    pub over_reach: Spread,
+    /// Environment steps per second over two threads together (median over the rounds).
     pub steps_per_s_2_threads: f64,
-    /// Ratio of the two (ideal: 2).
+    /// The same per round.
+    pub two_threads: Spread,
+    /// Ratio of the two medians (ideal: 2).
     pub scaling: f64,
+    /// Where one step's time goes (one thread, MuJoCo's timers on).
+    pub profile: TaskProfile,
+}
+
+/// The reference: MuJoCo's `mj_step` on its contact-free scene in a bare loop.
+#[derive(Debug, Clone, Serialize)]
+pub struct Reference {
+    /// What it is.
+    pub scene: String,
+    /// Physics steps per second, per round (one thread).
+    pub mj_steps_per_s: Spread,
+    /// `reach`'s environment steps per second over the reference's physics steps per second divided
+    /// by the physics steps of one environment step (5): how close `reach` runs to bare MuJoCo.
+    pub reach_over_reference: Spread,
 }
 
 /// The whole benchmark.
@@ -27,8 +92,14 @@ pub struct EnvRate {
 pub struct EnvBench {
     /// Setting.
     pub setting: String,
-    /// Steps measured per task and thread.
+    /// Steps measured per task, thread and round.
     pub steps: usize,
+    /// Rounds; each runs every task (and the reference) once, in suite order.
+    pub rounds: usize,
+    /// The machine.
+    pub machine: Machine,
+    /// The reference measured beside the tasks.
+    pub reference: Reference,
     /// Per task.
     pub tasks: Vec<EnvRate>,
     /// Frames per second of 64x64 RGB rendering (with a step per frame) on `pick_place`, when built
@@ -59,15 +130,23 @@ fn render_fps(_setting: &Setting, _frames: usize) -> anyhow::Result<Option<f64>>
     Ok(None)
 }
 
-/// Replays recorded expert actions (so only the environment is timed) for `steps` steps.
-fn replay(env: &mut BenchEnv, actions: &[Vec<f32>], steps: usize) -> anyhow::Result<f64> {
+/// Replays recorded expert actions (so only the environment is timed) for `steps` steps, calling
+/// `each` after every step with the step's wall time in microseconds; returns steps per second.
+pub(crate) fn replay(
+    env: &mut BenchEnv,
+    actions: &[Vec<f32>],
+    steps: usize,
+    mut each: impl FnMut(&mut BenchEnv, f64),
+) -> anyhow::Result<f64> {
     let start = Instant::now();
     let mut n = 0;
     'outer: loop {
         for (seed, ep) in actions.iter().enumerate() {
             env.reset(seed as u64)?;
             for a in ep.chunks_exact(ACTION_DIM) {
+                let t = Instant::now();
                 let o = env.step(a)?;
+                each(env, t.elapsed().as_secs_f64() * 1e6);
                 n += 1;
                 if n >= steps {
                     break 'outer;
@@ -81,44 +160,97 @@ fn replay(env: &mut BenchEnv, actions: &[Vec<f32>], steps: usize) -> anyhow::Res
     Ok(n as f64 / start.elapsed().as_secs_f64())
 }
 
-/// Runs the benchmark and writes `json` if given.
-pub fn run(setting: &str, steps: usize, json: Option<&PathBuf>) -> anyhow::Result<EnvBench> {
+/// A task compiled, with its environment and the expert actions it replays.
+struct Case {
+    id: &'static str,
+    task: Arc<SuiteTask>,
+    env: BenchEnv,
+    actions: Vec<Vec<f32>>,
+}
+
+fn two_threads(case: &Case, setting: &Setting, steps: usize) -> anyhow::Result<f64> {
+    std::thread::scope(|s| {
+        let handles: Vec<_> = (0..2)
+            .map(|_| {
+                let (task, setting, actions) = (case.task.clone(), setting.clone(), &case.actions);
+                s.spawn(move || -> anyhow::Result<f64> {
+                    let mut env = BenchEnv::with_task(task, setting)?;
+                    replay(&mut env, actions, steps, |_, _| {})
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().expect("bench thread panicked")).sum::<anyhow::Result<f64>>()
+    })
+}
+
+/// Runs the benchmark (`rounds` rounds of `steps` steps per task and thread) and writes `json` if
+/// given.
+pub fn run(setting: &str, steps: usize, rounds: usize, json: Option<&PathBuf>) -> anyhow::Result<EnvBench> {
+    anyhow::ensure!(steps > 0 && rounds > 0, "--steps and --rounds must be at least 1");
+    let machine = Machine::read();
     let setting = Setting::named(setting)?;
-    let mut tasks = Vec::new();
+    let mut cases = Vec::new();
     for def in suite::all() {
         let task = SuiteTask::load(def.id)?;
         let mut env = BenchEnv::with_task(task.clone(), setting.clone())?;
         let actions: Vec<Vec<f32>> =
             (0..4).map(|s| expert_episode(&mut env, s, true).map(|e| e.actions)).collect::<Result<_, _>>()?;
-        replay(&mut env, &actions, steps / 10)?; // warm-up
-        // The median of three runs: single runs on a shared 2-core machine vary by up to 30 %.
-        let mut runs = [0.0; 3];
-        for r in &mut runs {
-            *r = replay(&mut env, &actions, steps)?;
+        replay(&mut env, &actions, steps / 10, |_, _| {})?; // warm-up
+        cases.push(Case { id: def.id, task, env, actions });
+    }
+    let mut reference = ReferenceScene::new()?;
+    reference.mj_steps_per_s(steps); // warm-up
+    // Rounds interleaved: each round measures the reference and every task once, so a change in
+    // the machine's load moves all of them in the same round, not one task.
+    let mut ref_rounds = Vec::with_capacity(rounds);
+    let mut one = vec![Vec::with_capacity(rounds); cases.len()];
+    for _ in 0..rounds {
+        ref_rounds.push(reference.mj_steps_per_s(steps * STEPS_PER_CONTROL));
+        for (case, r) in cases.iter_mut().zip(&mut one) {
+            r.push(replay(&mut case.env, &case.actions, steps, |_, _| {})?);
         }
-        runs.sort_by(f64::total_cmp);
-        let one = runs[1];
-        let two: f64 = std::thread::scope(|s| {
-            let handles: Vec<_> = (0..2)
-                .map(|_| {
-                    let (task, setting, actions) = (task.clone(), setting.clone(), &actions);
-                    s.spawn(move || -> anyhow::Result<f64> {
-                        let mut env = BenchEnv::with_task(task, setting)?;
-                        replay(&mut env, actions, steps)
-                    })
-                })
-                .collect();
-            handles.into_iter().map(|h| h.join().expect("bench thread panicked")).sum::<anyhow::Result<f64>>()
-        })?;
+    }
+    let mut two = vec![Vec::with_capacity(rounds); cases.len()];
+    for _ in 0..rounds {
+        for (case, r) in cases.iter().zip(&mut two) {
+            r.push(two_threads(case, &setting, steps)?);
+        }
+    }
+    let one: Vec<Spread> = one.into_iter().map(Spread::of).collect();
+    let reach_at = cases.iter().position(|c| c.id == "reach").context("the suite has no task `reach`")?;
+    let reach = one[reach_at].clone();
+    let mj = Spread::of(ref_rounds);
+    let per_env_step = Spread::of(mj.rounds.iter().map(|r| r / STEPS_PER_CONTROL as f64).collect());
+    let reference = Reference {
+        scene: "the gantry arm alone, contacts disabled (tempo_adapters::suite::reference)".into(),
+        reach_over_reference: reach.ratio(&per_env_step),
+        mj_steps_per_s: mj,
+    };
+    let mut tasks = Vec::new();
+    for ((case, one), two) in cases.iter_mut().zip(one).zip(two) {
+        let profile = profile(&mut case.env, &case.actions, steps, one.median)?;
+        let two = Spread::of(two);
         tasks.push(EnvRate {
-            task: def.id.into(),
-            steps_per_s_1_thread: one,
-            steps_per_s_2_threads: two,
-            scaling: two / one,
+            task: case.id.into(),
+            steps_per_s_1_thread: one.median,
+            over_reach: one.ratio(&reach),
+            steps_per_s_2_threads: two.median,
+            scaling: two.median / one.median,
+            one_thread: one,
+            two_threads: two,
+            profile,
         });
     }
     let render_fps = render_fps(&setting, (steps / 10).max(100))?;
-    let bench = EnvBench { setting: setting.name.clone(), steps, tasks, render_fps };
+    let bench = EnvBench {
+        setting: setting.name.clone(),
+        steps,
+        rounds,
+        machine: machine.finish(),
+        reference,
+        tasks,
+        render_fps,
+    };
     if let Some(p) = json {
         write_json(p, &bench)?;
     }
@@ -126,24 +258,60 @@ pub fn run(setting: &str, steps: usize, json: Option<&PathBuf>) -> anyhow::Resul
 }
 
 impl EnvBench {
-    /// A markdown table.
+    /// The markdown tables: throughput, then the profile.
     pub fn to_markdown(&self) -> String {
-        let mut table = Table::left_right(&["task"], &["steps/s, 1 thread", "steps/s, 2 threads", "scaling"]);
+        let mut table =
+            Table::left_right(&["task"], &["steps/s, 1 thread", "x reach", "steps/s, 2 threads", "scaling"]);
         for t in &self.tasks {
             table.row([
                 t.task.clone(),
-                format!("{:.0}", t.steps_per_s_1_thread),
-                format!("{:.0}", t.steps_per_s_2_threads),
+                t.one_thread.show(0),
+                t.over_reach.show(2),
+                t.two_threads.show(0),
                 format!("{:.2}", t.scaling),
             ]);
         }
-        let mut s = table.finish();
+        let r = &self.reference;
+        let mut s = format!(
+            "Median [min, max] over {} rounds interleaved across the tasks; `x reach` is the ratio to \
+             `reach` in the same round.\n\n{}",
+            self.rounds,
+            table.finish()
+        );
+        s.push_str(&format!(
+            "\nReference, MuJoCo's `mj_step` in a bare loop on {}: {} physics steps/s; `reach` runs at \
+             {} of it (env steps/s over the reference's physics steps/s / 5).\n",
+            r.scene,
+            r.mj_steps_per_s.show(0),
+            r.reach_over_reference.show(3),
+        ));
+        s.push_str(&format!("\n{}\n", crate::bench_env_profile::markdown(&self.tasks)));
         match self.render_fps {
             Some(f) => s.push_str(&format!(
                 "\n64x64 RGB rendering (pick_place, one step per frame): {f:.0} frames/s\n"
             )),
             None => s.push_str("\nrendering not measured: build with `--features renderer`\n"),
         }
+        s.push_str(&format!("\nMachine: {}\n", self.machine.summary()));
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spread_is_the_median_and_range_and_ratios_pair_rounds() {
+        let a = Spread::of(vec![30.0, 10.0, 20.0, 40.0]);
+        // Sorted 10, 20, 30, 40: the median interpolates between 20 and 30.
+        assert_eq!((a.median, a.min, a.max), (25.0, 10.0, 40.0));
+        assert_eq!(a.rounds, vec![30.0, 10.0, 20.0, 40.0]);
+        let b = Spread::of(vec![10.0, 10.0, 5.0, 20.0]);
+        // Per round: 3, 1, 4, 2 -> median 2.5.
+        let r = a.ratio(&b);
+        assert_eq!(r.rounds, vec![3.0, 1.0, 4.0, 2.0]);
+        assert_eq!((r.median, r.min, r.max), (2.5, 1.0, 4.0));
+        assert_eq!(r.show(1), "2.5 [1.0, 4.0]");
     }
 }

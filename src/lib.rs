@@ -19,6 +19,8 @@ pub mod aac_floor;
 pub mod bar;
 #[cfg(feature = "mujoco")]
 pub mod bench_env;
+#[cfg(feature = "mujoco")]
+pub mod bench_env_profile;
 pub mod bench_eval;
 pub mod bench_model;
 pub mod bench_monitor;

@@ -137,10 +137,20 @@ fn env_benchmark_writes_json() {
     let tmp = scratch("bench");
     let dir = tmp.path();
     let json = dir.join("env.json");
-    ok(&tempo(&["bench", "env", "--steps", "300", "--json", json.to_str().unwrap()]));
+    let text =
+        ok(&tempo(&["bench", "env", "--steps", "300", "--rounds", "2", "--json", json.to_str().unwrap()]));
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(v["tasks"].as_array().unwrap().len(), tempo_adapters::suite::all().len());
     assert!(v["tasks"][0]["steps_per_s_1_thread"].as_f64().unwrap() > 0.0);
+    assert_eq!(v["tasks"][0]["one_thread"]["rounds"].as_array().unwrap().len(), 2);
+    assert_eq!(v["tasks"][0]["over_reach"]["median"].as_f64().unwrap(), 1.0, "reach over itself");
+    assert!(v["reference"]["reach_over_reference"]["median"].as_f64().unwrap() > 0.0);
+    assert!(v["machine"]["cpu"].is_string());
+    // stack's cubes touch the table and the fingers: contacts, constraint rows, the solver's time.
+    let stack = v["tasks"].as_array().unwrap().iter().find(|t| t["task"] == "stack").unwrap();
+    assert!(stack["profile"]["ncon"].as_f64().unwrap() > 0.0, "{stack}");
+    assert!(stack["profile"]["shares"]["solver"].as_f64().unwrap() > 0.0, "{stack}");
+    assert!(text.contains("| task | contacts |"), "{text}");
 }
 
 #[test]

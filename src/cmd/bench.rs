@@ -153,9 +153,12 @@ pub struct EnvBench {
     /// Setting.
     #[arg(long, value_enum, default_value_t = SettingName::Clean)]
     setting: SettingName,
-    /// Steps timed per task and thread.
+    /// Steps timed per task, thread and round.
     #[arg(long, default_value_t = 20_000)]
     steps: usize,
+    /// Rounds, each over every task and the reference scene in turn.
+    #[arg(long, default_value_t = 5)]
+    rounds: usize,
     #[command(flatten)]
     json: Json,
 }
@@ -163,10 +166,11 @@ pub struct EnvBench {
 #[cfg(feature = "mujoco")]
 impl EnvBench {
     fn run(self) -> anyhow::Result<()> {
-        let b = tempowam::bench_env::run(self.setting.name(), self.steps, self.json.json.as_ref())
-            .context("tempo bench env failed")?;
+        let b =
+            tempowam::bench_env::run(self.setting.name(), self.steps, self.rounds, self.json.json.as_ref())
+                .context("tempo bench env failed")?;
         println!(
-            "tempo bench env: setting {}, {} steps per task and thread (expert actions replayed)\n",
+            "tempo bench env: setting {}, {} steps per task, thread and round (expert actions replayed)\n",
             b.setting, b.steps
         );
         println!("{}", b.to_markdown());

@@ -7,6 +7,8 @@
 pub mod camera;
 pub mod env;
 pub mod expert;
+pub mod profile;
+pub mod reference;
 pub mod rollout;
 pub mod scene;
 pub mod setting;
