@@ -236,3 +236,43 @@ fn randomized_setting_changes_physics_and_clean_shares_the_model() {
     rand.reset(2).unwrap();
     assert_ne!(s1, rand.observation().state);
 }
+
+#[test]
+fn resting_objects_sleep_until_touched_and_a_restore_is_the_same_whatever_slept() {
+    let mut env = BenchEnv::new("stack", Setting::clean()).unwrap();
+    env.reset(3).unwrap();
+    // The arm holds still above the table: both cubes come to rest and fall asleep within a few
+    // control steps, their contacts gone.
+    let still = [0.0, 0.0, 0.0, 0.0, 1.0];
+    env.step(&still).unwrap();
+    assert!(env.take_step_stats().ncon >= 2, "both cubes touch the table at first");
+    for _ in 0..6 {
+        env.step(&still).unwrap();
+    }
+    assert_eq!(env.take_step_stats().ncon, 0, "the resting cubes sleep");
+    // The expert then grasps, lifts and stacks the red cube: the fingers wake it.
+    let ep = expert_episode(&mut env, 3, true).unwrap();
+    assert!(ep.success, "the expert stacks with sleeping cubes");
+    // Restoring a snapshot gives the same continuation whatever the environment did before.
+    env.reset(4).unwrap();
+    for _ in 0..20 {
+        let a = env.expert_action();
+        env.step(&a).unwrap();
+    }
+    let snap = env.snapshot();
+    let run = |env: &mut BenchEnv| -> Vec<f64> {
+        for _ in 0..40 {
+            let a = env.expert_action();
+            if env.step(&a).unwrap().done {
+                break;
+            }
+        }
+        env.physics_state()
+    };
+    let first = run(&mut env);
+    env.restore(&snap).unwrap();
+    let again = run(&mut env);
+    assert_eq!(first.len(), again.len());
+    env.restore(&snap).unwrap();
+    assert_eq!(run(&mut env), again, "a restore does not depend on what slept before it");
+}

@@ -166,12 +166,8 @@ impl BenchEnv {
             self.sim.swap_model(self.model.clone());
         }
         self.own_model = snap.own_model;
-        self.sim
-            .data
-            .set_state(&snap.physics, MjtState::mjSTATE_INTEGRATION as u32)
-            .map_err(|e| Error::backend("mujoco", e))?;
+        self.sim.set_state(&snap.physics)?;
         self.sim.target = snap.target;
-        self.sim.forward();
         self.logic = snap.logic.clone_box();
         self.rng = snap.rng.clone();
         self.gain = snap.gain;
@@ -271,17 +267,19 @@ impl BenchEnv {
         self.obs.step = self.step;
     }
 
-    fn push(&mut self, distance: f64) {
-        let Some(adr) = self.logic.pushable() else { return };
+    fn push(&mut self, distance: f64) -> Result<()> {
+        let Some(adr) = self.logic.pushable() else { return Ok(()) };
         let pos = [self.sim.q(adr), self.sim.q(adr + 1), self.sim.q(adr + 2)];
         if dist(pos, self.sim.tcp()) < 0.06 || pos[2] > 0.04 {
-            return; // held, about to be, lifted or stacked: a push would be a teleport
+            return Ok(()); // held, about to be, lifted or stacked: a push would be a teleport
         }
         let angle = self.rng.random_range(0.0..std::f64::consts::TAU);
         let q = self.sim.data.qpos_mut();
         q[adr] = (pos[0] + distance * angle.cos()).clamp(-0.3, 0.3);
         q[adr + 1] = (pos[1] + distance * angle.sin()).clamp(-0.3, 0.3);
-        self.sim.forward();
+        // The shoved object may sleep, and a sleeping body moved by a `qpos` edit neither wakes nor
+        // meets what it was moved into: wake everything, as the shove would.
+        self.sim.wake_all()
     }
 
     fn fail(&mut self) {
@@ -343,7 +341,7 @@ impl Environment for BenchEnv {
             && at == self.step
             && !self.nominal
         {
-            self.push(d);
+            self.push(d)?;
         }
         let success = self.logic.success(&self.sim);
         // A contact blow-up (an object crushed into a fixture) ends the episode as a failure.

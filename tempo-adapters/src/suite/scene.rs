@@ -4,6 +4,13 @@
 //! fingers slide symmetrically (an equality couples them). Every joint has a position actuator; the
 //! environment moves the actuators' targets by the action each step. Gravity is compensated on the
 //! arm's bodies, as on a torque-controlled arm with gravity compensation.
+//!
+//! Objects at rest sleep (MuJoCo's `sleep` flag): a body whose island stays below MuJoCo's
+//! `sleep_tolerance` (1e-3) for `mjMINAWAKE` (10) physics steps is frozen, its contacts and
+//! constraint rows dropped, until an awake body touches it (the fingers reaching for it, a cube set
+//! on it) or [`super::sim::Sim::wake_all`] runs. The arm, being actuated, never sleeps. A resting
+//! cube then costs nothing instead of four contacts solved every step; what changes is that it
+//! stays exactly still instead of creeping by micrometres (docs/TEMPOBENCH.md).
 
 /// Physics time step (s).
 pub const TIMESTEP: f64 = 0.005;
@@ -23,7 +30,7 @@ pub fn scene_xml(task: &str, objects: &str) -> String {
     format!(
         r#"<mujoco model="tempobench-{task}">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{TIMESTEP}" integrator="implicitfast" cone="pyramidal" impratio="10"/>
+  <option timestep="{TIMESTEP}" integrator="implicitfast" cone="pyramidal" impratio="10"><flag sleep="enable"/></option>
   <visual><quality shadowsize="0" offsamples="0"/><global offwidth="64" offheight="64"/></visual>
   <default>
     <geom friction="1 0.01 0.001" condim="3"/>

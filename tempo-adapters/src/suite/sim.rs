@@ -61,6 +61,25 @@ impl Sim {
         self.data.forward();
     }
 
+    /// Puts back a full physics state (`mjSTATE_INTEGRATION`) with every body awake, as a fresh
+    /// episode starts: MuJoCo's sleep is no part of that state, so the data is reset first, and
+    /// the state restored is the same whatever slept before.
+    pub fn set_state(&mut self, state: &[f64]) -> Result<()> {
+        self.data.reset();
+        self.data
+            .set_state(state, MjtState::mjSTATE_INTEGRATION as u32)
+            .map_err(|e| Error::backend("mujoco", e))?;
+        self.data.forward();
+        Ok(())
+    }
+
+    /// Wakes every sleeping body (after `qpos` was edited: MuJoCo does not wake a body its edit
+    /// moved), keeping the physics state and the actuator targets.
+    pub fn wake_all(&mut self) -> Result<()> {
+        let state = self.data.state(MjtState::mjSTATE_INTEGRATION as u32);
+        self.set_state(&state)
+    }
+
     /// Swaps in another model of the same layout (a randomised copy).
     pub fn swap_model(&mut self, model: Arc<MjModel>) {
         self.data.swap_model(model);
