@@ -65,6 +65,12 @@ pub struct EnvRate {
     pub one_thread: Spread,
     /// Steps per second over `reach`'s in the same round.
     pub over_reach: Spread,
+    /// Steps per second on one thread with MuJoCo's sleep off (resting objects simulated every
+    /// step, the suite's physics before it let them sleep), measured right after each round's
+    /// run with sleep.
+    pub sleep_off: Spread,
+    /// `one_thread` over `sleep_off`, per round: what sleep saves.
+    pub sleep_speedup: Spread,
     /// Environment steps per second over two threads together (median over the rounds).
     pub steps_per_s_2_threads: f64,
     /// The same per round.
@@ -80,7 +86,8 @@ pub struct EnvRate {
 pub struct Reference {
     /// What it is.
     pub scene: String,
-    /// Physics steps per second, per round (one thread).
+    /// Physics steps per second, per round (one thread; the mean of the runs just before and just
+    /// after `reach`'s).
     pub mj_steps_per_s: Spread,
     /// `reach`'s environment steps per second over the reference's physics steps per second divided
     /// by the physics steps of one environment step (5): how close `reach` runs to bare MuJoCo.
@@ -165,6 +172,8 @@ struct Case {
     id: &'static str,
     task: Arc<SuiteTask>,
     env: BenchEnv,
+    /// The same task with MuJoCo's sleep off.
+    awake: BenchEnv,
     actions: Vec<Vec<f32>>,
 }
 
@@ -195,19 +204,32 @@ pub fn run(setting: &str, steps: usize, rounds: usize, json: Option<&PathBuf>) -
         let mut env = BenchEnv::with_task(task.clone(), setting.clone())?;
         let actions: Vec<Vec<f32>> =
             (0..4).map(|s| expert_episode(&mut env, s, true).map(|e| e.actions)).collect::<Result<_, _>>()?;
+        let mut awake = BenchEnv::with_task(SuiteTask::load_awake(def.id)?, setting.clone())?;
         replay(&mut env, &actions, steps / 10, |_, _| {})?; // warm-up
-        cases.push(Case { id: def.id, task, env, actions });
+        replay(&mut awake, &actions, steps / 10, |_, _| {})?;
+        cases.push(Case { id: def.id, task, env, awake, actions });
     }
     let mut reference = ReferenceScene::new()?;
     reference.mj_steps_per_s(steps); // warm-up
     // Rounds interleaved: each round measures the reference and every task once, so a change in
     // the machine's load moves all of them in the same round, not one task.
+    // The reference runs just before and just after `reach`, which runs first.
+    let reach_at = cases.iter().position(|c| c.id == "reach").context("the suite has no task `reach`")?;
     let mut ref_rounds = Vec::with_capacity(rounds);
     let mut one = vec![Vec::with_capacity(rounds); cases.len()];
+    let mut off = vec![Vec::with_capacity(rounds); cases.len()];
+    let physics_steps = steps * STEPS_PER_CONTROL;
     for _ in 0..rounds {
-        ref_rounds.push(reference.mj_steps_per_s(steps * STEPS_PER_CONTROL));
-        for (case, r) in cases.iter_mut().zip(&mut one) {
-            r.push(replay(&mut case.env, &case.actions, steps, |_, _| {})?);
+        let mut order: Vec<usize> = (0..cases.len()).collect();
+        order.swap(0, reach_at);
+        let before = reference.mj_steps_per_s(physics_steps);
+        for (n, &i) in order.iter().enumerate() {
+            let case = &mut cases[i];
+            one[i].push(replay(&mut case.env, &case.actions, steps, |_, _| {})?);
+            if n == 0 {
+                ref_rounds.push(0.5 * (before + reference.mj_steps_per_s(physics_steps)));
+            }
+            off[i].push(replay(&mut case.awake, &case.actions, steps, |_, _| {})?);
         }
     }
     let mut two = vec![Vec::with_capacity(rounds); cases.len()];
@@ -217,7 +239,6 @@ pub fn run(setting: &str, steps: usize, rounds: usize, json: Option<&PathBuf>) -
         }
     }
     let one: Vec<Spread> = one.into_iter().map(Spread::of).collect();
-    let reach_at = cases.iter().position(|c| c.id == "reach").context("the suite has no task `reach`")?;
     let reach = one[reach_at].clone();
     let mj = Spread::of(ref_rounds);
     let per_env_step = Spread::of(mj.rounds.iter().map(|r| r / STEPS_PER_CONTROL as f64).collect());
@@ -227,13 +248,15 @@ pub fn run(setting: &str, steps: usize, rounds: usize, json: Option<&PathBuf>) -
         mj_steps_per_s: mj,
     };
     let mut tasks = Vec::new();
-    for ((case, one), two) in cases.iter_mut().zip(one).zip(two) {
+    for (((case, one), off), two) in cases.iter_mut().zip(one).zip(off).zip(two) {
         let profile = profile(&mut case.env, &case.actions, steps, one.median)?;
-        let two = Spread::of(two);
+        let (off, two) = (Spread::of(off), Spread::of(two));
         tasks.push(EnvRate {
             task: case.id.into(),
             steps_per_s_1_thread: one.median,
             over_reach: one.ratio(&reach),
+            sleep_speedup: one.ratio(&off),
+            sleep_off: off,
             steps_per_s_2_threads: two.median,
             scaling: two.median / one.median,
             one_thread: one,
@@ -260,8 +283,17 @@ pub fn run(setting: &str, steps: usize, rounds: usize, json: Option<&PathBuf>) -
 impl EnvBench {
     /// The markdown tables: throughput, then the profile.
     pub fn to_markdown(&self) -> String {
-        let mut table =
-            Table::left_right(&["task"], &["steps/s, 1 thread", "x reach", "steps/s, 2 threads", "scaling"]);
+        let mut table = Table::left_right(
+            &["task"],
+            &[
+                "steps/s, 1 thread",
+                "x reach",
+                "steps/s, 2 threads",
+                "scaling",
+                "sleep off: steps/s",
+                "sleep speed-up",
+            ],
+        );
         for t in &self.tasks {
             table.row([
                 t.task.clone(),
@@ -269,18 +301,22 @@ impl EnvBench {
                 t.over_reach.show(2),
                 t.two_threads.show(0),
                 format!("{:.2}", t.scaling),
+                t.sleep_off.show(0),
+                t.sleep_speedup.show(2),
             ]);
         }
         let r = &self.reference;
         let mut s = format!(
             "Median [min, max] over {} rounds interleaved across the tasks; `x reach` is the ratio to \
-             `reach` in the same round.\n\n{}",
+             `reach` in the same round; `sleep off` is the same task with MuJoCo's sleep turned off, \
+             run right after it in each round.\n\n{}",
             self.rounds,
             table.finish()
         );
         s.push_str(&format!(
-            "\nReference, MuJoCo's `mj_step` in a bare loop on {}: {} physics steps/s; `reach` runs at \
-             {} of it (env steps/s over the reference's physics steps/s / 5).\n",
+            "\nReference, MuJoCo's `mj_step` in a bare loop on {} (run just before and just after \
+             `reach` in each round): {} physics steps/s; `reach` runs at {} of it (env steps/s over \
+             the reference's physics steps/s / 5).\n",
             r.scene,
             r.mj_steps_per_s.show(0),
             r.reach_over_reference.show(3),

@@ -2,7 +2,7 @@
 
 use std::sync::Arc;
 
-use mujoco_rs::prelude::{MjModel, MjtState};
+use mujoco_rs::prelude::{MjModel, MjtEnableBit, MjtState};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tempo_core::{
@@ -37,6 +37,16 @@ impl SuiteTask {
         let xml = scene_xml(def.id, &(def.objects)());
         let model = MjModel::from_xml_string(&xml).map_err(|e| Error::backend("mujoco", e))?;
         Ok(Arc::new(SuiteTask { def, model: Arc::new(model) }))
+    }
+
+    /// Task `id` with MuJoCo's sleep turned off: resting objects are simulated every step, as
+    /// before the suite let them sleep (see [`super::scene`]). For measuring what sleep saves
+    /// (`tempo bench env`); the suite's tasks always sleep.
+    pub fn load_awake(id: &str) -> Result<Arc<Self>> {
+        let task = Self::load(id)?;
+        let mut model = (*task.model).clone();
+        model.opt_mut().enableflags &= !(MjtEnableBit::mjENBL_SLEEP as i32);
+        Ok(Arc::new(SuiteTask { def: task.def, model: Arc::new(model) }))
     }
 
     /// The task's description.
