@@ -104,7 +104,9 @@ class LeRobotWam:
         execute = execution_horizon or getattr(config, "n_action_steps", None) or chunk
         if not 1 <= execute <= chunk:
             raise ValueError(f"execution_horizon {execute} is outside 1..={chunk} (the chunk length)")
-        self.device = next(iter(policy.parameters())).device
+        weights = next(iter(policy.parameters()), None)
+        fallback = torch.device(getattr(config, "device", None) or "cpu")
+        self.device = weights.device if weights is not None else fallback
         self.spec = tempowam.ModelSpec(
             name or f"lerobot-{getattr(config, 'type', type(policy).__name__)}",
             action_dim=action_dim,
