@@ -1,7 +1,9 @@
 //! `tempo bench monitor`: per-decision latency (p50 / p99, batch 1, one thread) of the trained RPM on
-//! every runtime compiled in, with shared features and with own encoding, as a share of one
-//! FastWAM-style call on the same runtime, and against the machine's physical floor: the time one
-//! core takes to read the monitor's weight bytes once (a batch-1 decision streams every weight).
+//! every runtime compiled in, at every precision its card has a step graph for (fp32 also with own
+//! encoding), as a share of one FastWAM-style call on the same runtime, and against the machine's
+//! physical floor: the time one core takes to read the monitor's fp32 weight bytes once (a batch-1
+//! decision streams every weight). The cells are timed in interleaved rounds, each followed by a
+//! round of the floor, so that a drift of the machine's speed falls on every cell alike.
 
 use std::path::Path;
 use std::time::Instant;
@@ -10,19 +12,22 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use tempo_adapters::monitor::RpmMonitor;
-use tempo_backends::{FeatureSource, MonitorCard, Runtime, RuntimeOptions};
+use tempo_backends::{FeatureSource, MonitorCard, Precision, Runtime, RuntimeOptions};
 use tempo_core::quantile::nearest_rank;
-use tempo_core::{InferRequest, MonitorQuery, Observation, ProgressMonitor, TaskInfo};
+use tempo_core::{InferRequest, MonitorQuery, Observation, ProgressMonitor, TaskInfo, write_atomic};
 
 use crate::bench_model::compiled_runtimes;
 use crate::floor::Streams;
+use crate::machine::Machine;
 use crate::output::{Table, write_json};
 
-/// One (runtime, feature source) cell.
+/// One (runtime, precision, feature source) cell.
 #[derive(Debug, Clone, Serialize)]
 pub struct MonitorRow {
     /// Runtime.
     pub runtime: String,
+    /// Precision of the step graph (`fp32`, `bf16`, `int8`).
+    pub precision: String,
     /// `shared` or `own`.
     pub source: String,
     /// Median per-decision latency (ms).
@@ -51,10 +56,12 @@ pub struct MonitorBench {
     pub monitor: String,
     /// Its parameters.
     pub parameters: usize,
-    /// Decisions timed per cell.
+    /// Decisions timed per cell and slice length.
     pub decisions: usize,
-    /// This machine's CPU.
-    pub cpu: String,
+    /// Rounds: each times a share of every cell's decisions in turn, with a floor round after each.
+    pub rounds: usize,
+    /// The machine: CPU, caches, the instruction sets detected, load before and after.
+    pub machine: Machine,
     /// The floor of one decision here, measured between the decisions.
     pub floor: Floor,
     /// FastWAM-style call p50 per runtime (ms).
@@ -115,9 +122,26 @@ fn recurrent_weights(cfg: &tempo_backends::rpm::RpmConfig) -> usize {
     3 * cfg.d * (cfg.d + 1)
 }
 
-/// Runs the benchmark for the monitor at `dir` beside the model at `wam`.
+/// One cell while it is timed: its monitor and the latencies of its decisions so far.
+struct Cell {
+    runtime: Runtime,
+    precision: Precision,
+    source: FeatureSource,
+    monitor: RpmMonitor,
+    at_n_p: Vec<f64>,
+    at_one: Vec<f64>,
+}
+
+/// Rounds of [`run`]: each times a tenth of every cell's decisions, the cells one after another.
+pub const ROUNDS: usize = 10;
+
+/// Runs the benchmark for the monitor at `dir` beside the model at `wam`: `decisions` per cell and
+/// slice length, spread over [`ROUNDS`] rounds that visit every cell in turn. With `json`, writes
+/// it there and its markdown beside it (`.md`).
 pub fn run(dir: &Path, wam: &Path, decisions: usize, json: Option<&Path>) -> anyhow::Result<MonitorBench> {
-    anyhow::ensure!(decisions >= 10, "--decisions must be at least 10");
+    let rounds = ROUNDS;
+    anyhow::ensure!(decisions >= 10 * rounds, "--decisions must be at least {}", 10 * rounds);
+    let machine = Machine::read();
     let card = MonitorCard::load(dir)?;
     let cfg = card.config;
     let opts = RuntimeOptions { threads: 1 };
@@ -126,16 +150,20 @@ pub fn run(dir: &Path, wam: &Path, decisions: usize, json: Option<&Path>) -> any
     let instruction = card.instructions[0].clone();
     let task = TaskInfo::new("bench", instruction.clone(), "clean", 100.0);
     let mut rng = ChaCha8Rng::seed_from_u64(3);
-    let (mut rows, mut wam_calls) = (Vec::new(), Vec::new());
+    let (mut cells, mut wam_calls) = (Vec::new(), Vec::new());
+    let mean = tempo_backends::ModelCard::load(wam)?.normalization.state.mean;
+    let obs = Observation::new(mean, "bench", instruction.clone());
     for runtime in
         compiled_runtimes().into_iter().filter(|r| *r != Runtime::Burn(tempo_backends::BurnDevice::Wgpu))
     {
-        if card.weights(runtime).is_err() {
+        let precisions: Vec<Precision> = Precision::ALL
+            .into_iter()
+            .filter(|&p| card.clone().with_precision(p).weights(runtime).is_ok())
+            .collect();
+        if precisions.is_empty() {
             continue; // no exported step graph for this runtime
         }
         let mut model = tempo_adapters::zoo::load(wam, runtime, opts)?;
-        let mean = tempo_backends::ModelCard::load(wam)?.normalization.state.mean;
-        let obs = Observation::new(mean, "bench", instruction.clone());
         let mut t = Vec::new();
         for seed in 0..60 {
             let s = Instant::now();
@@ -144,27 +172,42 @@ pub fn run(dir: &Path, wam: &Path, decisions: usize, json: Option<&Path>) -> any
                 t.push(s.elapsed().as_secs_f64() * 1e3);
             }
         }
-        let wam_ms = quantiles(t).0;
-        wam_calls.push((runtime.to_string(), wam_ms));
-        for source in [FeatureSource::Shared, FeatureSource::Own] {
-            let mut m = RpmMonitor::open(dir, runtime, opts, Some(source))?;
-            let features: Vec<f32> = (0..cfg.feature_dim).map(|_| rng.random::<f32>()).collect();
-            let slice: Vec<f32> =
-                (0..card.n_p * cfg.action_dim).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect();
-            // Episodes of 10 decisions on slices of n_t actions; the first 10 decisions warm up.
-            let mut time = |n_t: usize| -> anyhow::Result<(f64, f64)> {
-                let mut times = Vec::with_capacity(decisions);
+        wam_calls.push((runtime.to_string(), quantiles(t).0));
+        for precision in precisions {
+            let sources: &[FeatureSource] = match precision {
+                Precision::Fp32 => &[FeatureSource::Shared, FeatureSource::Own],
+                _ => &[FeatureSource::Shared],
+            };
+            for &source in sources {
+                let monitor = RpmMonitor::open_at(dir, runtime, opts, Some(source), Some(precision))?;
+                cells.push(Cell {
+                    runtime,
+                    precision,
+                    source,
+                    monitor,
+                    at_n_p: Vec::new(),
+                    at_one: Vec::new(),
+                });
+            }
+        }
+    }
+    let features: Vec<f32> = (0..cfg.feature_dim).map(|_| rng.random::<f32>()).collect();
+    let slice: Vec<f32> = (0..card.n_p * cfg.action_dim).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect();
+    let per_round = decisions / rounds;
+    for _ in 0..rounds {
+        for cell in &mut cells {
+            for n_t in [card.n_p, 1] {
+                // Episodes of 10 decisions on slices of n_t actions; the first 10 decisions warm up.
                 let mut v_prev = None;
-                for i in 0..decisions + 10 {
+                for i in 0..per_round + 10 {
                     if i % 10 == 0 {
-                        m.reset();
+                        cell.monitor.reset();
                         v_prev = None;
                     }
-                    let slice = &slice[..n_t * cfg.action_dim];
                     let q = MonitorQuery::new(
                         &obs,
                         &task,
-                        slice,
+                        &slice[..n_t * cfg.action_dim],
                         cfg.action_dim,
                         n_t,
                         v_prev,
@@ -173,48 +216,50 @@ pub fn run(dir: &Path, wam: &Path, decisions: usize, json: Option<&Path>) -> any
                     )
                     .with_features(Some(&features));
                     let s = Instant::now();
-                    v_prev = Some(m.estimate(&q)?);
+                    v_prev = Some(cell.monitor.estimate(&q)?);
                     if i >= 10 {
-                        times.push(s.elapsed().as_secs_f64() * 1e3);
+                        let ms = s.elapsed().as_secs_f64() * 1e3;
+                        if n_t == 1 { cell.at_one.push(ms) } else { cell.at_n_p.push(ms) }
                     }
                 }
-                Ok(quantiles(times))
-            };
-            let (p50, p99) = time(card.n_p)?;
-            streams.round(100);
-            let (p50_n1, _) = time(1)?;
-            streams.round(100);
-            rows.push(MonitorRow {
-                runtime: runtime.to_string(),
-                source: format!("{source:?}").to_lowercase(),
-                p50_ms: p50,
-                p99_ms: p99,
-                pct_of_wam_call: 100.0 * p50 / wam_ms,
-                p50_over_floor: f64::NAN,
-                p99_over_floor: f64::NAN,
-                p50_over_reread_floor: f64::NAN,
-                p50_n1_ms: p50_n1,
-                act_step_ms: (p50 - p50_n1) / (card.n_p.max(2) - 1) as f64,
-            });
+                streams.round(50);
+            }
         }
     }
     let floor = Floor::of(&streams, card.n_p);
-    for r in &mut rows {
-        r.p50_over_floor = r.p50_ms / floor.one_read_ms;
-        r.p99_over_floor = r.p99_ms / floor.one_read_ms;
-        r.p50_over_reread_floor = r.p50_ms / floor.rereads_ms;
-    }
+    let wam_ms = |r: Runtime| wam_calls.iter().find(|(n, _)| *n == r.name()).map_or(f64::NAN, |c| c.1);
+    let rows = cells
+        .into_iter()
+        .map(|c| {
+            let ((p50, p99), (p50_n1, _)) = (quantiles(c.at_n_p), quantiles(c.at_one));
+            MonitorRow {
+                runtime: c.runtime.to_string(),
+                precision: c.precision.to_string(),
+                source: format!("{:?}", c.source).to_lowercase(),
+                p50_ms: p50,
+                p99_ms: p99,
+                pct_of_wam_call: 100.0 * p50 / wam_ms(c.runtime),
+                p50_over_floor: p50 / floor.one_read_ms,
+                p99_over_floor: p99 / floor.one_read_ms,
+                p50_over_reread_floor: p50 / floor.rereads_ms,
+                p50_n1_ms: p50_n1,
+                act_step_ms: (p50 - p50_n1) / (card.n_p.max(2) - 1) as f64,
+            }
+        })
+        .collect();
     let bench = MonitorBench {
         monitor: card.name.clone(),
         parameters: card.parameters,
         decisions,
-        cpu: crate::output::cpu_model(),
+        rounds,
+        machine: machine.finish(),
         floor,
         wam_call_ms: wam_calls,
         rows,
     };
     if let Some(path) = json {
         write_json(path, &bench)?;
+        write_atomic(&path.with_extension("md"), bench.to_markdown().as_bytes())?;
     }
     Ok(bench)
 }
@@ -223,7 +268,7 @@ impl MonitorBench {
     /// A markdown table.
     pub fn to_markdown(&self) -> String {
         let mut t = Table::left_right(
-            &["runtime", "features"],
+            &["runtime", "precision", "features"],
             &[
                 "p50 (ms)",
                 "p99 (ms)",
@@ -238,6 +283,7 @@ impl MonitorBench {
         for r in &self.rows {
             t.row([
                 r.runtime.clone(),
+                r.precision.clone(),
                 r.source.clone(),
                 format!("{:.3}", r.p50_ms),
                 format!("{:.3}", r.p99_ms),
@@ -251,11 +297,12 @@ impl MonitorBench {
         }
         let f = &self.floor;
         format!(
-            "monitor {} ({} parameters), {} decisions per cell, n_t = n_p; CPU {}\n\nfloor of one decision, measured in {} rounds between the decisions: one read of the {:.1} MB of weights {:.3} ms (best round {:.3}; {:.1} GB/s), with the {:.1} MB of recurrent weights read again by each further action {:.3} ms (best {:.3})\n\n{}",
+            "monitor {} ({} parameters), {} decisions per cell and slice length over {} interleaved rounds, n_t = n_p; {}\n\nfloor of one decision (fp32 weights), measured in {} rounds between the decisions: one read of the {:.1} MB of weights {:.3} ms (best round {:.3}; {:.1} GB/s), with the {:.1} MB of recurrent weights read again by each further action {:.3} ms (best {:.3})\n\n{}",
             self.monitor,
             self.parameters,
             self.decisions,
-            self.cpu,
+            self.rounds,
+            self.machine.summary(),
             f.rounds,
             f.weight_bytes as f64 / 1e6,
             f.one_read_ms,

@@ -15,6 +15,8 @@ pub struct Machine {
     pub threads: usize,
     /// The cache levels of CPU 0, from `/sys/devices/system/cpu/cpu0/cache` (empty where absent).
     pub caches: Vec<Cache>,
+    /// The vector instruction sets this CPU has among [`ISA`], detected at run time.
+    pub isa: Vec<&'static str>,
     /// 1-minute load average (`/proc/loadavg`) when [`Machine::read`] ran; `None` where unreadable.
     pub load_before: Option<f64>,
     /// The same when the run ended ([`Machine::finish`]).
@@ -41,6 +43,7 @@ impl Machine {
             cpu: crate::output::cpu_model(),
             threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
             caches: caches(Path::new("/sys/devices/system/cpu/cpu0/cache")),
+            isa: isa(),
             load_before: load_average(),
             load_after: None,
         }
@@ -53,7 +56,7 @@ impl Machine {
     }
 
     /// One line for a bench's console and markdown output, e.g. `AMD EPYC, 2 threads, L1d 48 KiB,
-    /// L2 1024 KiB, L3 32768 KiB, load 0.10 -> 1.95`.
+    /// L2 1024 KiB, L3 32768 KiB, avx2 fma avx512f, load 0.10 -> 1.95`.
     pub fn summary(&self) -> String {
         let mut parts = vec![self.cpu.clone(), format!("{} threads", self.threads)];
         for c in self.caches.iter().filter(|c| c.kind != "Instruction") {
@@ -61,9 +64,49 @@ impl Machine {
             parts.push(format!("{name} {} KiB", c.size_kib));
         }
         let load = |l: Option<f64>| l.map_or_else(|| "?".to_string(), |v| format!("{v:.2}"));
+        if !self.isa.is_empty() {
+            parts.push(self.isa.join(" "));
+        }
         parts.push(format!("load {} -> {}", load(self.load_before), load(self.load_after)));
         parts.join(", ")
     }
+}
+
+/// The instruction sets [`Machine::isa`] looks for: the vector widths, and the int8 (VNNI) and
+/// half-precision (BF16, FP16) dot products that reduced-precision kernels use.
+pub const ISA: [&str; 10] = [
+    "avx2",
+    "fma",
+    "f16c",
+    "avx512f",
+    "avx512bw",
+    "avx512vl",
+    "avx512vnni",
+    "avx512bf16",
+    "avx512fp16",
+    "avxvnni",
+];
+
+/// The members of [`ISA`] this CPU has (`std::arch::is_x86_feature_detected!`; none off x86-64).
+pub fn isa() -> Vec<&'static str> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let has = [
+            std::arch::is_x86_feature_detected!("avx2"),
+            std::arch::is_x86_feature_detected!("fma"),
+            std::arch::is_x86_feature_detected!("f16c"),
+            std::arch::is_x86_feature_detected!("avx512f"),
+            std::arch::is_x86_feature_detected!("avx512bw"),
+            std::arch::is_x86_feature_detected!("avx512vl"),
+            std::arch::is_x86_feature_detected!("avx512vnni"),
+            std::arch::is_x86_feature_detected!("avx512bf16"),
+            std::arch::is_x86_feature_detected!("avx512fp16"),
+            std::arch::is_x86_feature_detected!("avxvnni"),
+        ];
+        ISA.into_iter().zip(has).filter(|(_, h)| *h).map(|(n, _)| n).collect()
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    Vec::new()
 }
 
 fn load_average() -> Option<f64> {
@@ -153,8 +196,14 @@ mod tests {
         assert_eq!(got.len(), 3);
         assert_eq!(got[0], Cache { level: 1, kind: "Data".into(), size_kib: 48, shared_by: 2 });
         assert_eq!(got[2], Cache { level: 3, kind: "Unified".into(), size_kib: 32768, shared_by: 8 });
-        let m =
-            Machine { cpu: "X".into(), threads: 2, caches: got, load_before: Some(0.5), load_after: None };
-        assert_eq!(m.summary(), "X, 2 threads, L1d 48 KiB, L3 32768 KiB, load 0.50 -> ?");
+        let m = Machine {
+            cpu: "X".into(),
+            threads: 2,
+            caches: got,
+            isa: vec!["avx2"],
+            load_before: Some(0.5),
+            load_after: None,
+        };
+        assert_eq!(m.summary(), "X, 2 threads, L1d 48 KiB, L3 32768 KiB, avx2, load 0.50 -> ?");
     }
 }

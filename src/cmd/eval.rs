@@ -33,6 +33,10 @@ pub struct Eval {
     /// The calibration file of `--monitor` (`kappa_task` per task; without one, kappa = 1).
     #[arg(long, requires = "monitor")]
     calibration: Option<PathBuf>,
+    /// The precision of every monitor's step graph (fp32, bf16: tch only, int8: ort only),
+    /// instead of each monitor card's own.
+    #[arg(long)]
+    monitor_precision: Option<tempo_backends::Precision>,
     /// Override the config's runtimes (repeat): native (mock), ort, tch, burn, burn-ndarray, burn-wgpu.
     #[arg(long = "runtime")]
     runtimes: Vec<EvalRuntime>,
@@ -74,8 +78,14 @@ impl Eval {
                     calibration: self.calibration.clone(),
                     source: None,
                     runtime: None,
+                    precision: None,
                 };
                 cfg.monitors.insert(b.clone(), spec);
+            }
+        }
+        if let Some(p) = self.monitor_precision {
+            for m in cfg.monitors.values_mut() {
+                m.precision = Some(p);
             }
         }
         replace(&mut cfg.backbones, self.backbones);

@@ -350,7 +350,7 @@ pub fn open_monitor(
     (horizon, n_p): (usize, usize),
 ) -> Result<(Box<dyn ProgressMonitor>, KappaTable)> {
     let runtime = m.runtime.unwrap_or(runtime);
-    let monitor = tempo_adapters::monitor::RpmMonitor::open(&m.dir, runtime, opts, m.source)?;
+    let monitor = tempo_adapters::monitor::RpmMonitor::open_at(&m.dir, runtime, opts, m.source, m.precision)?;
     let kappa = match &m.calibration {
         Some(path) => {
             let cal = crate::monitor::Calibration::load(path, monitor.card())?;

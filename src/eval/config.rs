@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
-use tempo_backends::{FeatureSource, Runtime};
+use tempo_backends::{FeatureSource, Precision, Runtime};
 use tempo_core::{Config, Error, RateSpan, Result, TempoConfig};
 
 /// The most intra-op threads one model instance may take.
@@ -176,6 +176,9 @@ pub struct MonitorSpec {
     /// Runtime of the monitor (default: the backbone's runtime).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub runtime: Option<Runtime>,
+    /// Precision of its step graph, `fp32`, `bf16` or `int8` (default: the monitor card's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub precision: Option<Precision>,
 }
 
 /// What `tempo eval` runs. Unknown keys are errors.
@@ -233,6 +236,7 @@ impl Default for EvalConfig {
                         calibration: Some(PathBuf::from("monitors/rpm-fastwam-s2/calibration.json")),
                         source: None,
                         runtime: None,
+                        precision: None,
                     },
                 ),
                 (
@@ -242,6 +246,7 @@ impl Default for EvalConfig {
                         calibration: Some(PathBuf::from("monitors/rpm-fastwam-s2/calibration-motus.json")),
                         source: Some(FeatureSource::Own),
                         runtime: None,
+                        precision: None,
                     },
                 ),
             ]),

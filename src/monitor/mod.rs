@@ -5,11 +5,15 @@ pub mod calibrate;
 pub mod features;
 #[cfg(feature = "burn")]
 pub mod palindrome;
+pub mod precision;
+#[cfg(feature = "burn")]
+pub mod precision_traces;
 #[cfg(feature = "burn")]
 pub mod replay;
 pub mod schedule;
 #[cfg(feature = "burn")]
 pub mod sequences;
+pub mod shadow;
 #[cfg(feature = "burn")]
 pub mod traces;
 #[cfg(feature = "burn")]

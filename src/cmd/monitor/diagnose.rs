@@ -1,4 +1,5 @@
-//! `tempo monitor diagnose`: the palindrome construction and the held-out traces.
+//! `tempo monitor diagnose`: the palindrome construction, the held-out traces and the reduced
+//! precisions' decisions against fp32.
 
 use std::path::PathBuf;
 
@@ -19,6 +20,10 @@ pub enum Diagnose {
     /// Progress estimates on the held-out demonstrations against their labels u / T_ep (JSON +
     /// PNG); rollouts get theirs in `tempo report`.
     Traces(Traces),
+    /// A reduced-precision step graph (int8, bf16) against fp32 on the TempoWAM rows of an
+    /// evaluation config: the share of decisions it makes as fp32 does on fp32's episodes, and its
+    /// SR and calls against fp32's 95% intervals (JSON + markdown).
+    Precision(PrecisionArgs),
 }
 
 impl Diagnose {
@@ -27,6 +32,7 @@ impl Diagnose {
         match self {
             Diagnose::Palindrome(d) => d.run(),
             Diagnose::Traces(d) => d.run(),
+            Diagnose::Precision(d) => d.run(),
         }
     }
 }
@@ -141,6 +147,70 @@ impl Traces {
         let all: usize = r.tasks.values().map(|t| t.traces.len()).sum();
         table.row(["all".to_string(), all.to_string(), format!("{:.3}", r.corr), String::new()]);
         println!("{}\nwritten to {}", table.finish(), self.out.display());
+        Ok(())
+    }
+}
+
+/// `tempo monitor diagnose precision`.
+#[derive(clap::Args)]
+pub struct PrecisionArgs {
+    /// The reduced precision: int8 (ort) or bf16 (tch).
+    #[arg(long, default_value = "int8")]
+    precision: tempo_backends::Precision,
+    /// Evaluation config; only its TempoWAM schemes run.
+    #[arg(long, default_value = "configs/eval-full.toml")]
+    config: PathBuf,
+    /// Override the config's first seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Override the config's trials.
+    #[arg(long)]
+    trials: Option<usize>,
+    /// Override the config's tasks (repeat).
+    #[arg(long = "task")]
+    tasks: Vec<String>,
+    /// Output folder (precision.json, precision.md).
+    #[arg(long, default_value = "docs/monitor/precision")]
+    out: PathBuf,
+    /// Also compare on the held-out demonstrations of this monitor's training datasets (which
+    /// must exist: docs/MONITOR.md), with this calibration file's kappa_task.
+    #[arg(long)]
+    heldout_monitor: Option<PathBuf>,
+    /// The calibration file of `--heldout-monitor`.
+    #[arg(long, requires = "heldout_monitor")]
+    heldout_calibration: Option<PathBuf>,
+    #[command(flatten)]
+    cache: Cache,
+    #[command(flatten)]
+    threads: crate::cmd::args::Threads,
+}
+
+impl PrecisionArgs {
+    fn run(self) -> anyhow::Result<()> {
+        let mut cfg = tempowam::eval::EvalConfig::load(&self.config)?;
+        if let Some(s) = self.seed {
+            cfg.seed = s;
+        }
+        if let Some(t) = self.trials {
+            cfg.trials = t;
+        }
+        if !self.tasks.is_empty() {
+            cfg.tasks = self.tasks;
+        }
+        let heldout = match &self.heldout_monitor {
+            Some(m) => {
+                let cal = self.heldout_calibration.clone().unwrap_or_else(|| m.join("calibration.json"));
+                Some(
+                    tempowam::monitor::precision_traces::run(m, &cal, self.precision, &self.cache.cache)
+                        .context("tempo monitor diagnose precision: the held-out demonstrations")?,
+                )
+            }
+            None => None,
+        };
+        let r =
+            tempowam::monitor::precision::run(&cfg, self.precision, self.threads.get(), &self.out, heldout)
+                .context("tempo monitor diagnose precision failed")?;
+        println!("{}\nwritten to {}", r.to_markdown(), self.out.display());
         Ok(())
     }
 }
