@@ -8,36 +8,12 @@
 // Without a runtime the comparison tests are not compiled, and the helpers they use go unused.
 #![cfg_attr(not(any(feature = "tch", feature = "ort", feature = "burn")), allow(dead_code, unused_imports))]
 
-use std::path::PathBuf;
+mod support;
 
-use serde::Deserialize;
-use tempo_backends::{MonitorCard, Runtime, RuntimeOptions, StepInput, open_monitor_step};
+use support::{fixture, io, replay};
+use tempo_backends::{MonitorCard, Runtime};
 
 const TOLERANCE: f32 = 1e-4;
-
-#[derive(Deserialize)]
-struct Decision {
-    features: Vec<f32>,
-    slice: Vec<f32>,
-    n_t: usize,
-    t: usize,
-}
-
-#[derive(Deserialize)]
-struct Episode {
-    task: usize,
-    decisions: Vec<Decision>,
-    v: Vec<f32>,
-}
-
-#[derive(Deserialize)]
-struct Io {
-    episodes: Vec<Episode>,
-}
-
-fn fixture(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)
-}
 
 #[cfg(any(feature = "tch", feature = "ort", feature = "burn"))]
 #[test]
@@ -46,40 +22,9 @@ fn every_runtime_reproduces_pytorch_decision_by_decision() {
     assert!(!runtimes.is_empty(), "built with a runtime feature, yet Runtime::compiled() lists none");
     for name in ["rpm", "rpm-lstm"] {
         let card = MonitorCard::load(fixture(name)).unwrap();
-        let io: Io =
-            serde_json::from_str(&std::fs::read_to_string(fixture(name).join("io.json")).unwrap()).unwrap();
-        let cfg = card.config;
+        let io = io(name);
         for &runtime in &runtimes {
-            let mut step = open_monitor_step(&card, runtime, RuntimeOptions::default())
-                .unwrap_or_else(|e| panic!("{name} on {runtime}: {e}"));
-            let mut worst = 0.0f32;
-            for (e, ep) in io.episodes.iter().enumerate() {
-                let mut state = vec![0.0; card.state_dim()];
-                let mut v_prev = 0.0;
-                for (i, d) in ep.decisions.iter().enumerate() {
-                    let inputs = StepInput {
-                        features: d.features.clone(),
-                        slice: d.slice.clone(),
-                        n_t: d.n_t,
-                        v_prev: (i > 0).then_some(v_prev),
-                        t: d.t,
-                        task: ep.task,
-                        state: state.clone(),
-                    }
-                    .tensors(&cfg);
-                    let out = step.run(&inputs).unwrap_or_else(|e| panic!("{name} on {runtime}: {e}"));
-                    let v = out[0].data[0];
-                    let diff = (v - ep.v[i]).abs();
-                    assert!(
-                        diff <= TOLERANCE,
-                        "{name} on {runtime}: episode {e} decision {i}: v = {v}, PyTorch {} (diff {diff})",
-                        ep.v[i]
-                    );
-                    worst = worst.max(diff);
-                    state.clone_from(&out[1].data);
-                    v_prev = v;
-                }
-            }
+            let worst = replay(&card, runtime, &io, TOLERANCE, name);
             eprintln!("{name} on {runtime}: max |v - v_torch| = {worst:.2e}");
         }
     }

@@ -7,12 +7,10 @@
 
 #![cfg_attr(not(any(feature = "tch", feature = "ort")), allow(dead_code, unused_imports))]
 
-use std::path::PathBuf;
+mod support;
 
-use serde::Deserialize;
-use tempo_backends::{
-    BurnDevice, MonitorCard, Precision, Runtime, RuntimeOptions, StepInput, open_monitor_step,
-};
+use support::{fixture, io, replay};
+use tempo_backends::{BurnDevice, MonitorCard, Precision, Runtime};
 use tempo_core::Error;
 
 /// Max |v - v_fp32| per decision, by precision (v in [0, 1]).
@@ -21,30 +19,6 @@ fn tolerance(p: Precision) -> f32 {
         Precision::Fp32 => 1e-4,
         Precision::Bf16 | Precision::Int8 => 2e-2,
     }
-}
-
-#[derive(Deserialize)]
-struct Decision {
-    features: Vec<f32>,
-    slice: Vec<f32>,
-    n_t: usize,
-    t: usize,
-}
-
-#[derive(Deserialize)]
-struct Episode {
-    task: usize,
-    decisions: Vec<Decision>,
-    v: Vec<f32>,
-}
-
-#[derive(Deserialize)]
-struct Io {
-    episodes: Vec<Episode>,
-}
-
-fn fixture(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)
 }
 
 /// A copy of the GRU fixture's card and weights in a temporary folder, with `edit` applied to
@@ -66,41 +40,11 @@ fn edited_fixture(files: &[&str], edit: impl FnOnce(&mut serde_json::Value)) -> 
 fn reduced_precision_graphs_follow_pytorch_within_their_tolerance() {
     let mut ran = 0;
     for name in ["rpm", "rpm-lstm"] {
-        let io: Io =
-            serde_json::from_str(&std::fs::read_to_string(fixture(name).join("io.json")).unwrap()).unwrap();
+        let io = io(name);
         for precision in [Precision::Int8, Precision::Bf16] {
             for runtime in Runtime::compiled().into_iter().filter(|&r| precision.runs_on(r)) {
                 let card = MonitorCard::load(fixture(name)).unwrap().with_precision(precision);
-                let cfg = card.config;
-                let mut step = open_monitor_step(&card, runtime, RuntimeOptions::default())
-                    .unwrap_or_else(|e| panic!("{name} {precision} on {runtime}: {e}"));
-                let mut worst = 0.0f32;
-                for (e, ep) in io.episodes.iter().enumerate() {
-                    let (mut state, mut v_prev) = (vec![0.0; card.state_dim()], 0.0);
-                    for (i, d) in ep.decisions.iter().enumerate() {
-                        let inputs = StepInput {
-                            features: d.features.clone(),
-                            slice: d.slice.clone(),
-                            n_t: d.n_t,
-                            v_prev: (i > 0).then_some(v_prev),
-                            t: d.t,
-                            task: ep.task,
-                            state: state.clone(),
-                        }
-                        .tensors(&cfg);
-                        let out = step.run(&inputs).unwrap();
-                        let (v, diff) = (out[0].data[0], (out[0].data[0] - ep.v[i]).abs());
-                        assert!(
-                            diff <= tolerance(precision),
-                            "{name} {precision} on {runtime}: episode {e} decision {i}: v = {v}, PyTorch fp32 {} (diff {diff}, tolerance {})",
-                            ep.v[i],
-                            tolerance(precision)
-                        );
-                        worst = worst.max(diff);
-                        state.clone_from(&out[1].data);
-                        v_prev = v;
-                    }
-                }
+                let worst = replay(&card, runtime, &io, tolerance(precision), &format!("{name} {precision}"));
                 eprintln!("{name} {precision} on {runtime}: max |v - v_torch_fp32| = {worst:.2e}");
                 ran += 1;
             }
