@@ -24,7 +24,6 @@ as it is: it picks which graph a runtime loads.
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import os
 import sys
@@ -40,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import quantize_monitor  # noqa: E402
 import rpm_model  # noqa: E402
 from rpm_model import INPUT_NAMES, OUTPUT_NAMES, RpmConfig, RpmStep  # noqa: E402
-from wam_export import _atomic, sha256_file, write_json_atomic  # noqa: E402
+from wam_export import _atomic, monitor_torchscript, sha256_file, write_json_atomic  # noqa: E402
 
 CARD_FORMAT = "tempowam-monitor-card/1"
 OPSET = 17
@@ -172,15 +171,9 @@ def export_step(step: RpmStep, out_dir: Path) -> dict[str, float]:
 
         # TorchScript: trace (no Python branches remain; n_t is read from slice's shape inside
         # the graph, so the length stays dynamic). Saved through a buffer, as train_wam.py does.
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)
-            warnings.filterwarnings("ignore", category=DeprecationWarning)
-            warnings.filterwarnings("ignore", message=".*torch.jit.*deprecated.*")
-            traced = torch.jit.trace(step, trace_inputs, check_trace=False)
-        buf = io.BytesIO()
-        torch.jit.save(traced, buf)
+        ts_bytes = monitor_torchscript(step, trace_inputs)
         ts_path = out_dir / TORCHSCRIPT_FILE
-        _atomic(ts_path, lambda p: p.write_bytes(buf.getvalue()))
+        _atomic(ts_path, lambda p: p.write_bytes(ts_bytes))
         loaded = torch.jit.load(str(ts_path))
         for x, exp in zip(checks, expected):
             d = _diff(exp, _np(loaded(*x)))

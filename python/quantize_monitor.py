@@ -16,10 +16,8 @@ v_prev carried, as a deployment does) within a tolerance per precision on v: TOL
 
 from __future__ import annotations
 
-import io
 import logging
 import tempfile
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +25,7 @@ import torch
 
 import rpm_model
 from rpm_model import INPUT_NAMES, OUTPUT_NAMES, RpmConfig, RpmStep
+from wam_export import monitor_torchscript
 
 INT8_FILE = "rpm_step_int8.onnx"
 BF16_FILE = "rpm_step_bf16.pt"
@@ -248,14 +247,7 @@ def write_bf16(step: RpmStep, trace_inputs: tuple, out: Path) -> None:
     import copy
 
     module = Bf16Step(copy.deepcopy(step)).eval()
-    with torch.no_grad(), warnings.catch_warnings():
-        warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)
-        warnings.filterwarnings("ignore", category=DeprecationWarning)
-        warnings.filterwarnings("ignore", message=".*torch.jit.*deprecated.*")
-        traced = torch.jit.trace(module, trace_inputs, check_trace=False)
-    buf = io.BytesIO()
-    torch.jit.save(traced, buf)
-    out.write_bytes(buf.getvalue())
+    out.write_bytes(monitor_torchscript(module, trace_inputs))
 
 
 def check_episodes(cfg: RpmConfig, seed: int = 7) -> list[tuple[int, list[tuple[torch.Tensor, torch.Tensor, int]]]]:

@@ -29,6 +29,21 @@ _UMASK = os.umask(0)
 os.umask(_UMASK)
 
 
+
+def monitor_torchscript(module: nn.Module, trace_inputs: tuple) -> bytes:
+    """`module` (a monitor step graph) traced on `trace_inputs` as TorchScript, its bytes saved
+    through a buffer (a zip archive saved to a path is named after the temporary file), with the
+    tracer's and torch.jit's deprecation warnings silenced: the step has no Python branches left and
+    reads n_t from the slice's shape, so the traced length stays dynamic."""
+    with torch.no_grad(), warnings.catch_warnings():
+        warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)
+        warnings.filterwarnings("ignore", category=DeprecationWarning)
+        warnings.filterwarnings("ignore", message=".*torch.jit.*deprecated.*")
+        traced = torch.jit.trace(module, trace_inputs, check_trace=False)
+    buf = io.BytesIO()
+    torch.jit.save(traced, buf)
+    return buf.getvalue()
+
 def _tmp(path: Path) -> Path:
     return path.with_name(f".{path.name}.{os.getpid()}.tmp")
 
