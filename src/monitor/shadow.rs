@@ -56,11 +56,7 @@ impl Rule {
     /// estimate described.
     pub fn decide(&self, d: &DecisionRecord, v_t: f32, u_ref: usize) -> Decision {
         let s = &d.signals;
-        let span = match self.span {
-            RateSpan::Slice => d.n_t,
-            RateSpan::Elapsed => (d.u + d.n_t).saturating_sub(u_ref),
-        }
-        .max(1);
+        let span = self.span.between(d.u, d.n_t, u_ref);
         let ratio = (v_t - s.v_prev) / span as f32 / s.rho_need / (s.kappa * s.delta);
         if ratio >= self.threshold { Decision::Continue } else { Decision::Replan }
     }

@@ -54,9 +54,15 @@ pub enum RateSpan {
 impl RateSpan {
     /// The span of one decision, at least 1.
     pub fn steps(self, cx: &RateContext) -> usize {
+        self.between(cx.u, cx.n_t, cx.u_ref)
+    }
+
+    /// The span of a decision at step `u` over a slice of `n_t`, when the previous estimate
+    /// described step `u_ref` (see [`RateContext`]); at least 1.
+    pub fn between(self, u: usize, n_t: usize, u_ref: usize) -> usize {
         let span = match self {
-            RateSpan::Slice => cx.n_t,
-            RateSpan::Elapsed => (cx.u + cx.n_t).saturating_sub(cx.u_ref),
+            RateSpan::Slice => n_t,
+            RateSpan::Elapsed => (u + n_t).saturating_sub(u_ref),
         };
         span.max(1)
     }
