@@ -67,11 +67,33 @@ def gemm_to_matmul(model) -> int:
     return n
 
 
-def unroll_act_gru(model) -> None:
+def gru_gates(mk, xt: str, h_in: str, h_out: str, r_t: str, r_b: str, split: str, p: str = "") -> list:
+    """The nodes of one GRU step (ONNX gate order z, r, h; linear_before_reset = 1): `h_out` from
+    the input projection `xt` [1, 3d] (bias included) and `h_in` [1, d], with the hidden-to-hidden
+    matrix `r_t` [d, 3d] and its bias `r_b`. Every name but the inputs and `h_out` is prefixed `p`."""
+    return [
+        mk("MatMul", [h_in, r_t], [f"{p}hr0"], name=f"{p}hidden"),
+        mk("Add", [f"{p}hr0", r_b], [f"{p}hr"], name=f"{p}hidden_bias"),
+        mk("Split", [xt, split], [f"{p}xz", f"{p}xr", f"{p}xh"], axis=-1, name=f"{p}split_x"),
+        mk("Split", [f"{p}hr", split], [f"{p}hz", f"{p}hrr", f"{p}hh"], axis=-1, name=f"{p}split_h"),
+        mk("Add", [f"{p}xz", f"{p}hz"], [f"{p}az"], name=f"{p}az"), mk("Sigmoid", [f"{p}az"], [f"{p}z"], name=f"{p}z"),
+        mk("Add", [f"{p}xr", f"{p}hrr"], [f"{p}ar"], name=f"{p}ar"), mk("Sigmoid", [f"{p}ar"], [f"{p}r"], name=f"{p}r"),
+        mk("Mul", [f"{p}r", f"{p}hh"], [f"{p}rh"], name=f"{p}rh"),
+        mk("Add", [f"{p}xh", f"{p}rh"], [f"{p}an"], name=f"{p}an"),
+        mk("Tanh", [f"{p}an"], [f"{p}n"], name=f"{p}n"),
+        # h = (1 - z) * n + z * h_in = n + z * (h_in - n)
+        mk("Sub", [h_in, f"{p}n"], [f"{p}hmn"], name=f"{p}hmn"), mk("Mul", [f"{p}z", f"{p}hmn"], [f"{p}zh"], name=f"{p}zh"),
+        mk("Add", [f"{p}n", f"{p}zh"], [h_out], name=f"{p}h_out"),
+    ]
+
+
+def unroll_act_gru(model, fixed_n_t: int | None = None) -> None:
     """Replaces the action encoder's GRU node (batch 1, h0 = 0, linear_before_reset = 1, the
     slice transposed to [n_t, 1, A] before it) by the input projections of all n_t actions as one
-    MatMul and a Loop over the actions whose body computes the hidden-to-hidden MatMul and the
-    gates (ONNX gate order z, r, h), leaving Y_h as the GRU gave it."""
+    MatMul and the hidden-to-hidden MatMul and the gates per action, leaving Y_h as the GRU gave
+    it: in a `Loop` over the actions, or, with `fixed_n_t`, written out `fixed_n_t` times (a graph
+    that then takes slices of exactly that length; the route measurement of
+    python/bench_monitor_routes.py)."""
     from onnx import TensorProto, helper, numpy_helper
 
     grus = [n for n in model.graph.node if n.op_type == "GRU"]
@@ -102,48 +124,51 @@ def unroll_act_gru(model) -> None:
     h0 = const(f"{p}/h0", np.zeros((1, d), np.float32))
     split = const(f"{p}/split", np.array([d, d, d], np.int64))
     x, xw = f"{p}/x", f"{p}/xw"
-    outer = [
-        helper.make_node("Squeeze", ["slice", axis0], [x], name=f"{p}/squeeze"),          # [n_t, A]
-        helper.make_node("MatMul", [x, w_t], [f"{p}/xw0"], name=f"{p}/projections"),     # [n_t, 3d]
-        helper.make_node("Add", [f"{p}/xw0", w_b], [xw], name=f"{p}/projections_bias"),
-        helper.make_node("Shape", ["slice"], [f"{p}/shape"], name=f"{p}/shape"),
-        helper.make_node("Gather", [f"{p}/shape", one], [f"{p}/n_t"], axis=0, name=f"{p}/n_t"),
-    ]
     mk = helper.make_node
-    body = helper.make_graph(
-        [
-            mk("Gather", [xw, "i"], ["xt"], axis=0, name="xt"),
-            mk("MatMul", ["h_in", r_t], ["hr0"], name="hidden"),
-            mk("Add", ["hr0", r_b], ["hr"], name="hidden_bias"),
-            mk("Split", ["xt", split], ["xz", "xr", "xh"], axis=-1, name="split_x"),
-            mk("Split", ["hr", split], ["hz", "hrr", "hh"], axis=-1, name="split_h"),
-            mk("Add", ["xz", "hz"], ["az"], name="az"), mk("Sigmoid", ["az"], ["z"], name="z"),
-            mk("Add", ["xr", "hrr"], ["ar"], name="ar"), mk("Sigmoid", ["ar"], ["r"], name="r"),
-            mk("Mul", ["r", "hh"], ["rh"], name="rh"), mk("Add", ["xh", "rh"], ["an"], name="an"),
-            mk("Tanh", ["an"], ["n"], name="n"),
-            # h = (1 - z) * n + z * h_in = n + z * (h_in - n)
-            mk("Sub", ["h_in", "n"], ["hmn"], name="hmn"), mk("Mul", ["z", "hmn"], ["zh"], name="zh"),
-            mk("Add", ["n", "zh"], ["h_out"], name="h_out"),
-            mk("Identity", ["cond_in"], ["cond_out"], name="cond"),
-        ],
-        "act_gru_step",
-        [helper.make_tensor_value_info("i", TensorProto.INT64, []),
-         helper.make_tensor_value_info("cond_in", TensorProto.BOOL, []),
-         helper.make_tensor_value_info("h_in", TensorProto.FLOAT, [1, d])],
-        [helper.make_tensor_value_info("cond_out", TensorProto.BOOL, []),
-         helper.make_tensor_value_info("h_out", TensorProto.FLOAT, [1, d])],
-    )
-    loop = [
-        mk("Loop", [f"{p}/n_t", "", h0], [f"{p}/h_n"], body=body, name=f"{p}/loop"),
-        mk("Unsqueeze", [f"{p}/h_n", axis0], [gru.output[1]], name=f"{p}/y_h"),   # [1, 1, d]
+    outer = [
+        mk("Squeeze", ["slice", axis0], [x], name=f"{p}/squeeze"),          # [n_t, A]
+        mk("MatMul", [x, w_t], [f"{p}/xw0"], name=f"{p}/projections"),     # [n_t, 3d]
+        mk("Add", [f"{p}/xw0", w_b], [xw], name=f"{p}/projections_bias"),
     ]
+    if fixed_n_t is None:
+        body = helper.make_graph(
+            [mk("Gather", [xw, "i"], ["xt"], axis=0, name="xt"),
+             *gru_gates(mk, "xt", "h_in", "h_out", r_t, r_b, split),
+             mk("Identity", ["cond_in"], ["cond_out"], name="cond")],
+            "act_gru_step",
+            [helper.make_tensor_value_info("i", TensorProto.INT64, []),
+             helper.make_tensor_value_info("cond_in", TensorProto.BOOL, []),
+             helper.make_tensor_value_info("h_in", TensorProto.FLOAT, [1, d])],
+            [helper.make_tensor_value_info("cond_out", TensorProto.BOOL, []),
+             helper.make_tensor_value_info("h_out", TensorProto.FLOAT, [1, d])],
+        )
+        recurrence = [
+            mk("Shape", ["slice"], [f"{p}/shape"], name=f"{p}/shape"),
+            mk("Gather", [f"{p}/shape", one], [f"{p}/n_t"], axis=0, name=f"{p}/n_t"),
+            mk("Loop", [f"{p}/n_t", "", h0], [f"{p}/h_n"], body=body, name=f"{p}/loop"),
+        ]
+    else:
+        if fixed_n_t < 1:
+            raise PrecisionError(f"fixed_n_t must be at least 1, got {fixed_n_t}")
+        if fixed_n_t == 1:
+            rows = [mk("Identity", [xw], [f"{p}/x0"], name=f"{p}/rows")]
+        else:   # opset 17's Split takes the sizes as an input
+            rows = [mk("Split", [xw, const(f"{p}/ones", np.ones(fixed_n_t, np.int64))],
+                       [f"{p}/x{i}" for i in range(fixed_n_t)], axis=0, name=f"{p}/rows")]
+        h = h0
+        recurrence = rows
+        for i in range(fixed_n_t):
+            h_next = f"{p}/h_n" if i == fixed_n_t - 1 else f"{p}/h{i + 1}"
+            recurrence += gru_gates(mk, f"{p}/x{i}", h, h_next, r_t, r_b, split, p=f"{p}/step{i}/")
+            h = h_next
+    tail = [mk("Unsqueeze", [f"{p}/h_n", axis0], [gru.output[1]], name=f"{p}/y_h")]   # [1, 1, d]
     if any(gru.output[0] in n.input for n in model.graph.node):
         raise PrecisionError("the step graph reads act_gru's full output sequence Y; only Y_h is rebuilt")
     nodes = []
     for n in model.graph.node:
         if n is transpose:
             continue
-        nodes.extend(outer + loop if n is gru else [n])
+        nodes.extend(outer + recurrence + tail if n is gru else [n])
     del model.graph.node[:]
     model.graph.node.extend(nodes)
 
@@ -205,18 +230,27 @@ def drop_unused_initializers(model) -> None:
     model.graph.initializer.extend(keep)
 
 
-def write_int8(fp32_onnx: Path, out: Path) -> None:
+def matmul_graph(fp32_onnx: Path, fixed_n_t: int | None = None):
+    """The fp32 ONNX step graph with every weight matrix a MatMul and the action encoder's GRU
+    written out (`unroll_act_gru`): what the int8 graph quantises, and an fp32 route of its own."""
+    import onnx
+
+    model = onnx.load(str(fp32_onnx))
+    gemm_to_matmul(model)
+    unroll_act_gru(model, fixed_n_t)
+    drop_dead_nodes(model)
+    drop_unused_initializers(model)
+    onnx.checker.check_model(model)
+    return model
+
+
+def write_int8(fp32_onnx: Path, out: Path, fixed_n_t: int | None = None) -> None:
     """Writes the int8 step graph at `out` from the fp32 ONNX step graph (not atomic: the caller
     writes to a temporary path)."""
     import onnx
     from onnxruntime.quantization import QuantType, quantize_dynamic
 
-    model = onnx.load(str(fp32_onnx))
-    gemm_to_matmul(model)
-    unroll_act_gru(model)
-    drop_dead_nodes(model)
-    drop_unused_initializers(model)
-    onnx.checker.check_model(model)
+    model = matmul_graph(fp32_onnx, fixed_n_t)
     with tempfile.TemporaryDirectory() as tmp:
         plain, quantised = Path(tmp) / "matmul.onnx", Path(tmp) / "int8.onnx"
         onnx.save(model, str(plain))

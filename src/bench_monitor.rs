@@ -52,6 +52,8 @@ pub struct MonitorRow {
 /// The benchmark.
 #[derive(Debug, Clone, Serialize)]
 pub struct MonitorBench {
+    /// The command line that made it.
+    pub command: String,
     /// Monitor name.
     pub monitor: String,
     /// Its parameters.
@@ -132,15 +134,26 @@ struct Cell {
     at_one: Vec<f64>,
 }
 
-/// Rounds of [`run`]: each times a tenth of every cell's decisions, the cells one after another.
+/// Rounds of [`run`] by default: each times a tenth of every cell's decisions, the cells one after
+/// another.
 pub const ROUNDS: usize = 10;
 
 /// Runs the benchmark for the monitor at `dir` beside the model at `wam`: `decisions` per cell and
-/// slice length, spread over [`ROUNDS`] rounds that visit every cell in turn. With `json`, writes
+/// slice length, spread over `rounds` rounds that visit every cell in turn. With `json`, writes
 /// it there and its markdown beside it (`.md`).
-pub fn run(dir: &Path, wam: &Path, decisions: usize, json: Option<&Path>) -> anyhow::Result<MonitorBench> {
-    let rounds = ROUNDS;
-    anyhow::ensure!(decisions >= 10 * rounds, "--decisions must be at least {}", 10 * rounds);
+pub fn run(
+    dir: &Path,
+    wam: &Path,
+    decisions: usize,
+    rounds: usize,
+    json: Option<&Path>,
+) -> anyhow::Result<MonitorBench> {
+    anyhow::ensure!(rounds >= 1, "--rounds must be at least 1");
+    anyhow::ensure!(
+        decisions >= 10 * rounds,
+        "--decisions must be at least 10 per round ({} for {rounds} rounds)",
+        10 * rounds
+    );
     let machine = Machine::read();
     let card = MonitorCard::load(dir)?;
     let cfg = card.config;
@@ -248,6 +261,7 @@ pub fn run(dir: &Path, wam: &Path, decisions: usize, json: Option<&Path>) -> any
         })
         .collect();
     let bench = MonitorBench {
+        command: std::env::args().collect::<Vec<_>>().join(" "),
         monitor: card.name.clone(),
         parameters: card.parameters,
         decisions,
@@ -297,7 +311,8 @@ impl MonitorBench {
         }
         let f = &self.floor;
         format!(
-            "monitor {} ({} parameters), {} decisions per cell and slice length over {} interleaved rounds, n_t = n_p; {}\n\nfloor of one decision (fp32 weights), measured in {} rounds between the decisions: one read of the {:.1} MB of weights {:.3} ms (best round {:.3}; {:.1} GB/s), with the {:.1} MB of recurrent weights read again by each further action {:.3} ms (best {:.3})\n\n{}",
+            "`{}`\n\nmonitor {} ({} parameters), {} decisions per cell and slice length over {} interleaved rounds, n_t = n_p; {}\n\nfloor of one decision (fp32 weights), measured in {} rounds between the decisions: one read of the {:.1} MB of weights {:.3} ms (best round {:.3}; {:.1} GB/s), with the {:.1} MB of recurrent weights read again by each further action {:.3} ms (best {:.3})\n\n{}",
+            self.command,
             self.monitor,
             self.parameters,
             self.decisions,

@@ -154,3 +154,11 @@ fn train_calibrate_and_trace_a_small_monitor() {
     ok(&train(&ds, &dir.join("m2"), &[]));
     assert_eq!(cached(), before + 1, "the new frames got their own cache file");
 }
+
+#[test]
+fn bench_monitor_refuses_rounds_it_cannot_run() {
+    let e = err(&tempo(&["bench", "monitor", "--rounds", "0"]));
+    assert!(e.contains("--rounds must be at least 1"), "{e}");
+    let e = err(&tempo(&["bench", "monitor", "--rounds", "20", "--decisions", "100"]));
+    assert!(e.contains("--decisions must be at least 10 per round (200 for 20 rounds)"), "{e}");
+}

@@ -132,15 +132,23 @@ pub struct MonitorBench {
     /// Decisions timed per cell.
     #[arg(long, default_value_t = 500)]
     decisions: usize,
+    /// Rounds, each over every cell in turn (with a floor round after each cell).
+    #[arg(long, default_value_t = tempowam::bench_monitor::ROUNDS)]
+    rounds: usize,
     #[command(flatten)]
     json: Json,
 }
 
 impl MonitorBench {
     fn run(self) -> anyhow::Result<()> {
-        let b =
-            tempowam::bench_monitor::run(&self.monitor, &self.wam, self.decisions, self.json.json.as_deref())
-                .context("tempo bench monitor failed")?;
+        let b = tempowam::bench_monitor::run(
+            &self.monitor,
+            &self.wam,
+            self.decisions,
+            self.rounds,
+            self.json.json.as_deref(),
+        )
+        .context("tempo bench monitor failed")?;
         println!("tempo bench monitor: one intra-op thread, batch 1\n\n{}", b.to_markdown());
         Ok(())
     }

@@ -135,6 +135,20 @@ pub struct Row {
     pub tasks_inside: usize,
     /// Tasks.
     pub tasks: usize,
+    /// The tasks whose reduced SR or calls lie outside fp32's per-task intervals, with both
+    /// outcomes.
+    pub outside: Vec<TaskOutcome>,
+}
+
+/// One task's outcomes at both precisions.
+#[derive(Debug, Clone, Serialize)]
+pub struct TaskOutcome {
+    /// Task.
+    pub task: String,
+    /// fp32 deciding.
+    pub fp32: Outcome,
+    /// The reduced monitor deciding.
+    pub reduced: Outcome,
 }
 
 /// What `precision.json` holds.
@@ -299,8 +313,17 @@ pub fn run(
         let a: Vec<&[EpisodeReport]> = a_eps.iter().map(Vec::as_slice).collect();
         let b: Vec<&[EpisodeReport]> = b_eps.iter().map(Vec::as_slice).collect();
         let (fa, fb) = (Outcome::of(&a), Outcome::of(&b));
-        let tasks_inside =
-            a.iter().zip(&b).filter(|(x, y)| Outcome::of(&[x]).holds(&Outcome::of(&[y]))).count();
+        let outside: Vec<TaskOutcome> = jobs
+            .iter()
+            .zip(a.iter().zip(&b))
+            .map(|(&k, (x, y))| TaskOutcome {
+                task: fp32_plan.task(k).to_string(),
+                fp32: Outcome::of(&[x]),
+                reduced: Outcome::of(&[y]),
+            })
+            .filter(|t| !t.fp32.holds(&t.reduced))
+            .collect();
+        let tasks_inside = a.len() - outside.len();
         total.add(agreement);
         rows.push(Row {
             backbone: fp32_plan.backbone(key).name.clone(),
@@ -312,6 +335,7 @@ pub fn run(
             reduced: fb,
             tasks_inside,
             tasks: a.len(),
+            outside,
         });
     }
     let resolved = fp32_plan.config().clone();
@@ -354,6 +378,7 @@ impl PrecisionReport {
                 "calls reduced",
                 "inside",
                 "tasks inside",
+                "outside: task (successes, calls fp32 -> reduced)",
             ],
         );
         let ci = |c: Option<[f64; 2]>| {
@@ -374,18 +399,32 @@ impl PrecisionReport {
                 format!("{:.2}", r.reduced.calls),
                 if r.inside { "yes" } else { "no" }.to_string(),
                 format!("{} / {}", r.tasks_inside, r.tasks),
+                r.outside
+                    .iter()
+                    .map(|t| {
+                        format!(
+                            "{} ({} -> {}, {:.2} -> {:.2})",
+                            t.task, t.fp32.successes, t.reduced.successes, t.fp32.calls, t.reduced.calls
+                        )
+                    })
+                    .collect::<Vec<_>>()
+                    .join("; "),
             ]);
         }
         #[cfg(feature = "burn")]
         let heldout = self.heldout.as_ref().map_or_else(String::new, |h| {
             format!(
-                "On the {} held-out demonstrations of {:?} (decision points of calibration, kappa_task and T_bar of the calibration file, delta' = 1): {} of {} decisions the same ({:.2}%), max |v - v_fp32| {:.4}.\n\n",
+                "On the {} held-out demonstrations of {:?} (decision points of calibration, kappa_task and T_bar of the calibration file, delta' = 1): {} of {} decisions the same ({:.2}%), max |v - v_fp32| {:.4}; {:.1}% of the decisions have fp32's calibrated ratio within {} of the threshold, and those decided differently lie within {:.3} of it (median {:.3}).\n\n",
                 h.episodes,
                 h.datasets,
                 h.agreement.same,
                 h.agreement.decisions,
                 100.0 * h.agreement.fraction(),
-                h.max_abs_diff
+                h.max_abs_diff,
+                100.0 * h.near_threshold as f64 / h.agreement.decisions.max(1) as f64,
+                super::precision_traces::NEAR,
+                h.flipped_margin_max,
+                h.flipped_margin_p50
             )
         });
         #[cfg(not(feature = "burn"))]

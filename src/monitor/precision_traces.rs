@@ -34,9 +34,19 @@ pub struct HeldoutAgreement {
     pub agreement: Agreement,
     /// Max |v_reduced - v_fp32| over every decision.
     pub max_abs_diff: f32,
+    /// Decisions whose fp32 calibrated ratio lies within [`NEAR`] of the threshold.
+    pub near_threshold: usize,
+    /// |fp32's calibrated ratio - threshold| of the decisions the two precisions make differently:
+    /// median and max (0 when none differ). A flip needs fp32's ratio that close to the threshold.
+    pub flipped_margin_p50: f32,
+    /// See `flipped_margin_p50`.
+    pub flipped_margin_max: f32,
     /// Per task id.
     pub tasks: BTreeMap<String, Agreement>,
 }
+
+/// The band around the threshold that [`HeldoutAgreement::near_threshold`] counts.
+pub const NEAR: f32 = 0.05;
 
 /// The runtime that runs `p` (fp32 and int8 on ort, bf16 on tch).
 fn runtime_of(p: Precision) -> Runtime {
@@ -69,8 +79,12 @@ pub fn run(
         episodes: 0,
         agreement: Agreement::default(),
         max_abs_diff: 0.0,
+        near_threshold: 0,
+        flipped_margin_p50: 0.0,
+        flipped_margin_max: 0.0,
         tasks: BTreeMap::new(),
     };
+    let mut flipped_margins = Vec::new();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let mut counter = 0;
     for dir in &datasets {
@@ -106,12 +120,17 @@ pub fn run(
                 let b = reduced.run(&d.step_input(task, v_prev, state_b.clone()).tensors(&card.config))?;
                 let (va, vb) = (a[0].data[0], b[0].data[0]);
                 out.max_abs_diff = out.max_abs_diff.max((va - vb).abs());
-                let decide = |v_t: f32| {
+                let ratio = |v_t: f32| {
                     let cx =
                         RateContext { v_prev: v_prev.unwrap_or(0.0), v_t, n_t: d.n_t, u: p.u, u_ref, t_bar };
-                    rule.rates(&cx).raw_ratio / kappa >= tempo.threshold
+                    rule.rates(&cx).raw_ratio / kappa
                 };
-                let (ca, cb) = (decide(va), decide(vb));
+                let margin = (ratio(va) - tempo.threshold).abs();
+                let (ca, cb) = (ratio(va) >= tempo.threshold, ratio(vb) >= tempo.threshold);
+                out.near_threshold += (margin < NEAR) as usize;
+                if ca != cb {
+                    flipped_margins.push(margin);
+                }
                 let one = Agreement {
                     decisions: 1,
                     same: (ca == cb) as usize,
@@ -129,5 +148,10 @@ pub fn run(
         }
     }
     anyhow::ensure!(out.episodes > 0, "no held-out demonstration in {datasets:?}");
+    flipped_margins.sort_by(f32::total_cmp);
+    if let Some(&max) = flipped_margins.last() {
+        out.flipped_margin_max = max;
+        out.flipped_margin_p50 = flipped_margins[(flipped_margins.len() - 1) / 2];
+    }
     Ok(out)
 }
