@@ -276,6 +276,7 @@ pub fn run(setting: &str, steps: usize, rounds: usize, json: Option<&PathBuf>) -
     };
     if let Some(p) = json {
         write_json(p, &bench)?;
+        tempo_core::write_atomic(&p.with_extension("md"), bench.to_markdown().as_bytes())?;
     }
     Ok(bench)
 }

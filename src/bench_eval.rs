@@ -8,6 +8,7 @@ use serde::Serialize;
 use tempo_core::{EnvSpec, Environment, Executor, Observation, Result, StepOutcome};
 
 use crate::eval::{EvalConfig, EvalPlan, JobKey, SchemeSpec, instance};
+use crate::machine::Machine;
 use crate::output::{Table, write_json};
 use anyhow::Context;
 
@@ -57,6 +58,8 @@ pub struct EvalRate {
     pub scheme_share: f64,
     /// The executor's own share (the rest).
     pub executor_share: f64,
+    /// One-worker episodes per second in each round, to show the spread between rounds.
+    pub per_round_1_worker: Vec<f64>,
 }
 
 /// The benchmark.
@@ -68,6 +71,10 @@ pub struct EvalBench {
     pub tasks: Vec<String>,
     /// Episodes per scheme and worker count.
     pub episodes: usize,
+    /// Rounds: each runs a share of every scheme's episodes in turn, on one worker and then two.
+    pub rounds: usize,
+    /// The machine: CPU, caches, the instruction sets detected, load before and after.
+    pub machine: Machine,
     /// Per scheme.
     pub schemes: Vec<EvalRate>,
 }
@@ -120,43 +127,76 @@ fn episodes(plan: &EvalPlan, seeds: std::ops::Range<u64>) -> anyhow::Result<(f64
     Ok((start.elapsed().as_secs_f64(), parts))
 }
 
-/// Runs the benchmark on the default eval config's backbone, tasks and settings. The shares come
-/// from `Instant` readings around every environment call, model call and decision, whose own cost
-/// (tens of ns) lands in the executor's share: on the toy, where a step costs little more, that
-/// share is an upper bound.
-pub fn run(n: usize, json: Option<&Path>) -> anyhow::Result<EvalBench> {
-    anyhow::ensure!(n >= 2, "--episodes must be at least 2");
+/// Runs the benchmark on the default eval config's backbone, tasks and settings: `n` episodes per
+/// scheme and worker count in `rounds` rounds, each running its share of both schemes' seeds in
+/// turn (the order alternating), so that a drift of the machine's speed touches both alike. The
+/// shares come from `Instant` readings around every environment call, model call and decision,
+/// whose own cost (tens of ns) lands in the executor's share: on the toy, where a step costs
+/// little more, that share is an upper bound.
+pub fn run(n: usize, rounds: usize, json: Option<&Path>) -> anyhow::Result<EvalBench> {
+    anyhow::ensure!(rounds >= 1, "--rounds must be at least 1");
+    anyhow::ensure!(
+        n >= 2 * rounds,
+        "--episodes must be at least 2 per round ({} for {rounds} rounds)",
+        2 * rounds
+    );
+    let machine = Machine::read();
     let cfg = EvalConfig::default();
-    let mut out = Vec::new();
-    for scheme in [SchemeSpec::Fixed(Some(24)), SchemeSpec::Tempo(None)] {
+    let schemes = [SchemeSpec::Fixed(Some(24)), SchemeSpec::Tempo(None)];
+    let mut plans = Vec::new();
+    for scheme in schemes {
         let plan = EvalPlan::resolve(&EvalConfig { schemes: vec![scheme], ..cfg.clone() })?;
         episodes(&plan, 0..(n as u64 / 10).max(1))?; // warm-up
-        let (wall, parts) = episodes(&plan, 0..n as u64)?;
-        let half = n as u64 / 2;
-        let results: Vec<anyhow::Result<(f64, [f64; 3])>> = std::thread::scope(|s| {
-            let a = s.spawn(|| episodes(&plan, 0..half));
-            let b = s.spawn(|| episodes(&plan, half..n as u64));
-            vec![a.join().expect("worker panicked"), b.join().expect("worker panicked")]
-        });
-        // The two workers run side by side: the slower one's wall time is the pair's.
-        let mut slowest: f64 = 0.0;
-        for r in results {
-            slowest = slowest.max(r?.0);
-        }
-        let two = n as f64 / slowest;
-        let one = n as f64 / wall;
-        let share = |x: f64| x / wall;
-        out.push(EvalRate {
-            scheme: scheme.to_string(),
-            episodes_per_s_1_worker: one,
-            episodes_per_s_2_workers: two,
-            scaling: two / one,
-            model_share: share(parts[0]),
-            env_share: share(parts[1]),
-            scheme_share: share(parts[2]),
-            executor_share: 1.0 - share(parts[0] + parts[1] + parts[2]),
-        });
+        plans.push(plan);
     }
+    // Per scheme: one-worker wall, (model, env, scheme) seconds, two-worker wall, per-round rates.
+    let mut acc = vec![(0.0, [0.0; 3], 0.0, Vec::new()); schemes.len()];
+    for round in 0..rounds {
+        let (from, to) = ((n * round / rounds) as u64, (n * (round + 1) / rounds) as u64);
+        let order: Vec<usize> =
+            if round % 2 == 0 { (0..plans.len()).collect() } else { (0..plans.len()).rev().collect() };
+        for i in order {
+            let plan = &plans[i];
+            let (wall, parts) = episodes(plan, from..to)?;
+            let half = from + (to - from) / 2;
+            let results: Vec<anyhow::Result<(f64, [f64; 3])>> = std::thread::scope(|s| {
+                let a = s.spawn(|| episodes(plan, from..half));
+                let b = s.spawn(|| episodes(plan, half..to));
+                vec![a.join().expect("worker panicked"), b.join().expect("worker panicked")]
+            });
+            // The two workers run side by side: the slower one's wall time is the pair's.
+            let mut slowest: f64 = 0.0;
+            for r in results {
+                slowest = slowest.max(r?.0);
+            }
+            let a = &mut acc[i];
+            a.0 += wall;
+            for (sum, x) in a.1.iter_mut().zip(parts) {
+                *sum += x;
+            }
+            a.2 += slowest;
+            a.3.push((to - from) as f64 / wall);
+        }
+    }
+    let out = schemes
+        .iter()
+        .zip(acc)
+        .map(|(scheme, (wall, parts, two_wall, per_round))| {
+            let (one, two) = (n as f64 / wall, n as f64 / two_wall);
+            let share = |x: f64| x / wall;
+            EvalRate {
+                scheme: scheme.to_string(),
+                episodes_per_s_1_worker: one,
+                episodes_per_s_2_workers: two,
+                scaling: two / one,
+                model_share: share(parts[0]),
+                env_share: share(parts[1]),
+                scheme_share: share(parts[2]),
+                executor_share: 1.0 - share(parts[0] + parts[1] + parts[2]),
+                per_round_1_worker: per_round,
+            }
+        })
+        .collect();
     let bench = EvalBench {
         backbone: cfg.backbones[0].clone(),
         tasks: cfg
@@ -165,10 +205,13 @@ pub fn run(n: usize, json: Option<&Path>) -> anyhow::Result<EvalBench> {
             .flat_map(|t| cfg.settings.iter().map(move |s| format!("{t}/{}", s.name())))
             .collect(),
         episodes: n,
+        rounds,
+        machine: machine.finish(),
         schemes: out,
     };
     if let Some(p) = json {
         write_json(p, &bench)?;
+        tempo_core::write_atomic(&p.with_extension("md"), bench.to_markdown().as_bytes())?;
     }
     Ok(bench)
 }
@@ -180,6 +223,7 @@ impl EvalBench {
             &["scheme"],
             &[
                 "episodes/s, 1 worker",
+                "1 worker, rounds min-max",
                 "episodes/s, 2 workers",
                 "scaling",
                 "model",
@@ -193,6 +237,11 @@ impl EvalBench {
             t.row([
                 r.scheme.clone(),
                 format!("{:.0}", r.episodes_per_s_1_worker),
+                format!(
+                    "{:.0}-{:.0}",
+                    r.per_round_1_worker.iter().copied().fold(f64::INFINITY, f64::min),
+                    r.per_round_1_worker.iter().copied().fold(0.0, f64::max)
+                ),
                 format!("{:.0}", r.episodes_per_s_2_workers),
                 format!("{:.2}", r.scaling),
                 pct(r.model_share),
@@ -201,6 +250,12 @@ impl EvalBench {
                 pct(r.executor_share),
             ]);
         }
-        t.finish()
+        format!(
+            "{}\n{} episodes per scheme and worker count in {} interleaved rounds; {}\n",
+            t.finish(),
+            self.episodes,
+            self.rounds,
+            self.machine.summary()
+        )
     }
 }

@@ -12,9 +12,10 @@ use anyhow::Context;
 use serde::Serialize;
 use tempo_backends::{BurnDevice, Family, ModelCard, Part, Runtime, RuntimeOptions};
 use tempo_core::quantile::nearest_rank;
-use tempo_core::{BoxModel, Image, InferRequest, Observation, TaskInfo};
+use tempo_core::{BoxModel, Image, InferRequest, Observation, TaskInfo, write_atomic};
 
 use crate::floor::Streams;
+use crate::machine::Machine;
 use crate::output::{Table, write_json};
 
 /// The batch sizes measured: one chunk, and AAC's five samples in one batched forward.
@@ -79,8 +80,8 @@ pub struct ModelBench {
     pub runtimes: Vec<String>,
     /// One row per cell.
     pub rows: Vec<LatencyRow>,
-    /// This machine's CPU.
-    pub cpu: String,
+    /// The machine: CPU, caches, the instruction sets detected, load before and after.
+    pub machine: Machine,
     /// Each model's floor, measured in rounds between the calls.
     pub floors: Vec<ModelFloor>,
 }
@@ -127,6 +128,7 @@ pub fn run(
         !runtimes.is_empty(),
         "no runtime is compiled in: rebuild with `--features ort,tch,burn`"
     );
+    let machine = Machine::read();
     let opts = RuntimeOptions { threads: 1 };
     let mut cells = Vec::new();
     let mut streams = Vec::new();
@@ -229,11 +231,12 @@ pub fn run(
         models: models.to_vec(),
         runtimes: runtimes.iter().map(|r| r.to_string()).collect(),
         rows,
-        cpu: crate::output::cpu_model(),
+        machine: machine.finish(),
         floors,
     };
     if let Some(path) = json {
         write_json(path, &bench)?;
+        write_atomic(&path.with_extension("md"), bench.to_markdown().as_bytes())?;
     }
     Ok(bench)
 }
@@ -279,9 +282,9 @@ impl ModelBench {
             ]);
         }
         format!(
-            "{}\nEach model's floor on this machine (CPU {}): its weights streamed once per pass a call takes over them, measured between the calls.\n\n{}",
+            "{}\nEach model's floor on this machine ({}): its weights streamed once per pass a call takes over them, measured between the calls.\n\n{}",
             t.finish(),
-            self.cpu,
+            self.machine.summary(),
             f.finish()
         )
     }

@@ -16,6 +16,7 @@ use tempo_core::{Environment, SharedDeltaBook, TempoConfig};
 
 use crate::bar::progress_bar;
 use crate::eval::{EvalConfig, EvalPlan, JobKey, SettingName, default_model_lists, instance};
+use crate::machine::Machine;
 use crate::output::{Table, write_json};
 use crate::pool::run_jobs;
 
@@ -253,8 +254,9 @@ pub struct OverlapBench {
     pub tempo: TempoConfig,
     /// Which seeds chose the overlapped mode's knobs.
     pub tuning: &'static str,
-    /// This machine's CPU.
-    pub cpu: String,
+    /// The machine: CPU, caches, the instruction sets detected, load before and after (the
+    /// figures are in simulated time; the wall seconds are the machine's).
+    pub machine: Machine,
     /// Wall seconds of the run.
     pub wall_seconds: f64,
     /// Rows per latency and scheme.
@@ -314,6 +316,7 @@ pub fn run(
     }
     let bar = progress_bar(jobs.len() * setup.episodes, progress, "{pos}/{len} episodes  eta {eta}");
     let start = Instant::now();
+    let machine = Machine::read();
     let groups = run_jobs(&jobs, setup.threads, |_, &(latency, scheme, key)| -> anyhow::Result<Group> {
         let (task, setting) = (plan.task(key), plan.setting(key));
         let sums = run_group(&plan, setup, latency, scheme, key, &bar)
@@ -344,7 +347,7 @@ pub fn run(
         runtime: cfg.runtimes[0].to_string(),
         tempo: cfg.core.tempo.clone(),
         tuning: TUNING,
-        cpu: crate::output::cpu_model(),
+        machine: machine.finish(),
         wall_seconds: start.elapsed().as_secs_f64(),
         rows,
         groups,

@@ -20,7 +20,8 @@ use tempo_backends::{ModelCard, Runtime, RuntimeOptions};
 use tempo_core::quantile::nearest_rank;
 use tempo_core::{Error, InferRequest, Observation, Result, ResultExt, TaskInfo, WorldActionModel};
 
-use crate::output::{Table, cpu_model, write_json};
+use crate::machine::Machine;
+use crate::output::{Table, write_json};
 
 /// Median and tail of one measured quantity, in ms.
 #[derive(Debug, Clone, Copy, Serialize)]
@@ -59,8 +60,8 @@ pub struct RemoteBench {
     pub name: String,
     /// Runtime (one intra-op thread on both sides).
     pub runtime: String,
-    /// The CPU.
-    pub cpu: String,
+    /// The machine: CPU, caches, the instruction sets detected, load before and after.
+    pub machine: Machine,
     /// Timed calls of each kind.
     pub calls: usize,
     /// Rounds they were spread over.
@@ -108,6 +109,7 @@ pub fn run(
         ));
     }
     runtime.ensure_compiled_in()?;
+    let machine = Machine::read();
     let card = ModelCard::load(model)
         .context_with(|| format!("tempo bench remote: no model in {}", model.display()))?;
     let opts = RuntimeOptions { threads: 1 };
@@ -194,7 +196,7 @@ pub fn run(
         model: model.to_path_buf(),
         name: card.name.clone(),
         runtime: runtime.to_string(),
-        cpu: cpu_model(),
+        machine: machine.finish(),
         calls,
         rounds,
         codec_share: codec.p50_ms / in_process.p50_ms,
@@ -211,6 +213,7 @@ pub fn run(
     };
     if let Some(path) = json {
         write_json(path, &bench)?;
+        tempo_core::write_atomic(&path.with_extension("md"), bench.to_markdown().as_bytes())?;
     }
     Ok(bench)
 }
@@ -242,11 +245,11 @@ impl RemoteBench {
         };
         let (lo, hi) = spread(|r| r.remote_p50_ms / r.in_process_p50_ms);
         format!(
-            "{}\nrequest {} B, response {} B; remote / in-process per round {lo:.3}..{hi:.3}; CPU: {}\n",
+            "{}\nrequest {} B, response {} B; remote / in-process per round {lo:.3}..{hi:.3}; {}\n",
             t.finish(),
             self.bytes.0,
             self.bytes.1,
-            self.cpu
+            self.machine.summary()
         )
     }
 }

@@ -36,11 +36,23 @@ pub struct Cache {
     pub shared_by: usize,
 }
 
+/// This machine's CPU model, from `/proc/cpuinfo` (`unknown` where there is none).
+fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|text| {
+            text.lines().find_map(|l| {
+                l.strip_prefix("model name").map(|v| v.trim_start_matches([' ', '\t', ':']).to_string())
+            })
+        })
+        .unwrap_or_else(|| "unknown".into())
+}
+
 impl Machine {
     /// Reads this machine at the start of a run.
     pub fn read() -> Machine {
         Machine {
-            cpu: crate::output::cpu_model(),
+            cpu: cpu_model(),
             threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
             caches: caches(Path::new("/sys/devices/system/cpu/cpu0/cache")),
             isa: isa(),

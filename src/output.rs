@@ -70,19 +70,6 @@ impl Table {
     }
 }
 
-/// This machine's CPU model, from `/proc/cpuinfo` (`unknown` where there is none), for the JSON
-/// of benchmarks: figures move with the machine.
-pub fn cpu_model() -> String {
-    std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|text| {
-            text.lines().find_map(|l| {
-                l.strip_prefix("model name").map(|v| v.trim_start_matches([' ', '\t', ':']).to_string())
-            })
-        })
-        .unwrap_or_else(|| "unknown".into())
-}
-
 /// Writes `value` as pretty JSON to `path`, atomically.
 pub fn write_json(path: &Path, value: &impl Serialize) -> tempo_core::Result<()> {
     let text =

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 mod common;
 
-use common::{ok, tempo};
+use common::{err, ok, tempo};
 
 fn scratch(name: &str) -> tempfile::TempDir {
     common::scratch_dir("eval-cli", name)
@@ -182,12 +182,18 @@ fn eval_benchmark_writes_json() {
     let tmp = scratch("bench");
     let dir = tmp.path();
     let json = dir.join("eval.json");
-    let text = ok(&tempo(&["bench", "eval", "--episodes", "40", "--json", json.to_str().unwrap()]));
+    let text =
+        ok(&tempo(&["bench", "eval", "--episodes", "40", "--rounds", "2", "--json", json.to_str().unwrap()]));
     assert!(text.contains("| tempowam |"), "{text}");
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["rounds"], 2);
+    assert!(v["machine"]["cpu"].is_string() && v["machine"]["caches"].is_array(), "{v}");
+    let md = std::fs::read_to_string(json.with_extension("md")).unwrap();
+    assert!(md.contains("| tempowam |") && md.contains("2 interleaved rounds"), "{md}");
     let schemes = v["schemes"].as_array().unwrap();
     assert_eq!(schemes.len(), 2);
     for s in schemes {
+        assert_eq!(s["per_round_1_worker"].as_array().unwrap().len(), 2, "{s}");
         let total = ["model_share", "env_share", "scheme_share", "executor_share"]
             .iter()
             .map(|k| s[k].as_f64().unwrap())
@@ -195,6 +201,10 @@ fn eval_benchmark_writes_json() {
         assert!((total - 1.0).abs() < 1e-9, "{s}");
         assert!(s["episodes_per_s_2_workers"].as_f64().unwrap() > 0.0);
     }
+    let e = err(&tempo(&["bench", "eval", "--rounds", "0"]));
+    assert!(e.contains("--rounds must be at least 1"), "{e}");
+    let e = err(&tempo(&["bench", "eval", "--episodes", "6", "--rounds", "4"]));
+    assert!(e.contains("--episodes must be at least 2 per round (8 for 4 rounds)"), "{e}");
 }
 
 #[test]

@@ -146,6 +146,8 @@ fn env_benchmark_writes_json() {
     assert_eq!(v["tasks"][0]["over_reach"]["median"].as_f64().unwrap(), 1.0, "reach over itself");
     assert!(v["reference"]["reach_over_reference"]["median"].as_f64().unwrap() > 0.0);
     assert!(v["machine"]["cpu"].is_string());
+    let md = std::fs::read_to_string(json.with_extension("md")).unwrap();
+    assert!(md.contains("| stack |") && md.contains("Machine: "), "{md}");
     // stack's cubes touch the table and the fingers: contacts, constraint rows, the solver's time.
     let stack = v["tasks"].as_array().unwrap().iter().find(|t| t["task"] == "stack").unwrap();
     assert!(stack["profile"]["ncon"].as_f64().unwrap() > 0.0, "{stack}");

@@ -59,16 +59,20 @@ impl Bench {
 /// `tempo bench eval`.
 #[derive(clap::Args)]
 pub struct EvalBench {
-    /// Episodes per scheme and worker count.
-    #[arg(long, default_value_t = 400)]
+    /// Episodes per scheme and worker count (on the toy a round of fewer than a few hundred is
+    /// timed in under a millisecond, where starting the two workers shows).
+    #[arg(long, default_value_t = 4000)]
     episodes: usize,
+    /// Rounds, each over both schemes in turn.
+    #[arg(long, default_value_t = 5)]
+    rounds: usize,
     #[command(flatten)]
     json: Json,
 }
 
 impl EvalBench {
     fn run(self) -> anyhow::Result<()> {
-        let b = tempowam::bench_eval::run(self.episodes, self.json.json.as_deref())
+        let b = tempowam::bench_eval::run(self.episodes, self.rounds, self.json.json.as_deref())
             .context("tempo bench eval failed")?;
         println!(
             "tempo bench eval: backbone {}, {} episodes per scheme over {}\n",

@@ -99,7 +99,7 @@ impl OverlapBench {
             setup.overlap.period_ms,
             b.wall_seconds,
             setup.threads,
-            b.cpu
+            b.machine.summary()
         );
         let md = b.to_markdown();
         println!("{md}");
