@@ -10,7 +10,8 @@ use anyhow::Context;
 use serde::Serialize;
 use tempo_core::interval::{Z95, format_ci, wilson};
 use tempo_core::overlap::{
-    JerkSums, LeRobotAsync, LeRobotParams, OverlapExecutor, OverlapParams, OverlapReport, SimulatedLatency,
+    JerkSums, LeRobotAsync, LeRobotParams, OverlapExecutor, OverlapParams, OverlapReport, PipelinedModel,
+    SimulatedLatency,
 };
 use tempo_core::{Environment, SharedDeltaBook, TempoConfig};
 
@@ -116,6 +117,12 @@ pub struct Sums {
     pub dropped: usize,
     /// Jerk at switches and inside chunks, all episodes.
     pub jerk: JerkSums,
+    /// Against a remote backbone: calls answered and their summed latency as measured (ms).
+    pub answered: usize,
+    /// See `answered`.
+    pub call_ms: f64,
+    /// Against a remote backbone: control periods whose work ran past their end.
+    pub overruns: usize,
 }
 
 impl Sums {
@@ -150,6 +157,9 @@ impl Sums {
         self.early_starts += o.early_starts;
         self.dropped += o.dropped;
         self.jerk.add(&o.jerk);
+        self.answered += o.answered;
+        self.call_ms += o.call_ms;
+        self.overruns += o.overruns;
     }
 }
 
@@ -171,7 +181,7 @@ pub struct Group {
 /// One (latency, scheme) row, pooled over tasks and settings.
 #[derive(Debug, Clone, Serialize)]
 pub struct Row {
-    /// Simulated latency (ms).
+    /// Simulated latency (ms); against a remote backbone, the mean measured one.
     pub latency_ms: f64,
     /// Scheme.
     pub scheme: OverlapScheme,
@@ -209,6 +219,8 @@ pub struct Row {
 
 impl Row {
     fn new(latency_ms: f64, scheme: OverlapScheme, s: Sums, period_ms: f64) -> Row {
+        // Against a remote backbone the latency is the calls' own, as measured.
+        let latency_ms = if s.answered > 0 { s.call_ms / s.answered as f64 } else { latency_ms };
         let per_success = |x: f64| (s.successes > 0).then(|| x / s.successes as f64);
         let wall = per_success(s.wall_ms_success);
         let floor = per_success(s.steps_success as f64 * period_ms + s.successes as f64 * latency_ms);
@@ -278,6 +290,13 @@ fn eval_config(setup: &OverlapSetup) -> EvalConfig {
     if setup.backbone != "mock" {
         default_model_lists(&mut cfg);
     }
+    // A remote backbone is expected to serve the shipped FastWAM-style model (`tempo serve --model
+    // fastwam`): it gets that model's monitor and calibration.
+    if cfg.is_remote(&setup.backbone)
+        && let Some(m) = cfg.monitors.get("fastwam").cloned()
+    {
+        cfg.monitors.entry(setup.backbone.clone()).or_insert(m);
+    }
     if !setup.tasks.is_empty() {
         cfg.tasks = setup.tasks.clone();
     }
@@ -299,6 +318,11 @@ pub fn run(
     setup.lerobot.validate()?;
     let period = setup.overlap.period_ms;
     let cfg = eval_config(setup);
+    anyhow::ensure!(
+        !cfg.is_remote(&setup.backbone) || setup.latencies_ms == [0.0],
+        "against a remote backbone the latency is the server's own, measured: give no --latency (a \
+         `tempo serve --delay-ms MS` server adds a simulated one)"
+    );
     let plan = EvalPlan::resolve(&cfg)?;
     let mut jobs = Vec::new();
     for &latency in &setup.latencies_ms {
@@ -372,13 +396,11 @@ fn run_group(
 ) -> anyhow::Result<Sums> {
     let cfg = plan.config();
     let period = setup.overlap.period_ms;
-    let mut inst = instance(&plan.build(key))?;
-    let model = SimulatedLatency::new(inst.model, latency, period)?;
+    let Pipelined { mut env, mut monitor, kappa, model, paced } = pipelined(plan, key, latency, period)?;
     let max_steps = cfg.core.executor.max_steps;
     let mut run: Box<Episodes> = match scheme {
         OverlapScheme::TempowamSync | OverlapScheme::TempowamOverlap | OverlapScheme::TempowamOverlapHold => {
-            let monitor = inst.monitor.take().context("TempoWAM needs a backbone with a progress monitor")?;
-            let kappa = std::mem::take(&mut inst.kappa);
+            let monitor = monitor.take().context("TempoWAM needs a backbone with a progress monitor")?;
             let tempo = cfg.core.tempo.build(monitor, kappa, SharedDeltaBook::in_memory())?;
             let base = match scheme {
                 OverlapScheme::TempowamSync => OverlapParams::synchronous(),
@@ -406,11 +428,49 @@ fn run_group(
     let mut sums = Sums::default();
     for i in 0..setup.episodes {
         let seed = setup.seed + i as u64;
-        let r = run(&mut *inst.env, seed).with_context(|| format!("seed {seed}"))?;
+        let r = run(&mut *env, seed).with_context(|| format!("seed {seed}"))?;
         sums.add(&r);
         bar.inc(1);
     }
+    drop(run);
+    if let Some(stats) = paced {
+        let stats = stats.lock().unwrap_or_else(|e| e.into_inner());
+        sums.answered = stats.call_ms.len();
+        sums.call_ms = stats.call_ms.iter().sum();
+        sums.overruns = stats.overruns;
+    }
     Ok(sums)
+}
+
+/// A job's environment, monitor and calibration, and its model as the overlapped loops call it.
+struct Pipelined {
+    env: Box<dyn Environment>,
+    monitor: Option<Box<dyn tempo_core::ProgressMonitor>>,
+    kappa: tempo_core::KappaTable,
+    model: Box<dyn PipelinedModel>,
+    /// What the model measured, against a remote backbone.
+    paced: Option<std::sync::Arc<std::sync::Mutex<crate::paced::PaceStats>>>,
+}
+
+/// The job's parts: a zoo model (or the mock) behind `latency_ms` of simulated latency, or a
+/// remote backbone's connection in real time ([`crate::paced::Paced`]).
+fn pipelined(plan: &EvalPlan, key: JobKey, latency_ms: f64, period_ms: f64) -> anyhow::Result<Pipelined> {
+    let build = plan.build(key);
+    #[cfg(all(feature = "remote", feature = "mujoco"))]
+    if let Some(r) = crate::eval::remote_instance(&build)? {
+        let model = crate::paced::Paced::new(r.model, period_ms);
+        let paced = Some(model.stats());
+        return Ok(Pipelined {
+            env: r.env,
+            monitor: r.monitor,
+            kappa: r.kappa,
+            model: Box::new(model),
+            paced,
+        });
+    }
+    let inst = instance(&build)?;
+    let model = Box::new(SimulatedLatency::new(inst.model, latency_ms, period_ms)?);
+    Ok(Pipelined { env: inst.env, monitor: inst.monitor, kappa: inst.kappa, model, paced: None })
 }
 
 impl OverlapBench {
@@ -452,7 +512,18 @@ impl OverlapBench {
                 opt(r.jerk_ratio, 2),
             ]);
         }
-        t.finish()
+        let mut md = t.finish();
+        for r in self.rows.iter().filter(|r| r.sums.answered > 0) {
+            md.push_str(&format!(
+                "\n{}: in real time against {}, {} calls answered at a mean {:.1} ms (the latency above and in the floor), {} control periods ran over",
+                r.scheme.name(),
+                self.setup.backbone,
+                r.sums.answered,
+                r.latency_ms,
+                r.sums.overruns
+            ));
+        }
+        md
     }
 }
 

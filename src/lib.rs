@@ -42,6 +42,7 @@ pub mod floor;
 pub mod machine;
 pub mod monitor;
 pub mod output;
+pub mod paced;
 pub mod plot;
 mod pool;
 #[cfg(feature = "remote")]

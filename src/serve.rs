@@ -8,10 +8,13 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 use tempo_adapters::remote::{ModelFactory, PolicyServer, ServeSummary, ServerConfig};
 use tempo_backends::{ModelCard, Runtime, RuntimeOptions};
-use tempo_core::{Error, Result, ResultExt, TaskInfo};
+use tempo_core::{
+    BoxModel, ChunkOutput, Error, InferRequest, ModelSpec, Result, ResultExt, TaskInfo, WorldActionModel,
+};
 
 /// What to serve, and how.
 #[derive(Debug, Clone)]
@@ -26,6 +29,32 @@ pub struct ServeOptions {
     pub addr: String,
     /// Request keys, API key, connection limit (its `tasks` are filled from the card).
     pub server: ServerConfig,
+    /// The least time every call takes (ms): a slower model's latency simulated by waiting after
+    /// the inference, for `tempo bench overlap --backbone ws://...`. 0: none.
+    pub delay_ms: f64,
+}
+
+/// A model whose every call takes at least `delay`.
+struct Delayed {
+    inner: BoxModel,
+    delay: Duration,
+}
+
+impl WorldActionModel for Delayed {
+    fn spec(&self) -> &ModelSpec {
+        self.inner.spec()
+    }
+    fn infer(&mut self, req: &InferRequest<'_>) -> Result<ChunkOutput> {
+        let start = Instant::now();
+        let out = self.inner.infer(req);
+        if let Some(left) = self.delay.checked_sub(start.elapsed()) {
+            std::thread::sleep(left);
+        }
+        out
+    }
+    fn reset(&mut self) {
+        self.inner.reset()
+    }
 }
 
 /// The tasks a card's instructions select: TempoBench's task of each instruction (its id and
@@ -53,8 +82,18 @@ pub fn bind(opts: &ServeOptions) -> Result<(PolicyServer, ModelCard)> {
         .context_with(|| format!("cannot load the model in {} on {}", opts.model.display(), opts.runtime))?;
     let mut cfg = opts.server.clone();
     cfg.tasks = tasks_of(&card);
+    if !(opts.delay_ms.is_finite() && opts.delay_ms >= 0.0) {
+        return Err(Error::config(
+            "delay_ms",
+            format!("= {}: must be a number of ms, 0 or more", opts.delay_ms),
+        ));
+    }
     let (for_factory, runtime) = (card.clone(), opts.runtime);
-    let factory: ModelFactory = Arc::new(move || tempo_adapters::zoo::open(for_factory.clone(), runtime, rt));
+    let delay = Duration::from_secs_f64(opts.delay_ms / 1e3);
+    let factory: ModelFactory = Arc::new(move || {
+        let inner = tempo_adapters::zoo::open(for_factory.clone(), runtime, rt)?;
+        Ok(if delay.is_zero() { inner } else { Box::new(Delayed { inner, delay }) as BoxModel })
+    });
     let server = PolicyServer::bind(opts.addr.as_str(), factory, cfg)
         .context_with(|| format!("tempo serve: cannot listen on {}", opts.addr))?;
     Ok((server, card))

@@ -181,3 +181,47 @@ fn the_api_key_is_checked_and_bad_input_is_refused() {
     ]));
     assert!(e.contains("ws://127.0.0.1:9"), "{e}");
 }
+
+#[test]
+fn bench_overlap_runs_in_real_time_against_tempo_serve() {
+    let server = Server::start(&["--model", "fastwam", "--runtime", "ort", "--delay-ms", "3"], &[]);
+    let tmp = common::scratch_dir("serve-cli", "overlap");
+    let json = tmp.path().join("overlap.json");
+    // A 2 ms control period, so that the real-time episodes take a fraction of a second.
+    let args = ["bench", "overlap", "--backbone", &server.url, "--task", "reach", "--setting", "clean"];
+    let text = ok(&tempo(
+        &[
+            &args[..],
+            &[
+                "--episodes",
+                "1",
+                "--period",
+                "2",
+                "--scheme",
+                "tempowam-overlap",
+                "--scheme",
+                "lerobot-async",
+            ],
+            &["--threads", "1", "--json", json.to_str().unwrap()],
+        ]
+        .concat(),
+    ));
+    assert!(text.contains("tempowam-overlap: in real time against ws://"), "{text}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let rows = v["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    for r in rows {
+        let s = &r["sums"];
+        assert_eq!(s["episodes"], 1);
+        // Every call the loop made was answered and timed, each taking at least the server's delay.
+        assert!(s["answered"].as_u64().unwrap() >= 1 && s["answered"] == s["calls"], "{r}");
+        assert!(r["latency_ms"].as_f64().unwrap() >= 3.0, "{r}");
+    }
+    // The latency of a remote backbone is measured, not given; a negative delay is refused.
+    let e = err(&tempo(&[&args[..], &["--latency", "50"]].concat()));
+    assert!(e.contains("give no --latency") && e.contains("--delay-ms"), "{e}");
+    let e = err(&tempo(&["serve", "--model", "fastwam", "--port", "0", "--delay-ms=-1"]));
+    assert!(e.contains("delay_ms") && e.contains("0 or more"), "{e}");
+    let (status, _) = server.stop();
+    assert!(status.success(), "{status}");
+}

@@ -3,14 +3,17 @@
 use anyhow::Context;
 use tempo_core::overlap::{BlendShape, LeRobotParams, OverlapParams};
 use tempowam::bench_overlap::{OverlapScheme, OverlapSetup};
-use tempowam::eval::SettingName;
+use tempowam::eval::{EvalConfig, SettingName};
 
 use crate::cmd::args::{Json, Tasks, Threads};
 
 /// `tempo bench overlap`.
 #[derive(clap::Args)]
 pub struct OverlapBench {
-    /// Backbone: `fastwam` (zoo/fastwam-s2 with monitors/rpm-fastwam-s2 on ort) or `mock` (the toy).
+    /// Backbone: `fastwam` (zoo/fastwam-s2 with monitors/rpm-fastwam-s2 on ort), `mock` (the toy),
+    /// or a server's URL (`ws://HOST:PORT`, serving zoo/fastwam-s2: `tempo serve --model fastwam
+    /// --delay-ms 50`), run in real time with monitors/rpm-fastwam-s2 here.
+    #[arg(long, default_value = "fastwam")]
     #[arg(long, default_value = "fastwam")]
     backbone: String,
     #[command(flatten)]
@@ -24,7 +27,8 @@ pub struct OverlapBench {
     /// Episodes per task, setting, latency and scheme (seeds `seed..seed + episodes`).
     #[arg(long, default_value_t = 50)]
     episodes: usize,
-    /// Simulated call latencies in ms (repeat); default 0, 50 and 200.
+    /// Simulated call latencies in ms (repeat); default 0, 50 and 200 (none with a remote backbone,
+    /// whose latency is measured).
     #[arg(long = "latency")]
     latencies: Vec<f64>,
     /// Schemes (repeat); default all four.
@@ -65,13 +69,19 @@ impl OverlapBench {
         let or = |v: Vec<SettingName>| {
             if v.is_empty() { vec![SettingName::Clean, SettingName::Randomized] } else { v }
         };
+        let remote = EvalConfig::default().is_remote(&self.backbone);
         let setup = OverlapSetup {
             backbone: self.backbone,
             tasks: self.tasks.tasks,
             settings: or(self.settings),
             seed: self.seed,
             episodes: self.episodes,
-            latencies_ms: if self.latencies.is_empty() { vec![0.0, 50.0, 200.0] } else { self.latencies },
+            latencies_ms: match (self.latencies.is_empty(), remote) {
+                // A remote backbone's latency is its own, measured.
+                (true, true) => vec![0.0],
+                (true, false) => vec![0.0, 50.0, 200.0],
+                (false, _) => self.latencies,
+            },
             schemes: if self.schemes.is_empty() { OverlapScheme::ALL.to_vec() } else { self.schemes },
             overlap: OverlapParams {
                 period_ms: self.period,

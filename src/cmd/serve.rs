@@ -35,6 +35,10 @@ pub struct Serve {
     /// Intra-op threads of each connection's model instance.
     #[arg(long, default_value_t = 1)]
     intra_threads: usize,
+    /// The least time every call takes (ms): a slower model's latency simulated by waiting after
+    /// the inference (for `tempo bench overlap --backbone ws://...`).
+    #[arg(long, default_value_t = 0.0)]
+    delay_ms: f64,
     /// Request key of the state (float32 [S]).
     #[arg(long, default_value_t = ObservationKeys::default().state)]
     state_key: String,
@@ -71,6 +75,7 @@ impl Serve {
             intra_threads: self.intra_threads,
             addr: format!("{}:{}", self.host, self.port),
             server,
+            delay_ms: self.delay_ms,
         };
         let summary = serve::run(&opts).context("tempo serve failed")?;
         println!("tempo serve: stopped after {} connections, {} calls", summary.connections, summary.calls);

@@ -240,18 +240,47 @@ pub fn instance(build: &Build<'_>) -> Result<Instance> {
         BackboneKind::Mock => mock_instance(task, setting),
         BackboneKind::Model { dir, card } => suite_instance(build, dir, card),
         #[cfg(all(feature = "remote", feature = "mujoco"))]
-        BackboneKind::Remote { config, spec } => remote_instance(build, config, spec),
+        BackboneKind::Remote { config, spec } => {
+            let r = remote_parts(build, config, spec)?;
+            Ok(Instance { env: r.env, model: Box::new(r.model), monitor: r.monitor, kappa: r.kappa })
+        }
+    }
+}
+
+/// A remote backbone's parts for one job: the connection as itself (a [`RemoteWam`], which is
+/// also a [`tempo_core::PipelinedModel`] for the overlapped loops), beside the environment, monitor
+/// and calibration an [`Instance`] holds.
+///
+/// [`RemoteWam`]: tempo_adapters::remote::RemoteWam
+#[cfg(all(feature = "remote", feature = "mujoco"))]
+pub struct RemoteInstance {
+    /// The environment.
+    pub env: Box<dyn Environment>,
+    /// The connection.
+    pub model: tempo_adapters::remote::RemoteWam,
+    /// The progress monitor TempoWAM uses, if this backbone has one.
+    pub monitor: Option<Box<dyn ProgressMonitor>>,
+    /// Its offline calibration (`kappa_task` per task).
+    pub kappa: KappaTable,
+}
+
+/// What `build` builds when its backbone is remote (`None` otherwise).
+#[cfg(all(feature = "remote", feature = "mujoco"))]
+pub fn remote_instance(build: &Build<'_>) -> Result<Option<RemoteInstance>> {
+    match &build.backbone.kind {
+        BackboneKind::Remote { config, spec } => remote_parts(build, config, spec).map(Some),
+        _ => Ok(None),
     }
 }
 
 /// A remote backbone's connection on TempoBench, with its monitor (run here) when the job's scheme is
 /// TempoWAM; a monitor that shares the model's features gets them from the server (`tempo/features`).
 #[cfg(all(feature = "remote", feature = "mujoco"))]
-fn remote_instance(
+fn remote_parts(
     build: &Build<'_>,
     config: &tempo_adapters::remote::RemoteConfig,
     spec: &tempo_core::ModelSpec,
-) -> Result<Instance> {
+) -> Result<RemoteInstance> {
     use tempo_adapters::suite::{BenchEnv, Setting};
     let backbone = build.backbone;
     let runtime = model_runtime(build.runtime)?;
@@ -271,7 +300,7 @@ fn remote_instance(
     };
     let model = tempo_adapters::remote::RemoteWam::connect(&config)
         .context_with(|| format!("backbone `{}`", backbone.name))?;
-    Ok(Instance { env: Box::new(env), model: Box::new(model), monitor, kappa })
+    Ok(RemoteInstance { env: Box::new(env), model, monitor, kappa })
 }
 
 /// Whether monitor `m` reads the backbone's own features (rather than encoding them itself).

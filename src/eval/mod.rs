@@ -20,6 +20,8 @@ mod run;
 mod shard;
 
 pub use backbone::{BACKBONES, BackboneKind, Build, Instance, PlannedBackbone, instance, open_monitor};
+#[cfg(all(feature = "remote", feature = "mujoco"))]
+pub use backbone::{RemoteInstance, remote_instance};
 pub use config::{EvalConfig, EvalRuntime, MonitorSpec, SchemeSpec, SettingName, default_model_lists};
 pub use folder::results_path;
 pub use groups::GroupRow;
