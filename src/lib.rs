@@ -39,7 +39,7 @@ pub mod eval;
 #[cfg(feature = "mujoco")]
 pub mod experts;
 pub mod floor;
-pub mod machine;
+pub use tempo_core::machine;
 pub mod monitor;
 pub mod output;
 pub mod paced;

@@ -38,6 +38,7 @@ mod environment;
 mod error;
 mod executor;
 pub mod interval;
+pub mod machine;
 mod metrics;
 mod model;
 mod monitor;
