@@ -78,7 +78,8 @@ pub struct OverlapSetup {
     pub seed: u64,
     /// Episodes per (task, setting, latency, scheme).
     pub episodes: usize,
-    /// Simulated call latencies (ms).
+    /// Simulated call latencies (ms); `[0.0]` against a remote backbone, whose latency is
+    /// measured.
     pub latencies_ms: Vec<f64>,
     /// Schemes.
     pub schemes: Vec<OverlapScheme>,
@@ -166,7 +167,7 @@ impl Sums {
 /// One (latency, scheme, task, setting) group.
 #[derive(Debug, Clone, Serialize)]
 pub struct Group {
-    /// Simulated latency (ms).
+    /// Simulated latency (ms); 0 against a remote backbone (its measured latency: `sums.call_ms`).
     pub latency_ms: f64,
     /// Scheme.
     pub scheme: OverlapScheme,
@@ -266,8 +267,8 @@ pub struct OverlapBench {
     pub tempo: TempoConfig,
     /// Which seeds chose the overlapped mode's knobs.
     pub tuning: &'static str,
-    /// The machine: CPU, caches, the instruction sets detected, load before and after (the
-    /// figures are in simulated time; the wall seconds are the machine's).
+    /// The machine: CPU, caches, the instruction sets detected, load before and after (with a zoo
+    /// backbone the figures are in simulated time; the wall seconds are the machine's).
     pub machine: Machine,
     /// Wall seconds of the run.
     pub wall_seconds: f64,
@@ -396,11 +397,11 @@ fn run_group(
 ) -> anyhow::Result<Sums> {
     let cfg = plan.config();
     let period = setup.overlap.period_ms;
-    let Pipelined { mut env, mut monitor, kappa, model, paced } = pipelined(plan, key, latency, period)?;
+    let Pipelined { mut env, monitor, kappa, model, paced } = pipelined(plan, key, latency, period)?;
     let max_steps = cfg.core.executor.max_steps;
     let mut run: Box<Episodes> = match scheme {
         OverlapScheme::TempowamSync | OverlapScheme::TempowamOverlap | OverlapScheme::TempowamOverlapHold => {
-            let monitor = monitor.take().context("TempoWAM needs a backbone with a progress monitor")?;
+            let monitor = monitor.context("TempoWAM needs a backbone with a progress monitor")?;
             let tempo = cfg.core.tempo.build(monitor, kappa, SharedDeltaBook::in_memory())?;
             let base = match scheme {
                 OverlapScheme::TempowamSync => OverlapParams::synchronous(),
@@ -432,7 +433,6 @@ fn run_group(
         sums.add(&r);
         bar.inc(1);
     }
-    drop(run);
     if let Some(stats) = paced {
         let stats = stats.lock().unwrap_or_else(|e| e.into_inner());
         sums.answered = stats.call_ms.len();

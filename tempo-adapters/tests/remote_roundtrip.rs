@@ -339,6 +339,16 @@ fn a_slow_call_does_not_stall_another_connection_and_the_limit_refuses_extras() 
             && reason.contains("try again later if it is busy"),
         "{reason}"
     );
+    // With more tries, a refusal for being busy is tried again (no slot frees here, so all fail).
+    let retrying = RemoteConfig {
+        reconnect: ReconnectConfig { max_attempts: 3, backoff_ms: 10, max_backoff_ms: 20 },
+        ..client_config(&server.url())
+    };
+    let reason = remote_reason(RemoteWam::connect(&retrying).err().expect("still over the limit"));
+    assert!(
+        reason.contains("server busy") && reason.contains("(3 tries, reconnect.max_attempts)"),
+        "{reason}"
+    );
     let out = slow.wait(Duration::from_secs(3)).expect("the slow call ends").expect("served");
     assert!(out.timing.expect("timed").server_infer_ms.expect("server timing") >= 700.0);
     drop((slow, fast));

@@ -173,7 +173,13 @@ impl Link {
                     "the server accepted the connection but sent no metadata frame within connect_timeout_ms = {ms}: an openpi policy server sends one right after the upgrade; is this one?"
                 ))));
             }
-            Ok(Err(broken)) => return Err(fail(broken.into_error(s, "before sending its metadata"))),
+            Ok(Err(broken)) => {
+                // A server at its connection limit refuses with close 1013 ("try again later"): a
+                // slot may free within the reconnect policy's tries (a client that just dropped
+                // its connection, say).
+                let retry = broken.is_busy();
+                return Err(Failed { error: broken.into_error(s, "before sending its metadata"), retry });
+            }
             Ok(Ok(frame)) => frame,
         };
         let (metadata, raw_metadata) = ServerMetadata::decode(&frame).map_err(|e| fail(s.fault(e)))?;
@@ -228,6 +234,16 @@ enum Broken {
 }
 
 impl Broken {
+    /// Whether the server closed with 1013 (Try Again Later), as `tempo serve` does at its
+    /// connection limit.
+    fn is_busy(&self) -> bool {
+        let close = match self {
+            Broken::ErrorFrame { close, .. } | Broken::Closed(close) => close.as_deref(),
+            Broken::Transport(_) => None,
+        };
+        close.is_some_and(|c| c == "close 1013" || c.starts_with("close 1013:"))
+    }
+
     fn into_error(self, s: &Settings, when: &str) -> Error {
         match self {
             Broken::ErrorFrame { text, close } => {
