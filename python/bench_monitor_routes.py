@@ -166,32 +166,22 @@ def kernel_share(path: Path, options: dict, inputs: list[dict]) -> float:
     return kernels / run if run > 0 else float("nan")
 
 
-def int8_sensitivity(monitor: Path, tmp: Path) -> list[dict]:
+def int8_sensitivity(cfg: RpmConfig, fp32: Path, plain: Path, tmp: Path) -> list[dict]:
     """The int8 graph's error on `v` (mean and max |v - v_fp32| over quantize_monitor's check
-    episodes) with every MatMul quantised, and with each one in turn kept in fp32."""
+    episodes) with every MatMul of `plain` (fp32's MatMul graph) quantised, and with each one in
+    turn kept in fp32."""
     import onnx
-    from onnxruntime.quantization import QuantType, quantize_dynamic
 
-    card = json.loads((monitor / "monitor.json").read_text())
-    cfg = RpmConfig.from_dict(card["config"])
-    fp32 = monitor / "rpm_step.onnx"
     episodes = quantize_monitor.check_episodes(cfg)
     want = np.array(quantize_monitor.run_episodes(quantize_monitor.onnx_runner(fp32), cfg, episodes))
-    plain = tmp / "matmul.onnx"
-    model = quantize_monitor.matmul_graph(fp32)
-    onnx.save(model, str(plain))
+    model = onnx.load(str(plain))
     names = [n.name for n in model.graph.node if n.op_type == "MatMul"]
     names += [b.name for n in model.graph.node if n.op_type == "Loop"
               for b in next(a.g for a in n.attribute if a.name == "body").node if b.op_type == "MatMul"]
     rows = []
+    out = tmp / "sensitivity.onnx"
     for kept in [None, *names]:
-        out = tmp / "sensitivity.onnx"
-        quantize_dynamic(str(plain), str(out), weight_type=QuantType.QInt8, per_channel=True,
-                         op_types_to_quantize=["MatMul"], nodes_to_exclude=[kept] if kept else [],
-                         extra_options={"EnableSubgraph": True})
-        m = onnx.load(str(out))
-        quantize_monitor.toposort(m)
-        onnx.save(m, str(out))
+        quantize_monitor.quantise(plain, out, (kept,) if kept else ())
         got = np.array(quantize_monitor.run_episodes(quantize_monitor.onnx_runner(out), cfg, episodes))
         err = np.abs(got - want)
         rows.append({"kept_fp32": kept, "mean_abs_diff_v": float(err.mean()), "max_abs_diff_v": float(err.max())})
@@ -229,11 +219,15 @@ def build_routes(monitor: Path, tmp: Path, n_t: int) -> list[dict]:
     return routes
 
 
-def check(route: dict, reference, inputs: list[dict]) -> float:
-    """Max |v - v_fp32| of the route over `inputs`; RouteError beyond its tolerance."""
-    sess = session(route["graph"], **route["options"])
-    diff = max(abs(float(sess.run(["v"], x)[0].reshape(-1)[0]) - float(reference.run(["v"], x)[0].reshape(-1)[0]))
-               for x in inputs)
+def first_v(sess, inputs: list[dict]) -> list[float]:
+    """`v` of each decision of `inputs` on `sess`."""
+    return [float(sess.run(["v"], x)[0].reshape(-1)[0]) for x in inputs]
+
+
+def check(route: dict, sess, want: list[float], inputs: list[dict]) -> float:
+    """Max |v - v_fp32| of the route (its session `sess`) over `inputs`, whose fp32 `v` are `want`;
+    RouteError beyond its tolerance."""
+    diff = max(abs(a - b) for a, b in zip(first_v(sess, inputs), want))
     tol = FP32_TOL if route["precision"] == "fp32" else quantize_monitor.TOLERANCE[route["precision"]]
     if not diff <= tol:
         raise RouteError(f"route {route['precision']} {route['route']}: v differs from the shipped fp32 graph "
@@ -274,12 +268,14 @@ def measure(monitor: Path, count: int, rounds: int, seed: int, progress: bool = 
     load_before = load_average()
     with tempfile.TemporaryDirectory() as tmp:
         routes = build_routes(monitor, Path(tmp), n_t)
-        reference = session(routes[0]["graph"])
         check_inputs = decisions(cfg, n_t, 32, seed + 1) + decisions(cfg, 1, 8, seed + 2)
+        want = first_v(session(routes[0]["graph"]), check_inputs)
         for r in routes:
-            r["max_abs_diff"] = check(r, reference, check_inputs if r["any_n_t"] else check_inputs[:32])
-            r["sessions"] = {n_t: session(r["graph"], **r["options"])}
-            timed(r["sessions"][n_t], decisions(cfg, n_t, 20, seed + 3))   # warm-up
+            sess = session(r["graph"], **r["options"])
+            k = len(check_inputs) if r["any_n_t"] else 32   # a fixed-n_t graph takes n_t actions only
+            r["max_abs_diff"] = check(r, sess, want[:k], check_inputs[:k])
+            r["sessions"] = {n_t: sess}
+            timed(sess, decisions(cfg, n_t, 20, seed + 3))   # warm-up
             if r["any_n_t"]:
                 r["sessions"][1] = r["sessions"][n_t]
             r["nodes"] = executed_nodes(r["graph"], n_t)
@@ -315,7 +311,8 @@ def measure(monitor: Path, count: int, rounds: int, seed: int, progress: bool = 
                 "p50_n1_ms": quantile(times[n1], 0.5) if n1 else None,
                 "kernel_share": kernel_share(r["graph"], r["options"], inputs[n_t][:200]),
             })
-        sensitivity = int8_sensitivity(monitor, Path(tmp))
+        fp32_matmul = next(r["graph"] for r in routes if (r["precision"], r["route"]) == ("fp32", "loop"))
+        sensitivity = int8_sensitivity(cfg, routes[0]["graph"], fp32_matmul, Path(tmp))
     import onnxruntime
 
     return {

@@ -244,23 +244,33 @@ def matmul_graph(fp32_onnx: Path, fixed_n_t: int | None = None):
     return model
 
 
-def write_int8(fp32_onnx: Path, out: Path, fixed_n_t: int | None = None) -> None:
-    """Writes the int8 step graph at `out` from the fp32 ONNX step graph (not atomic: the caller
-    writes to a temporary path)."""
+def quantise(plain: Path, out: Path, keep_fp32: tuple[str, ...] = ()) -> None:
+    """Writes at `out` the MatMul graph at `plain` (`matmul_graph`) quantised by ONNX Runtime's
+    dynamic quantisation, every MatMul but those named in `keep_fp32` (not atomic)."""
     import onnx
     from onnxruntime.quantization import QuantType, quantize_dynamic
 
-    model = matmul_graph(fp32_onnx, fixed_n_t)
     with tempfile.TemporaryDirectory() as tmp:
-        plain, quantised = Path(tmp) / "matmul.onnx", Path(tmp) / "int8.onnx"
-        onnx.save(model, str(plain))
+        quantised = Path(tmp) / "int8.onnx"
         logging.getLogger().setLevel(logging.ERROR)  # its advice to pre-process: a fixed graph here
         quantize_dynamic(str(plain), str(quantised), weight_type=QuantType.QInt8, per_channel=True,
-                         op_types_to_quantize=["MatMul"], extra_options={"EnableSubgraph": True})
+                         op_types_to_quantize=["MatMul"], nodes_to_exclude=list(keep_fp32),
+                         extra_options={"EnableSubgraph": True})
         model = onnx.load(str(quantised))
     toposort(model)
     onnx.checker.check_model(model)
     onnx.save(model, str(out))
+
+
+def write_int8(fp32_onnx: Path, out: Path, fixed_n_t: int | None = None) -> None:
+    """Writes the int8 step graph at `out` from the fp32 ONNX step graph (not atomic: the caller
+    writes to a temporary path)."""
+    import onnx
+
+    with tempfile.TemporaryDirectory() as tmp:
+        plain = Path(tmp) / "matmul.onnx"
+        onnx.save(matmul_graph(fp32_onnx, fixed_n_t), str(plain))
+        quantise(plain, out)
 
 
 class Bf16Step(torch.nn.Module):
