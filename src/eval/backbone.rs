@@ -154,8 +154,7 @@ fn check_mock(cfg: &EvalConfig, runtime: EvalRuntime) -> Result<()> {
 }
 
 /// The model runtime of a model backbone (`native` is the mock's only).
-#[cfg(feature = "mujoco")]
-fn model_runtime(runtime: EvalRuntime) -> tempo_core::Result<Runtime> {
+pub(crate) fn model_runtime(runtime: EvalRuntime) -> tempo_core::Result<Runtime> {
     match runtime {
         EvalRuntime::Model(r) => Ok(r),
         EvalRuntime::Native => Err(tempo_core::Error::config(

@@ -19,6 +19,7 @@ mod report;
 mod run;
 mod shard;
 
+pub(crate) use backbone::model_runtime;
 pub use backbone::{BACKBONES, BackboneKind, Build, Instance, PlannedBackbone, instance, open_monitor};
 #[cfg(all(feature = "remote", feature = "mujoco"))]
 pub use backbone::{RemoteInstance, remote_instance};

@@ -206,10 +206,8 @@ fn run_group(
         let (monitor, log): (Box<dyn ProgressMonitor>, _) = match shadow {
             Some(p) => {
                 let m = backbone.monitor.as_ref().context("a TempoWAM backbone without a monitor spec")?;
-                let runtime = match (m.runtime, plan.runtime(key)) {
-                    (Some(r), _) => r,
-                    (None, r) => r.to_string().parse()?,
-                };
+                // The runtime open_monitor gives the deciding monitor: its spec's, else the job's.
+                let runtime = m.runtime.map_or_else(|| crate::eval::model_runtime(plan.runtime(key)), Ok)?;
                 let opts = RuntimeOptions { threads: cfg.intra_threads };
                 let reduced = RpmMonitor::open_at(&m.dir, runtime, opts, m.source, Some(p))?;
                 let (s, log) = ShadowMonitor::new(monitor, Box::new(reduced));

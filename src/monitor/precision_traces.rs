@@ -125,8 +125,9 @@ pub fn run(
                         RateContext { v_prev: v_prev.unwrap_or(0.0), v_t, n_t: d.n_t, u: p.u, u_ref, t_bar };
                     rule.rates(&cx).raw_ratio / kappa
                 };
-                let margin = (ratio(va) - tempo.threshold).abs();
-                let (ca, cb) = (ratio(va) >= tempo.threshold, ratio(vb) >= tempo.threshold);
+                let ra = ratio(va);
+                let margin = (ra - tempo.threshold).abs();
+                let (ca, cb) = (ra >= tempo.threshold, ratio(vb) >= tempo.threshold);
                 out.near_threshold += (margin < NEAR) as usize;
                 if ca != cb {
                     flipped_margins.push(margin);
