@@ -67,8 +67,11 @@ impl<P: PipelinedModel> PipelinedModel for Paced<P> {
     }
 
     fn submit(&mut self, req: &InferRequest<'_>) -> Result<()> {
+        // Timed from before the request leaves: a thread descheduled after handing it over must
+        // not shorten the latency it measures.
+        let start = Instant::now();
         self.inner.submit(req)?;
-        self.sent = Some(Instant::now());
+        self.sent = Some(start);
         Ok(())
     }
 

@@ -213,8 +213,10 @@ fn bench_overlap_runs_in_real_time_against_tempo_serve() {
     for r in rows {
         let s = &r["sums"];
         assert_eq!(s["episodes"], 1);
-        // Every call the loop made was answered and timed, each taking at least the server's delay.
-        assert!(s["answered"].as_u64().unwrap() >= 1 && s["answered"] == s["calls"], "{r}");
+        // Every call the loop made was answered and timed, but for one the episode may have ended
+        // with it still out (dropped at the reset); each took at least the server's delay.
+        let (answered, calls) = (s["answered"].as_u64().unwrap(), s["calls"].as_u64().unwrap());
+        assert!(answered >= 1 && answered <= calls && answered + 1 >= calls, "{r}");
         assert!(r["latency_ms"].as_f64().unwrap() >= 3.0, "{r}");
     }
     // The latency of a remote backbone is measured, not given; a negative delay is refused.
