@@ -21,9 +21,9 @@ use crate::output::{Table, write_json};
 /// The batch sizes measured: one chunk, and AAC's five samples in one batched forward.
 pub const BATCHES: [usize; 2] = [1, 5];
 
-/// Every runtime of this build.
+/// Every runtime of this build that runs models (all but `fused`, which runs monitors only).
 pub fn compiled_runtimes() -> Vec<Runtime> {
-    Runtime::compiled()
+    Runtime::compiled().into_iter().filter(|r| r.runs_models()).collect()
 }
 
 /// One (model, runtime, batch) cell.

@@ -16,7 +16,6 @@ use tempo_backends::{FeatureSource, MonitorCard, Precision, Runtime, RuntimeOpti
 use tempo_core::quantile::nearest_rank;
 use tempo_core::{InferRequest, MonitorQuery, Observation, ProgressMonitor, TaskInfo, write_atomic};
 
-use crate::bench_model::compiled_runtimes;
 use crate::floor::Streams;
 use crate::machine::Machine;
 use crate::output::{Table, write_json};
@@ -167,7 +166,7 @@ pub fn run(
     let mean = tempo_backends::ModelCard::load(wam)?.normalization.state.mean;
     let obs = Observation::new(mean, "bench", instruction.clone());
     for runtime in
-        compiled_runtimes().into_iter().filter(|r| *r != Runtime::Burn(tempo_backends::BurnDevice::Wgpu))
+        Runtime::compiled().into_iter().filter(|r| *r != Runtime::Burn(tempo_backends::BurnDevice::Wgpu))
     {
         let precisions: Vec<Precision> = Precision::ALL
             .into_iter()
@@ -176,19 +175,22 @@ pub fn run(
         if precisions.is_empty() {
             continue; // no exported step graph for this runtime
         }
-        let mut model = tempo_adapters::zoo::load(wam, runtime, opts)?;
-        let mut t = Vec::new();
-        for seed in 0..60 {
-            let s = Instant::now();
-            model.infer(&InferRequest::new(&obs, &task, seed))?;
-            if seed >= 10 {
-                t.push(s.elapsed().as_secs_f64() * 1e3);
+        // `fused` runs no model: its cells have no WAM call (and no own encoding) of their own.
+        if runtime.runs_models() {
+            let mut model = tempo_adapters::zoo::load(wam, runtime, opts)?;
+            let mut t = Vec::new();
+            for seed in 0..60 {
+                let s = Instant::now();
+                model.infer(&InferRequest::new(&obs, &task, seed))?;
+                if seed >= 10 {
+                    t.push(s.elapsed().as_secs_f64() * 1e3);
+                }
             }
+            wam_calls.push((runtime.to_string(), quantiles(t).0));
         }
-        wam_calls.push((runtime.to_string(), quantiles(t).0));
         for precision in precisions {
             let sources: &[FeatureSource] = match precision {
-                Precision::Fp32 => &[FeatureSource::Shared, FeatureSource::Own],
+                Precision::Fp32 if runtime.runs_models() => &[FeatureSource::Shared, FeatureSource::Own],
                 _ => &[FeatureSource::Shared],
             };
             for &source in sources {

@@ -67,6 +67,8 @@ pub enum RuntimeName {
     BurnNdarray,
     // burn on wgpu (a GPU, or lavapipe on a CPU).
     BurnWgpu,
+    // tempowam's own CPU kernels (a monitor's step only).
+    Fused,
 }
 
 impl From<RuntimeName> for Runtime {
@@ -77,6 +79,7 @@ impl From<RuntimeName> for Runtime {
             RuntimeName::Burn => Runtime::Burn(BurnDevice::Flex),
             RuntimeName::BurnNdarray => Runtime::Burn(BurnDevice::Ndarray),
             RuntimeName::BurnWgpu => Runtime::Burn(BurnDevice::Wgpu),
+            RuntimeName::Fused => Runtime::Fused,
         }
     }
 }

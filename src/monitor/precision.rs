@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, ensure};
 use serde::Serialize;
 use tempo_adapters::monitor::RpmMonitor;
-use tempo_backends::{Precision, RuntimeOptions};
+use tempo_backends::{Precision, Runtime, RuntimeOptions};
 use tempo_core::interval::{BOOTSTRAP_SEED, bootstrap_mean_of_means, wilson};
 use tempo_core::{Decision, EpisodeReport, Executor, ProgressMonitor, SharedDeltaBook};
 
@@ -158,6 +158,8 @@ pub struct PrecisionReport {
     pub command: String,
     /// The reduced precision compared with fp32.
     pub precision: Precision,
+    /// The runtime the reduced monitor ran on, when the command named one (else the config's).
+    pub runtime: Option<Runtime>,
     /// The evaluation config, resolved (TempoWAM schemes only), as run.
     pub config: EvalConfig,
     /// Seeds `seed..seed + trials`.
@@ -175,8 +177,16 @@ pub struct PrecisionReport {
     pub wall_seconds: f64,
 }
 
-/// `cfg` with only its TempoWAM schemes, every monitor at `precision`.
-fn tempo_only(cfg: &EvalConfig, precision: Precision) -> EvalConfig {
+/// The reduced monitor that shadows fp32's decisions.
+#[derive(Debug, Clone, Copy)]
+struct Shadow {
+    precision: Precision,
+    /// Its runtime when the command names one.
+    runtime: Option<Runtime>,
+}
+
+/// `cfg` with only its TempoWAM schemes, every monitor at `precision` (on `runtime` when given).
+fn tempo_only(cfg: &EvalConfig, precision: Precision, runtime: Option<Runtime>) -> EvalConfig {
     let mut cfg = cfg.clone();
     cfg.schemes.retain(SchemeSpec::is_tempo);
     for list in cfg.backbone_schemes.values_mut() {
@@ -184,6 +194,7 @@ fn tempo_only(cfg: &EvalConfig, precision: Precision) -> EvalConfig {
     }
     for m in cfg.monitors.values_mut() {
         m.precision = Some(precision);
+        m.runtime = runtime.or(m.runtime);
     }
     cfg
 }
@@ -193,7 +204,7 @@ fn tempo_only(cfg: &EvalConfig, precision: Precision) -> EvalConfig {
 fn run_group(
     plan: &EvalPlan,
     jobs: &[JobKey],
-    shadow: Option<Precision>,
+    shadow: Option<Shadow>,
 ) -> anyhow::Result<(Vec<Vec<EpisodeReport>>, Agreement)> {
     let cfg = plan.config();
     let book = SharedDeltaBook::in_memory();
@@ -204,10 +215,14 @@ fn run_group(
         let mut inst = instance(&plan.build(key))?;
         let monitor = inst.monitor.take().context("a TempoWAM job without a monitor")?;
         let (monitor, log): (Box<dyn ProgressMonitor>, _) = match shadow {
-            Some(p) => {
+            Some(Shadow { precision: p, runtime }) => {
                 let m = backbone.monitor.as_ref().context("a TempoWAM backbone without a monitor spec")?;
-                // The runtime open_monitor gives the deciding monitor: its spec's, else the job's.
-                let runtime = m.runtime.map_or_else(|| crate::eval::model_runtime(plan.runtime(key)), Ok)?;
+                // Unless given, the runtime open_monitor gives the deciding monitor: its spec's,
+                // else the job's.
+                let runtime = match runtime.or(m.runtime) {
+                    Some(r) => r,
+                    None => crate::eval::model_runtime(plan.runtime(key))?,
+                };
                 let opts = RuntimeOptions { threads: cfg.intra_threads };
                 let reduced = RpmMonitor::open_at(&m.dir, runtime, opts, m.source, Some(p))?;
                 let (s, log) = ShadowMonitor::new(monitor, Box::new(reduced));
@@ -264,7 +279,7 @@ fn groups(plan: &EvalPlan) -> Vec<Vec<JobKey>> {
 /// Runs every group of `plan` on `threads` threads (groups taken in turn), in group order.
 fn run_all(
     plan: &EvalPlan,
-    shadow: Option<Precision>,
+    shadow: Option<Shadow>,
     threads: usize,
 ) -> anyhow::Result<Vec<(Vec<Vec<EpisodeReport>>, Agreement)>> {
     let groups = groups(plan);
@@ -293,16 +308,17 @@ fn run_all(
 pub fn run(
     cfg: &EvalConfig,
     precision: Precision,
+    runtime: Option<Runtime>,
     threads: usize,
     out: &Path,
     #[cfg(feature = "burn")] heldout: Option<super::precision_traces::HeldoutAgreement>,
 ) -> anyhow::Result<PrecisionReport> {
     ensure!(precision != Precision::Fp32, "--precision must be a reduced one (bf16 or int8), not fp32");
     let start = std::time::Instant::now();
-    let fp32_plan = EvalPlan::resolve(&tempo_only(cfg, Precision::Fp32))?;
+    let fp32_plan = EvalPlan::resolve(&tempo_only(cfg, Precision::Fp32, None))?;
     ensure!(!fp32_plan.jobs().is_empty(), "the config has no TempoWAM scheme (tempowam, tempowam:slice)");
-    let reduced_plan = EvalPlan::resolve(&tempo_only(cfg, precision))?;
-    let fp32 = run_all(&fp32_plan, Some(precision), threads)?;
+    let reduced_plan = EvalPlan::resolve(&tempo_only(cfg, precision, runtime))?;
+    let fp32 = run_all(&fp32_plan, Some(Shadow { precision, runtime }), threads)?;
     let reduced = run_all(&reduced_plan, None, threads)?;
     let mut rows = Vec::new();
     let mut total = Agreement::default();
@@ -340,6 +356,7 @@ pub fn run(
     let report = PrecisionReport {
         command: std::env::args().collect::<Vec<_>>().join(" "),
         precision,
+        runtime,
         seeds: [resolved.seed, resolved.seed + resolved.trials as u64 - 1],
         config: resolved,
         agreement: total,

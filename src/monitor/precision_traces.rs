@@ -48,8 +48,8 @@ pub struct HeldoutAgreement {
 /// The band around the threshold that [`HeldoutAgreement::near_threshold`] counts.
 pub const NEAR: f32 = 0.05;
 
-/// The runtime that runs `p` (fp32 and int8 on ort, bf16 on tch).
-fn runtime_of(p: Precision) -> Runtime {
+/// The runtime that runs `p` unless the command names one (fp32 and int8 on ort, bf16 on tch).
+fn default_runtime(p: Precision) -> Runtime {
     if p == Precision::Bf16 { Runtime::Tch } else { Runtime::Ort }
 }
 
@@ -58,15 +58,17 @@ pub fn run(
     monitor: &Path,
     calibration: &Path,
     precision: Precision,
+    runtime: Option<Runtime>,
     cache: &Path,
 ) -> anyhow::Result<HeldoutAgreement> {
     let mut replay = Replay::open(monitor, None, None, "burn")?;
     let card = MonitorCard::load(monitor)?;
     let cal = super::Calibration::load(calibration, &card)?;
-    let open = |p: Precision| -> anyhow::Result<Box<dyn Graph>> {
-        Ok(open_monitor_step(&card.clone().with_precision(p), runtime_of(p), RuntimeOptions::default())?)
+    let open = |p: Precision, r: Runtime| -> anyhow::Result<Box<dyn Graph>> {
+        Ok(open_monitor_step(&card.clone().with_precision(p), r, RuntimeOptions::default())?)
     };
-    let (mut fp32, mut reduced) = (open(Precision::Fp32)?, open(precision)?);
+    let fp32 = open(Precision::Fp32, default_runtime(Precision::Fp32));
+    let (mut fp32, mut reduced) = (fp32?, open(precision, runtime.unwrap_or(default_runtime(precision)))?);
     let tempo = TempoConfig::default();
     let rule = AepRate { floor: tempo.rho_floor, span: tempo.rate_span };
     let datasets: Vec<PathBuf> = card.training["datasets"]

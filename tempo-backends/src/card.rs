@@ -102,12 +102,13 @@ pub struct CardFiles {
 }
 
 impl CardFiles {
-    /// The file `runtime` loads.
-    pub fn for_runtime(&self, runtime: Runtime) -> &str {
+    /// The file `runtime` loads (`None` for `fused`, which runs no model).
+    pub fn for_runtime(&self, runtime: Runtime) -> Option<&str> {
         match runtime {
-            Runtime::Tch => &self.torchscript,
-            Runtime::Ort => &self.onnx,
-            Runtime::Burn(_) => &self.safetensors,
+            Runtime::Tch => Some(&self.torchscript),
+            Runtime::Ort => Some(&self.onnx),
+            Runtime::Burn(_) => Some(&self.safetensors),
+            Runtime::Fused => None,
         }
     }
 }
@@ -358,7 +359,15 @@ impl ModelCard {
     /// The weight file `runtime` loads for `part`, after checking that it exists and matches its hash.
     pub fn weights(&self, part: Part, runtime: Runtime) -> Result<PathBuf> {
         let (_, _, files) = self.part(part)?;
-        let name = files.for_runtime(runtime);
+        let name = files.for_runtime(runtime).ok_or_else(|| {
+            Error::config(
+                "runtime",
+                format!(
+                    "is {runtime} for model `{}`: {runtime} runs a monitor's step graph only; run the model on ort, tch or burn",
+                    self.name
+                ),
+            )
+        })?;
         let path = self.dir.join(name);
         verified_file(
             path,

@@ -1,5 +1,5 @@
 //! Opening an exported network on a runtime: the one dispatch over tch, ort and burn, used for a
-//! model card's parts ([`open_graph`]) and a monitor's step graph.
+//! model card's parts ([`open_graph`]) and a monitor's step graph (which `fused` runs too).
 
 use std::path::PathBuf;
 
@@ -32,6 +32,12 @@ pub(crate) trait Exported {
         path: &std::path::Path,
         opts: RuntimeOptions,
     ) -> Result<Box<dyn Graph>>;
+    /// Opens `path` on the fused kernels (a monitor's step graph: [`Exported::weights`] refuses
+    /// `fused` for anything else, so the default is never reached).
+    #[cfg(feature = "fused")]
+    fn open_fused(&self, path: &std::path::Path) -> Result<Box<dyn Graph>> {
+        Err(Error::model_file(path, "runtime fused runs a monitor's step graph only"))
+    }
 }
 
 /// Opens `net` on `runtime`: [`Error::FeatureDisabled`] when the runtime is not compiled in (before
@@ -47,6 +53,8 @@ pub(crate) fn open(net: &dyn Exported, runtime: Runtime, opts: RuntimeOptions) -
         Runtime::Ort => net.open_ort(&path, opts),
         #[cfg(feature = "burn")]
         Runtime::Burn(device) => net.open_burn(device, &path, opts),
+        #[cfg(feature = "fused")]
+        Runtime::Fused => net.open_fused(&path),
         #[allow(unreachable_patterns)]
         other => Err(Error::FeatureDisabled { backend: other.name(), feature: other.feature() }),
     }

@@ -27,19 +27,23 @@ pub enum Runtime {
     Ort,
     /// burn, on a device.
     Burn(BurnDevice),
+    /// tempowam's own CPU kernels: the monitor's step graph only (not a model's).
+    Fused,
 }
 
 impl Runtime {
     /// Every runtime name [`Runtime::from_str`] accepts.
-    pub const NAMES: [&'static str; 6] = ["tch", "ort", "burn", "burn-flex", "burn-ndarray", "burn-wgpu"];
+    pub const NAMES: [&'static str; 7] =
+        ["tch", "ort", "burn", "burn-flex", "burn-ndarray", "burn-wgpu", "fused"];
 
     /// Every runtime, compiled in or not.
-    pub const ALL: [Runtime; 5] = [
+    pub const ALL: [Runtime; 6] = [
         Runtime::Ort,
         Runtime::Tch,
         Runtime::Burn(BurnDevice::Flex),
         Runtime::Burn(BurnDevice::Ndarray),
         Runtime::Burn(BurnDevice::Wgpu),
+        Runtime::Fused,
     ];
 
     /// The runtimes this build contains.
@@ -54,6 +58,7 @@ impl Runtime {
             Runtime::Ort => "ort",
             Runtime::Burn(BurnDevice::Wgpu) => "burn-wgpu",
             Runtime::Burn(_) => "burn",
+            Runtime::Fused => "fused",
         }
     }
 
@@ -64,6 +69,7 @@ impl Runtime {
             Runtime::Ort => cfg!(feature = "ort"),
             Runtime::Burn(BurnDevice::Wgpu) => cfg!(feature = "burn-wgpu"),
             Runtime::Burn(_) => cfg!(feature = "burn"),
+            Runtime::Fused => cfg!(feature = "fused"),
         }
     }
 
@@ -84,7 +90,13 @@ impl Runtime {
             Runtime::Burn(BurnDevice::Flex) => "burn",
             Runtime::Burn(BurnDevice::Ndarray) => "burn-ndarray",
             Runtime::Burn(BurnDevice::Wgpu) => "burn-wgpu",
+            Runtime::Fused => "fused",
         }
+    }
+
+    /// Whether it runs models (every runtime but `fused`, which runs monitor step graphs only).
+    pub fn runs_models(self) -> bool {
+        self != Runtime::Fused
     }
 }
 
@@ -104,6 +116,7 @@ impl FromStr for Runtime {
             "burn" | "burn-flex" => Runtime::Burn(BurnDevice::Flex),
             "burn-ndarray" => Runtime::Burn(BurnDevice::Ndarray),
             "burn-wgpu" => Runtime::Burn(BurnDevice::Wgpu),
+            "fused" => Runtime::Fused,
             other => {
                 return Err(Error::config(
                     "runtime",
@@ -160,6 +173,7 @@ mod tests {
         assert_eq!(Runtime::Ort.compiled_in(), cfg!(feature = "ort"));
         assert_eq!(Runtime::Burn(BurnDevice::Ndarray).compiled_in(), cfg!(feature = "burn"));
         assert_eq!(Runtime::Burn(BurnDevice::Wgpu).compiled_in(), cfg!(feature = "burn-wgpu"));
+        assert_eq!(Runtime::Fused.compiled_in(), cfg!(feature = "fused"));
         for r in Runtime::ALL {
             assert_eq!(r.ensure_compiled_in().is_ok(), r.compiled_in(), "{r}");
         }

@@ -30,9 +30,9 @@ const FIXTURES: [(&str, &str); 3] =
 /// At most this many failure lines per (runtime, family, part, check) are reported.
 const MAX_REPORTED: usize = 8;
 
-/// Every runtime this build contains.
+/// Every runtime this build contains that runs models (`fused` runs monitors only).
 fn runtimes_compiled_in() -> Vec<Runtime> {
-    Runtime::compiled()
+    Runtime::compiled().into_iter().filter(|r| r.runs_models()).collect()
 }
 
 fn fixture_dir(family: &str) -> PathBuf {

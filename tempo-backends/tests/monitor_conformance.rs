@@ -3,10 +3,10 @@
 //! `python/make_monitor_fixtures.py`) hold decision sequences and the `v_t` PyTorch computed for
 //! them autoregressively. Each runtime runs them one decision per call, carrying only the state
 //! the graph returns, and must match within 1e-4. That test is compiled only with a runtime
-//! feature (`tch`, `ort`, `burn`, `burn-wgpu`): a build without one has nothing to compare.
+//! feature (`tch`, `ort`, `burn`, `burn-wgpu`, `fused`): a build without one has nothing to compare.
 
 // Without a runtime the comparison tests are not compiled, and the helpers they use go unused.
-#![cfg_attr(not(any(feature = "tch", feature = "ort", feature = "burn")), allow(dead_code, unused_imports))]
+#![cfg_attr(not(any(feature = "tch", feature = "ort", feature = "burn", feature = "fused")), allow(dead_code, unused_imports))]
 
 mod support;
 
@@ -15,7 +15,7 @@ use tempo_backends::{MonitorCard, Runtime};
 
 const TOLERANCE: f32 = 1e-4;
 
-#[cfg(any(feature = "tch", feature = "ort", feature = "burn"))]
+#[cfg(any(feature = "tch", feature = "ort", feature = "burn", feature = "fused"))]
 #[test]
 fn every_runtime_reproduces_pytorch_decision_by_decision() {
     let runtimes = Runtime::compiled();

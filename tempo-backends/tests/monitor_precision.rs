@@ -5,7 +5,7 @@
 //! and estimates, and must stay within that precision's tolerance of PyTorch's fp32 `v`
 //! (`python/quantize_monitor.py` checks the same bound at export).
 
-#![cfg_attr(not(any(feature = "tch", feature = "ort")), allow(dead_code, unused_imports))]
+#![cfg_attr(not(any(feature = "tch", feature = "ort", feature = "fused")), allow(dead_code, unused_imports))]
 
 mod support;
 
@@ -13,11 +13,16 @@ use support::{fixture, io, replay};
 use tempo_backends::{BurnDevice, MonitorCard, Precision, Runtime};
 use tempo_core::Error;
 
-/// Max |v - v_fp32| per decision, by precision (v in [0, 1]).
-fn tolerance(p: Precision) -> f32 {
-    match p {
-        Precision::Fp32 => 1e-4,
-        Precision::Bf16 | Precision::Int8 => 2e-2,
+/// Max |v - v_fp32| per decision, by precision and runtime (v in [0, 1]). The fused kernels keep
+/// activations and arithmetic in f32 (int8: 16-bit inputs, exact integer sums), so only the weights'
+/// rounding is left; ort's int8 also quantises activations to 8 bits and tch's bf16 computes in
+/// bfloat16.
+fn tolerance(p: Precision, runtime: Runtime) -> f32 {
+    match (p, runtime) {
+        (Precision::Fp32, _) => 1e-4,
+        (Precision::Bf16, Runtime::Fused) => 1e-3,
+        (Precision::Int8, Runtime::Fused) => 2e-3,
+        (Precision::Bf16 | Precision::Int8, _) => 2e-2,
     }
 }
 
@@ -35,7 +40,7 @@ fn edited_fixture(files: &[&str], edit: impl FnOnce(&mut serde_json::Value)) -> 
     tmp
 }
 
-#[cfg(any(feature = "tch", feature = "ort"))]
+#[cfg(any(feature = "tch", feature = "ort", feature = "fused"))]
 #[test]
 fn reduced_precision_graphs_follow_pytorch_within_their_tolerance() {
     let mut ran = 0;
@@ -44,7 +49,8 @@ fn reduced_precision_graphs_follow_pytorch_within_their_tolerance() {
         for precision in [Precision::Int8, Precision::Bf16] {
             for runtime in Runtime::compiled().into_iter().filter(|&r| precision.runs_on(r)) {
                 let card = MonitorCard::load(fixture(name)).unwrap().with_precision(precision);
-                let worst = replay(&card, runtime, &io, tolerance(precision), &format!("{name} {precision}"));
+                let tol = tolerance(precision, runtime);
+                let worst = replay(&card, runtime, &io, tol, &format!("{name} {precision}"));
                 eprintln!("{name} {precision} on {runtime}: max |v - v_torch_fp32| = {worst:.2e}");
                 ran += 1;
             }
@@ -69,9 +75,9 @@ fn a_card_without_precision_is_fp32_and_an_unknown_one_lists_the_valid_ones() {
 fn a_precision_a_runtime_cannot_run_names_the_runtimes_that_can() {
     let card = MonitorCard::load(fixture("rpm")).unwrap();
     let cases = [
-        (Precision::Int8, Runtime::Burn(BurnDevice::Flex), "int8 runs on ort only"),
-        (Precision::Int8, Runtime::Tch, "int8 runs on ort only"),
-        (Precision::Bf16, Runtime::Ort, "bf16 runs on tch only"),
+        (Precision::Int8, Runtime::Burn(BurnDevice::Flex), "int8 runs on ort, fused only"),
+        (Precision::Int8, Runtime::Tch, "int8 runs on ort, fused only"),
+        (Precision::Bf16, Runtime::Ort, "bf16 runs on tch, fused only"),
     ];
     for (p, r, says) in cases {
         let e = card.clone().with_precision(p).weights(r).unwrap_err();

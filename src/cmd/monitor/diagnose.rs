@@ -154,9 +154,13 @@ impl Traces {
 /// `tempo monitor diagnose precision`.
 #[derive(clap::Args)]
 pub struct PrecisionArgs {
-    /// The reduced precision: int8 (ort) or bf16 (tch).
+    /// The reduced precision: int8 (ort, fused) or bf16 (tch, fused).
     #[arg(long, default_value = "int8")]
     precision: tempo_backends::Precision,
+    /// The runtime of the reduced monitor (default: the config's monitor runtime in the
+    /// evaluation; ort for int8 and tch for bf16 on the held-out demonstrations).
+    #[arg(long)]
+    runtime: Option<crate::cmd::args::RuntimeName>,
     /// Evaluation config; only its TempoWAM schemes run.
     #[arg(long, default_value = "configs/eval-full.toml")]
     config: PathBuf,
@@ -197,18 +201,20 @@ impl PrecisionArgs {
         if !self.tasks.is_empty() {
             cfg.tasks = self.tasks;
         }
+        let runtime = self.runtime.map(tempo_backends::Runtime::from);
         let heldout = match &self.heldout_monitor {
             Some(m) => {
                 let cal = self.heldout_calibration.clone().unwrap_or_else(|| m.join("calibration.json"));
+                let runtime = self.runtime.map(tempo_backends::Runtime::from);
                 Some(
-                    tempowam::monitor::precision_traces::run(m, &cal, self.precision, &self.cache.cache)
+                    tempowam::monitor::precision_traces::run(m, &cal, self.precision, runtime, &self.cache.cache)
                         .context("tempo monitor diagnose precision: the held-out demonstrations")?,
                 )
             }
             None => None,
         };
         let r =
-            tempowam::monitor::precision::run(&cfg, self.precision, self.threads.get(), &self.out, heldout)
+            tempowam::monitor::precision::run(&cfg, self.precision, runtime, self.threads.get(), &self.out, heldout)
                 .context("tempo monitor diagnose precision failed")?;
         println!("{}\nwritten to {}", r.to_markdown(), self.out.display());
         Ok(())

@@ -81,6 +81,8 @@ impl MonitorFiles {
             (Precision::Fp32, Runtime::Ort) => (self.onnx.as_ref(), EXPORT),
             (Precision::Int8, Runtime::Ort) => (self.onnx_int8.as_ref(), EXPORT),
             (Precision::Bf16, Runtime::Tch) => (self.torchscript_bf16.as_ref(), EXPORT),
+            // fused quantises the trained weights itself when it opens them
+            (_, Runtime::Fused) => (Some(&self.safetensors), "train it with `tempo monitor train`"),
             _ => (None, EXPORT),
         }
     }
@@ -351,5 +353,10 @@ impl Exported for MonitorCard {
         _opts: RuntimeOptions,
     ) -> Result<Box<dyn Graph>> {
         Ok(Box::new(crate::rpm::BurnRpmStep::open(&self.config, path, device)?))
+    }
+
+    #[cfg(feature = "fused")]
+    fn open_fused(&self, path: &Path) -> Result<Box<dyn Graph>> {
+        Ok(Box::new(crate::rpm::FusedRpmStep::open(&self.config, path, self.precision)?))
     }
 }

@@ -31,13 +31,19 @@ mod checkpoint;
 mod config;
 #[cfg(feature = "burn")]
 mod data;
+#[cfg(any(feature = "burn", feature = "fused"))]
+mod inputs;
 #[cfg(feature = "burn")]
 mod loss;
 #[cfg(feature = "burn")]
 mod model;
 #[cfg(feature = "burn")]
 mod options;
+#[cfg(feature = "fused")]
+mod fused;
 mod precision;
+#[cfg(any(feature = "burn", feature = "fused"))]
+mod state_dict;
 #[cfg(feature = "burn")]
 mod step;
 #[cfg(feature = "burn")]
@@ -61,15 +67,17 @@ pub use options::{EpochReport, Progress, TrainOptions};
 pub use precision::Precision;
 #[cfg(feature = "burn")]
 pub use step::BurnRpmStep;
-#[cfg(feature = "burn")]
-pub use torch::{StateDict, check_state_dict, torch_shapes};
+#[cfg(feature = "fused")]
+pub use fused::{Isa, FusedRpmStep};
+#[cfg(any(feature = "burn", feature = "fused"))]
+pub use state_dict::{StateDict, check_state_dict, load_state_dict, read_safetensors, torch_shapes};
 #[cfg(feature = "burn")]
 pub use train::train;
 #[cfg(feature = "burn")]
 pub use trained::{TrainedRpm, predict, predict_batch};
 #[cfg(feature = "burn")]
 pub use weights::{
-    load_burn, load_safetensors, read_safetensors, save_burn, save_safetensors, write_safetensors,
+    load_burn, load_safetensors, save_burn, save_safetensors, write_safetensors,
 };
 
 /// The weights in PyTorch names and layout, in a monitor folder.

@@ -3,9 +3,11 @@
 //!
 //! `fp32` is the trained network itself and runs everywhere. `int8` is the ONNX step graph with
 //! its weight matrices quantised to 8 bits (ONNX Runtime's dynamic quantisation: activations are
-//! quantised per call), so only ort runs it. `bf16` is the TorchScript step graph with bfloat16
-//! weights and arithmetic (libtorch through oneDNN, which uses AVX-512 BF16 where the CPU has it),
-//! so only tch runs it: ONNX Runtime has no bfloat16 matrix product on the CPU.
+//! quantised per call) on ort, and on `fused` the weights quantised per row when the step is
+//! opened (activations stay `f32`, their products exact in integers). `bf16` is the TorchScript
+//! step graph with bfloat16 weights and arithmetic (libtorch through oneDNN, which uses AVX-512
+//! BF16 where the CPU has it) on tch, and on `fused` bfloat16 weights with `f32` arithmetic.
+//! ONNX Runtime has no bfloat16 matrix product on the CPU, and burn runs `fp32` only.
 
 use std::fmt;
 use std::str::FromStr;
@@ -22,9 +24,9 @@ pub enum Precision {
     /// 32-bit floats: the trained weights, on every runtime.
     #[default]
     Fp32,
-    /// bfloat16 weights and arithmetic (tch).
+    /// bfloat16 weights (tch: and arithmetic; fused: `f32` arithmetic).
     Bf16,
-    /// 8-bit integer weights, activations quantised per call (ort).
+    /// 8-bit integer weights (ort: activations quantised to 8 bits per call; fused: to 16).
     Int8,
 }
 
@@ -47,8 +49,8 @@ impl Precision {
     pub fn runs_on(self, runtime: Runtime) -> bool {
         match self {
             Precision::Fp32 => true,
-            Precision::Bf16 => runtime == Runtime::Tch,
-            Precision::Int8 => runtime == Runtime::Ort,
+            Precision::Bf16 => matches!(runtime, Runtime::Tch | Runtime::Fused),
+            Precision::Int8 => matches!(runtime, Runtime::Ort | Runtime::Fused),
         }
     }
 
@@ -109,12 +111,12 @@ mod tests {
 
     #[test]
     fn each_precision_names_the_runtimes_that_run_it() {
-        assert_eq!(Precision::Fp32.runtimes(), ["ort", "tch", "burn", "burn-ndarray", "burn-wgpu"]);
-        assert_eq!(Precision::Int8.runtimes(), ["ort"]);
-        assert_eq!(Precision::Bf16.runtimes(), ["tch"]);
+        assert_eq!(Precision::Fp32.runtimes(), ["ort", "tch", "burn", "burn-ndarray", "burn-wgpu", "fused"]);
+        assert_eq!(Precision::Int8.runtimes(), ["ort", "fused"]);
+        assert_eq!(Precision::Bf16.runtimes(), ["tch", "fused"]);
         let e = Precision::Int8.ensure_runs_on(Runtime::Burn(BurnDevice::Flex), "m").unwrap_err();
         assert!(matches!(&e, Error::Config { field, .. } if field == "precision"), "{e}");
-        assert!(e.to_string().contains("int8 runs on ort only"), "{e}");
+        assert!(e.to_string().contains("int8 runs on ort, fused only"), "{e}");
         assert!(Precision::Bf16.ensure_runs_on(Runtime::Tch, "m").is_ok());
     }
 }

@@ -9,6 +9,7 @@ use tempo_core::{Error, Result, check_finite};
 
 use super::config::RpmConfig;
 use super::model::{Prev, Rpm};
+use super::inputs::{StepShape, check_step_inputs};
 use super::{SAFETENSORS_FILE, burn_device, weights};
 use crate::graph::{Graph, Tensor as HostTensor};
 use crate::runtime::{BurnDevice, Runtime};
@@ -62,58 +63,9 @@ impl BurnRpmStep {
 
     fn forward(&self, inputs: &[HostTensor]) -> Result<Vec<HostTensor>> {
         let cfg = &self.config;
-        if inputs.len() != Self::INPUTS.len() {
-            return Err(Error::Shape {
-                what: format!("number of step-graph inputs (want {:?})", Self::INPUTS),
-                expected: Self::INPUTS.len(),
-                got: inputs.len(),
-                hint: "pass the inputs docs/MONITOR.md lists, in its order",
-            });
-        }
-        let b = inputs[0].shape.first().copied().unwrap_or(0).max(1);
-        let n_t = inputs[1].shape.get(1).copied().unwrap_or(0);
-        let wants: [Vec<usize>; 7] = [
-            vec![b, cfg.feature_dim],
-            vec![b, n_t.clamp(1, cfg.n_max), cfg.action_dim],
-            vec![b, 1],
-            vec![b, 1],
-            vec![b],
-            vec![b, cfg.tasks],
-            vec![b, cfg.state_dim()],
-        ];
-        for (i, want) in wants.iter().enumerate() {
-            let t = &inputs[i];
-            if t.shape != *want || t.data.len() != want.iter().product::<usize>() {
-                return Err(Error::Shape {
-                    what: format!("input `{}` of shape {:?} (want {want:?})", Self::INPUTS[i], t.shape),
-                    expected: want.iter().product(),
-                    got: t.data.len(),
-                    hint: "feed features [1, F], slice [1, n_t, A] with 1 <= n_t <= n_max, first [1, 1], \
-                           v_prev [1, 1], t [1], task [1, T], state [1, S]",
-                });
-            }
-        }
-        let [features, slice, first, v_prev, t, task, state] = inputs else { unreachable!("checked above") };
-        for (name, x) in [
-            ("features", features),
-            ("slice", slice),
-            ("first", first),
-            ("t", t),
-            ("task", task),
-            ("state", state),
-        ] {
-            check_finite(&format!("step-graph input `{name}`"), &x.data)?;
-        }
-        let mut pos = Vec::with_capacity(b);
-        for &x in &t.data {
-            if x < 0.0 || x.fract() != 0.0 {
-                return Err(Error::backend(
-                    "burn",
-                    format!("step-graph input `t` holds {x}; a decision index is a whole number >= 0"),
-                ));
-            }
-            pos.push(x as i64);
-        }
+        let StepShape { b, n_t, positions } = check_step_inputs(cfg, inputs, "burn")?;
+        let pos: Vec<i64> = positions.into_iter().map(|p| p as i64).collect();
+        let [features, slice, first, v_prev, _t, task, state] = inputs else { unreachable!("checked") };
         let dev = &self.device;
         let tensor2 = |x: &HostTensor| {
             Tensor::<2>::from_data(TensorData::new(x.data.clone(), [x.shape[0], x.shape[1]]), dev)

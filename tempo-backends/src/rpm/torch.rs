@@ -6,8 +6,6 @@
 //! convert, and [`check_state_dict`] refuses a dictionary with a missing, unexpected or misshapen
 //! key: a partial load would run with random weights.
 
-use std::collections::BTreeMap;
-
 use burn::module::Param;
 use burn::nn::{Embedding, Linear};
 use burn::prelude::*;
@@ -18,9 +16,7 @@ use tempo_core::{Error, Result};
 use super::cell::{Mlp, RnnCell, transposed};
 use super::config::{Core, RpmConfig};
 use super::model::Rpm;
-
-/// A PyTorch `state_dict`: key -> tensor in PyTorch's layout.
-pub type StateDict = BTreeMap<String, crate::Tensor>;
+use super::state_dict::{StateDict, check_state_dict, torch_shapes};
 
 impl Rpm {
     /// A freshly initialised monitor: PyTorch's default initialisation (`Linear`, GRU and LSTM
@@ -149,71 +145,6 @@ impl Rpm {
         put1(&mut dict, "e0".into(), &self.e0)?;
         Ok(dict)
     }
-}
-
-/// Every key of the PyTorch `state_dict` with its PyTorch shape, in `docs/MONITOR.md`'s order.
-pub fn torch_shapes(cfg: &RpmConfig) -> Vec<(String, Vec<usize>)> {
-    let (f, d, hh, a) = (cfg.feature_dim, cfg.d, cfg.hh, cfg.action_dim);
-    let g = cfg.core.gates();
-    let mut out: Vec<(String, Vec<usize>)> = Vec::new();
-    let lin = |out: &mut Vec<(String, Vec<usize>)>, name: &str, i: usize, o: usize| {
-        out.push((format!("{name}.weight"), vec![o, i]));
-        out.push((format!("{name}.bias"), vec![o]));
-    };
-    lin(&mut out, "obs.fc1", f, d);
-    lin(&mut out, "obs.fc2", d, d);
-    for (name, shape) in [
-        ("weight_ih_l0", vec![3 * d, a]),
-        ("weight_hh_l0", vec![3 * d, d]),
-        ("bias_ih_l0", vec![3 * d]),
-        ("bias_hh_l0", vec![3 * d]),
-    ] {
-        out.push((format!("act_gru.{name}"), shape));
-    }
-    out.push(("len_emb.weight".into(), vec![cfg.n_max + 1, d]));
-    out.push(("e0".into(), vec![d]));
-    lin(&mut out, "v.fc1", 1, d);
-    lin(&mut out, "v.fc2", d, d);
-    out.push(("pos_emb.weight".into(), vec![cfg.t_max, d]));
-    for (name, shape) in [
-        ("weight_ih", vec![g * d, d]),
-        ("weight_hh", vec![g * d, d]),
-        ("bias_ih", vec![g * d]),
-        ("bias_hh", vec![g * d]),
-    ] {
-        out.push((format!("core.{name}"), shape));
-    }
-    out.push(("task_emb.weight".into(), vec![cfg.tasks, d]));
-    lin(&mut out, "head.fc1", 3 * d, hh);
-    lin(&mut out, "head.fc2", hh, 1);
-    out
-}
-
-/// Fails (with the reason) unless `dict` holds exactly the keys and PyTorch shapes of `cfg`.
-pub fn check_state_dict(cfg: &RpmConfig, dict: &StateDict) -> std::result::Result<(), String> {
-    let want: BTreeMap<String, Vec<usize>> = torch_shapes(cfg).into_iter().collect();
-    let hint = format!(
-        "the file does not match the monitor config {}: re-export the monitor, or fix `config` in monitor.json",
-        serde_json::to_string(cfg).unwrap_or_default()
-    );
-    let listed = |keys: Vec<&String>, what: &str| -> Option<String> {
-        let first = keys.first()?;
-        let more = if keys.len() > 1 { format!(" (and {} more)", keys.len() - 1) } else { String::new() };
-        Some(format!("key `{first}` {what}{more}; {hint}"))
-    };
-    if let Some(e) = listed(want.keys().filter(|k| !dict.contains_key(*k)).collect(), "missing") {
-        return Err(e);
-    }
-    if let Some(e) = listed(dict.keys().filter(|k| !want.contains_key(*k)).collect(), "unexpected") {
-        return Err(e);
-    }
-    for (key, shape) in &want {
-        let got = &dict[key].shape;
-        if got != shape {
-            return Err(format!("key `{key}` has shape {got:?} where the monitor needs {shape:?}; {hint}"));
-        }
-    }
-    Ok(())
 }
 
 /// A standard normal draw (Box-Muller).

@@ -13,12 +13,11 @@ use std::path::Path;
 
 use burn::module::Module;
 use burn::prelude::*;
-use safetensors::{Dtype, SafeTensorError, SafeTensors};
 use tempo_core::{Error, Result};
 
 use super::config::RpmConfig;
 use super::model::Rpm;
-use super::torch::{StateDict, check_state_dict};
+use super::state_dict::{StateDict, load_state_dict};
 
 /// The `__metadata__` key naming the writer.
 const META_FORMAT: &str = "tempowam";
@@ -38,9 +37,7 @@ pub fn save_safetensors(model: &Rpm, cfg: &RpmConfig, path: &Path) -> Result<()>
 
 /// Reads a PyTorch-named, PyTorch-layout safetensors file into a monitor of `cfg` on `device`.
 pub fn load_safetensors(cfg: &RpmConfig, path: &Path, device: &Device) -> Result<Rpm> {
-    let (dict, _meta) = read_safetensors(path)?;
-    check_state_dict(cfg, &dict).map_err(|reason| Error::model_file(path, reason))?;
-    Rpm::from_torch(cfg, &dict, device)
+    Rpm::from_torch(cfg, &load_state_dict(cfg, path)?, device)
 }
 
 /// Writes the burn record of `model` to `path` (burn writes it atomically).
@@ -69,7 +66,7 @@ pub fn load_burn(cfg: &RpmConfig, path: &Path, device: &Device) -> Result<Rpm> {
 /// differ from the ones every committed monitor was written with. It writes `__metadata__` from a
 /// `HashMap`, so the order of its keys (and the file's hash) changes from run to run, and it orders
 /// each entry's fields `dtype`, `shape`, `data_offsets` where these files have `data_offsets`,
-/// `dtype`, `shape`. Both layouts are valid safetensors and read alike ([`read_safetensors`] reads
+/// `dtype`, `shape`. Both layouts are valid safetensors and read alike ([`read_safetensors`](crate::rpm::read_safetensors) reads
 /// them through the crate); this writer keeps the bytes of a retrained monitor reproducible.
 pub fn write_safetensors(
     path: &Path,
@@ -103,36 +100,10 @@ pub fn write_safetensors(
     tempo_core::write_atomic(path, &bytes)
 }
 
-/// Reads an `F32` safetensors file (through the `safetensors` crate): its tensors and its
-/// `__metadata__`.
-pub fn read_safetensors(path: &Path) -> Result<(StateDict, BTreeMap<String, String>)> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io("cannot read", path, e))?;
-    let bad = |e: SafeTensorError| {
-        Error::model_file_caused_by(path, "is not a valid safetensors file; re-export the monitor", e)
-    };
-    let (_, header) = SafeTensors::read_metadata(&bytes).map_err(bad)?;
-    let meta = header.metadata().iter().flatten().map(|(k, v)| (k.clone(), v.clone())).collect();
-    let mut dict = StateDict::new();
-    for (name, view) in SafeTensors::deserialize(&bytes).map_err(bad)?.tensors() {
-        if view.dtype() != Dtype::F32 {
-            return Err(Error::model_file(
-                path,
-                format!(
-                    "key `{name}` is {:?}; every tensor must be F32 (save the state dict with .float())",
-                    view.dtype()
-                ),
-            ));
-        }
-        let values =
-            view.data().chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))).collect();
-        dict.insert(name, crate::Tensor { shape: view.shape().to_vec(), data: values });
-    }
-    Ok((dict, meta))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::rpm::read_safetensors;
     use crate::rpm::data::tests::episodes;
     use crate::rpm::{BURN_FILE, Core, SAFETENSORS_FILE, TrainedRpm, predict_batch};
     use crate::runtime::BurnDevice;
@@ -294,7 +265,7 @@ mod tests {
             let views: Vec<(&str, safetensors::tensor::TensorView<'_>)> = raw
                 .iter()
                 .map(|(k, shape, b)| {
-                    (k.as_str(), safetensors::tensor::TensorView::new(Dtype::F32, shape.to_vec(), b).unwrap())
+                    (k.as_str(), safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.to_vec(), b).unwrap())
                 })
                 .collect();
             let by_crate = safetensors::serialize(
