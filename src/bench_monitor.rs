@@ -33,7 +33,8 @@ pub struct MonitorRow {
     pub p50_ms: f64,
     /// 99th percentile (ms).
     pub p99_ms: f64,
-    /// p50 over one FastWAM-style call's p50 on the same runtime (%).
+    /// p50 over one FastWAM-style call's p50 on the same runtime, or on the fastest one for a
+    /// runtime that runs no model (`fused`) (%).
     pub pct_of_wam_call: f64,
     /// p50 over the one-read floor (median round).
     pub p50_over_floor: f64,
@@ -242,7 +243,9 @@ pub fn run(
         }
     }
     let floor = Floor::of(&streams, card.n_p);
-    let wam_ms = |r: Runtime| wam_calls.iter().find(|(n, _)| *n == r.name()).map_or(f64::NAN, |c| c.1);
+    // A runtime that runs no model (`fused`) is set against the fastest WAM call measured.
+    let fastest = wam_calls.iter().map(|c| c.1).fold(f64::INFINITY, f64::min);
+    let wam_ms = |r: Runtime| wam_calls.iter().find(|(n, _)| *n == r.name()).map_or(fastest, |c| c.1);
     let rows = cells
         .into_iter()
         .map(|c| {

@@ -6,7 +6,10 @@
 //! feature (`tch`, `ort`, `burn`, `burn-wgpu`, `fused`): a build without one has nothing to compare.
 
 // Without a runtime the comparison tests are not compiled, and the helpers they use go unused.
-#![cfg_attr(not(any(feature = "tch", feature = "ort", feature = "burn", feature = "fused")), allow(dead_code, unused_imports))]
+#![cfg_attr(
+    not(any(feature = "tch", feature = "ort", feature = "burn", feature = "fused")),
+    allow(dead_code, unused_imports)
+)]
 
 mod support;
 

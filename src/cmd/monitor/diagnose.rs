@@ -207,15 +207,27 @@ impl PrecisionArgs {
                 let cal = self.heldout_calibration.clone().unwrap_or_else(|| m.join("calibration.json"));
                 let runtime = self.runtime.map(tempo_backends::Runtime::from);
                 Some(
-                    tempowam::monitor::precision_traces::run(m, &cal, self.precision, runtime, &self.cache.cache)
-                        .context("tempo monitor diagnose precision: the held-out demonstrations")?,
+                    tempowam::monitor::precision_traces::run(
+                        m,
+                        &cal,
+                        self.precision,
+                        runtime,
+                        &self.cache.cache,
+                    )
+                    .context("tempo monitor diagnose precision: the held-out demonstrations")?,
                 )
             }
             None => None,
         };
-        let r =
-            tempowam::monitor::precision::run(&cfg, self.precision, runtime, self.threads.get(), &self.out, heldout)
-                .context("tempo monitor diagnose precision failed")?;
+        let r = tempowam::monitor::precision::run(
+            &cfg,
+            self.precision,
+            runtime,
+            self.threads.get(),
+            &self.out,
+            heldout,
+        )
+        .context("tempo monitor diagnose precision failed")?;
         println!("{}\nwritten to {}", r.to_markdown(), self.out.display());
         Ok(())
     }

@@ -31,6 +31,8 @@ mod checkpoint;
 mod config;
 #[cfg(feature = "burn")]
 mod data;
+#[cfg(feature = "fused")]
+mod fused;
 #[cfg(any(feature = "burn", feature = "fused"))]
 mod inputs;
 #[cfg(feature = "burn")]
@@ -39,8 +41,6 @@ mod loss;
 mod model;
 #[cfg(feature = "burn")]
 mod options;
-#[cfg(feature = "fused")]
-mod fused;
 mod precision;
 #[cfg(any(feature = "burn", feature = "fused"))]
 mod state_dict;
@@ -60,25 +60,23 @@ pub use cell::{CellState, Mlp, RnnCell};
 pub use config::{Core, RpmConfig};
 #[cfg(feature = "burn")]
 pub use data::{Decision, EpisodeSeq, SeqBatch};
+#[cfg(feature = "fused")]
+pub use fused::{FusedRpmStep, Isa};
 #[cfg(feature = "burn")]
 pub use model::{Prev, Rpm, SeqControl, SeqOutput};
 #[cfg(feature = "burn")]
 pub use options::{EpochReport, Progress, TrainOptions};
 pub use precision::Precision;
-#[cfg(feature = "burn")]
-pub use step::BurnRpmStep;
-#[cfg(feature = "fused")]
-pub use fused::{Isa, FusedRpmStep};
 #[cfg(any(feature = "burn", feature = "fused"))]
 pub use state_dict::{StateDict, check_state_dict, load_state_dict, read_safetensors, torch_shapes};
+#[cfg(feature = "burn")]
+pub use step::BurnRpmStep;
 #[cfg(feature = "burn")]
 pub use train::train;
 #[cfg(feature = "burn")]
 pub use trained::{TrainedRpm, predict, predict_batch};
 #[cfg(feature = "burn")]
-pub use weights::{
-    load_burn, load_safetensors, save_burn, save_safetensors, write_safetensors,
-};
+pub use weights::{load_burn, load_safetensors, save_burn, save_safetensors, write_safetensors};
 
 /// The weights in PyTorch names and layout, in a monitor folder.
 pub const SAFETENSORS_FILE: &str = "rpm.safetensors";

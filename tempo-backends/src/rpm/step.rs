@@ -8,8 +8,8 @@ use burn::prelude::*;
 use tempo_core::{Error, Result, check_finite};
 
 use super::config::RpmConfig;
-use super::model::{Prev, Rpm};
 use super::inputs::{StepShape, check_step_inputs};
+use super::model::{Prev, Rpm};
 use super::{SAFETENSORS_FILE, burn_device, weights};
 use crate::graph::{Graph, Tensor as HostTensor};
 use crate::runtime::{BurnDevice, Runtime};

@@ -103,8 +103,8 @@ pub fn write_safetensors(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rpm::read_safetensors;
     use crate::rpm::data::tests::episodes;
+    use crate::rpm::read_safetensors;
     use crate::rpm::{BURN_FILE, Core, SAFETENSORS_FILE, TrainedRpm, predict_batch};
     use crate::runtime::BurnDevice;
 
@@ -265,7 +265,11 @@ mod tests {
             let views: Vec<(&str, safetensors::tensor::TensorView<'_>)> = raw
                 .iter()
                 .map(|(k, shape, b)| {
-                    (k.as_str(), safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.to_vec(), b).unwrap())
+                    (
+                        k.as_str(),
+                        safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.to_vec(), b)
+                            .unwrap(),
+                    )
                 })
                 .collect();
             let by_crate = safetensors::serialize(

@@ -11,7 +11,7 @@
 //!   what the 8-bit weights' rounding allows: the error is the weights'.
 //!
 //! Rows are stored padded with zeros to a multiple of [`PAD`] columns, so every kernel runs whole
-//! vectors. A matrix narrower than [`PAD`] columns (the action encoder's input projection, `A = 5`)
+//! vectors. A matrix of fewer than 8 columns (the action encoder's input projection, `A = 5`)
 //! is stored transposed in `f32` at every precision and applied column by column: padding it would
 //! multiply its work several times over, and it is 0.2% of the weights.
 //!
@@ -23,6 +23,9 @@ use crate::rpm::Precision;
 
 /// Columns each stored row is padded to a multiple of (one AVX-512 register of 16-bit values).
 pub const PAD: usize = 32;
+
+/// Matrices with fewer columns are stored transposed and applied column by column.
+const NARROW: usize = 8;
 
 /// The vector instructions the kernels use, as detected on this CPU.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -87,7 +90,7 @@ enum Weights {
     Bf16(Vec<u16>),
     /// Rows of `stride` 8-bit values and one scale per row.
     Int8 { q: Vec<i8>, scale: Vec<f32> },
-    /// Narrower than [`PAD`]: the transpose, `cols` rows of `rows` values, in `f32`.
+    /// Fewer than [`NARROW`] columns: the transpose, `cols` rows of `rows` values, in `f32`.
     Narrow(Vec<f32>),
 }
 
@@ -114,8 +117,18 @@ pub fn from_bf16(b: u16) -> f32 {
 }
 
 /// The symmetric scale that maps `max |v|` to `levels` (1 for an all-zero vector).
+#[inline(always)]
 fn scale_of(v: &[f32], levels: f32) -> f32 {
-    let m = v.iter().fold(0.0f32, |a, &x| a.max(x.abs()));
+    // 16 independent maxima, so that the loop vectorises
+    let mut lanes = [0.0f32; 16];
+    let chunks = v.chunks_exact(16);
+    let tail = chunks.remainder().iter().fold(0.0f32, |a, &x| a.max(x.abs()));
+    for c in chunks {
+        for (l, &x) in lanes.iter_mut().zip(c) {
+            *l = l.max(x.abs());
+        }
+    }
+    let m = lanes.iter().fold(tail, |a, &l| a.max(l));
     if m > 0.0 { m / levels } else { 1.0 }
 }
 
@@ -133,7 +146,7 @@ impl Matrix {
             }
             out
         };
-        let weights = if cols < PAD {
+        let weights = if cols < NARROW {
             let mut t = vec![0.0; rows * cols];
             for (r, row) in w.chunks_exact(cols).enumerate() {
                 for (c, &v) in row.iter().enumerate() {
@@ -145,7 +158,8 @@ impl Matrix {
             match precision {
                 Precision::Fp32 => Weights::F32(padded(&mut |row, out| out.extend_from_slice(row))),
                 Precision::Bf16 => {
-                    let rounded = padded(&mut |row, out| out.extend(row.iter().map(|&v| from_bf16(to_bf16(v)))));
+                    let rounded =
+                        padded(&mut |row, out| out.extend(row.iter().map(|&v| from_bf16(to_bf16(v)))));
                     Weights::Bf16(rounded.into_iter().map(to_bf16).collect())
                 }
                 Precision::Int8 => {
@@ -201,10 +215,7 @@ impl Matrix {
             Weights::F32(w) => simd::f32_rows(isa, w, rows, stride, xf, y),
             Weights::Bf16(w) => simd::bf16_rows(isa, w, rows, stride, xf, y),
             Weights::Int8 { q, scale } => {
-                let s_x = scale_of(xf, 32767.0);
-                let inv = 1.0 / s_x;
-                xq.clear();
-                xq.extend(xf.iter().map(|&v| (v * inv).round() as i16));
+                let s_x = simd::to_i16(isa, xf, xq);
                 simd::i8_rows(isa, q, scale, s_x, rows, stride, xq, y);
             }
             Weights::Narrow(_) => unreachable!("applied above"),
@@ -303,6 +314,31 @@ mod simd {
         }
     }
 
+    /// `xq = round(x / s_x)` (to nearest even) with `s_x = max |x| / 32767`; returns `s_x`.
+    pub fn to_i16(isa: Isa, x: &[f32], xq: &mut Vec<i16>) -> f32 {
+        xq.resize(x.len(), 0);
+        match isa {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: as in `f32_rows`.
+            Isa::Avx512Vnni | Isa::Avx512 => unsafe { x86::to_i16_512(x, xq) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: as in `f32_rows`.
+            Isa::Avx2 => unsafe { x86::to_i16_256(x, xq) },
+            _ => to_i16_any(x, xq),
+        }
+    }
+
+    /// [`to_i16`] in plain code, inlined into each instruction set's wrapper to be vectorised there.
+    #[inline(always)]
+    pub(super) fn to_i16_any(x: &[f32], xq: &mut [i16]) -> f32 {
+        let s_x = super::scale_of(x, 32767.0);
+        let inv = 1.0 / s_x;
+        for (q, &v) in xq.iter_mut().zip(x) {
+            *q = (v * inv).round_ties_even() as i16;
+        }
+        s_x
+    }
+
     fn check(w: usize, rows: usize, stride: usize, x: usize, y: usize) {
         assert!(stride % super::PAD == 0 && w == rows * stride && x == stride && y == rows);
     }
@@ -315,6 +351,16 @@ mod simd {
         /// (AVX-512) or 16 (AVX2, which flushes every `BLOCK / 2`), 64 per flush, below the 516 a
         /// lane holds.
         const BLOCK: usize = 1024;
+
+        #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,fma")]
+        pub fn to_i16_512(x: &[f32], xq: &mut [i16]) -> f32 {
+            super::to_i16_any(x, xq)
+        }
+
+        #[target_feature(enable = "avx2,fma")]
+        pub fn to_i16_256(x: &[f32], xq: &mut [i16]) -> f32 {
+            super::to_i16_any(x, xq)
+        }
 
         /// A weight type the f32 kernels widen as they load.
         pub trait Widen: Copy {

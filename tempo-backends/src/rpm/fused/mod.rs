@@ -78,7 +78,12 @@ impl FusedRpmStep {
 
     /// The step of a checked `state_dict` (PyTorch names and layout) at `precision` on `isa`
     /// (one of [`Isa::available`]).
-    pub fn from_state_dict(cfg: &RpmConfig, dict: &StateDict, precision: Precision, isa: Isa) -> Result<Self> {
+    pub fn from_state_dict(
+        cfg: &RpmConfig,
+        dict: &StateDict,
+        precision: Precision,
+        isa: Isa,
+    ) -> Result<Self> {
         super::state_dict::check_state_dict(cfg, dict).map_err(|r| Error::model_file("<state dict>", r))?;
         if !Isa::available().contains(&isa) {
             return Err(Error::backend(
@@ -140,11 +145,19 @@ impl FusedRpmStep {
     /// Bytes of weights one decision with a slice of `n_t` actions reads, counting the action
     /// encoder's recurrent matrix once per action after the first (embeddings: one row each).
     pub fn bytes_per_decision(&self, n_t: usize) -> usize {
-        let once = [&self.obs_fc1, &self.obs_fc2, &self.act_ih, &self.v_fc2, &self.core_ih, &self.core_hh]
-            .iter()
-            .chain([&&self.head_fc1, &&self.head_fc2])
-            .map(|m| m.weight_bytes())
-            .sum::<usize>();
+        let once = [
+            &self.obs_fc1,
+            &self.obs_fc2,
+            &self.act_ih,
+            &self.v_fc1,
+            &self.v_fc2,
+            &self.core_ih,
+            &self.core_hh,
+        ]
+        .iter()
+        .chain([&&self.head_fc1, &&self.head_fc2])
+        .map(|m| m.weight_bytes())
+        .sum::<usize>();
         once + n_t.saturating_sub(1) * self.act_hh.weight_bytes() + 3 * self.cfg.d * 4
     }
 
@@ -258,5 +271,147 @@ impl Graph for FusedRpmStep {
         check_finite("fused step output `v`", &v)?;
         check_finite("fused step output `state_next`", &next)?;
         Ok(vec![Tensor { shape: vec![b, 1], data: v }, Tensor { shape: vec![b, s], data: next }])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::StepInput;
+
+    /// The committed GRU and LSTM fixtures (`tests/fixtures/rpm*`, d = 16, F = 12, T = 3).
+    fn fixture(name: &str) -> (RpmConfig, StateDict) {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name);
+        let card = crate::MonitorCard::load(&dir).unwrap();
+        (card.config, load_state_dict(&card.config, &dir.join(SAFETENSORS_FILE)).unwrap())
+    }
+
+    fn input(cfg: &RpmConfig, i: usize, v_prev: Option<f32>, state: Vec<f32>) -> Vec<Tensor> {
+        let n_t = 1 + i * 7 % 10;
+        StepInput {
+            features: (0..cfg.feature_dim).map(|k| ((i * 31 + k) as f32 * 0.37).sin()).collect(),
+            slice: (0..n_t * cfg.action_dim).map(|k| ((i * 17 + k) as f32 * 0.53).cos()).collect(),
+            n_t,
+            v_prev,
+            t: 5 * i,
+            task: i % cfg.tasks,
+            state,
+        }
+        .tensors(cfg)
+    }
+
+    /// `v` over 12 decisions, carrying the step's own state and estimates.
+    fn episode(step: &mut FusedRpmStep, cfg: &RpmConfig) -> Vec<f32> {
+        let (mut state, mut v_prev, mut out) = (vec![0.0; cfg.state_dim()], None, Vec::new());
+        for i in 0..12 {
+            let res = step.run(&input(cfg, i, v_prev, state)).unwrap();
+            assert_eq!(
+                (res[0].shape.as_slice(), res[1].shape.as_slice()),
+                ([1, 1].as_slice(), [1, cfg.state_dim()].as_slice())
+            );
+            v_prev = Some(res[0].data[0]);
+            state = res[1].data.clone();
+            out.push(res[0].data[0]);
+        }
+        out
+    }
+
+    #[test]
+    fn every_instruction_set_gives_the_portable_path_s_decisions() {
+        for name in ["rpm", "rpm-lstm"] {
+            let (cfg, dict) = fixture(name);
+            for p in Precision::ALL {
+                let base =
+                    episode(&mut FusedRpmStep::from_state_dict(&cfg, &dict, p, Isa::Portable).unwrap(), &cfg);
+                assert!(base.iter().all(|v| (0.0..=1.0).contains(v)), "{name} {p}: {base:?}");
+                for isa in Isa::available() {
+                    let mut step = FusedRpmStep::from_state_dict(&cfg, &dict, p, isa).unwrap();
+                    assert_eq!((step.isa(), step.precision()), (isa, p));
+                    let got = episode(&mut step, &cfg);
+                    let diff = got.iter().zip(&base).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
+                    assert!(diff <= 1e-5, "{name} {p} on {isa:?}: {diff:e}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn rows_of_a_batch_are_decided_alone() {
+        let (cfg, dict) = fixture("rpm-lstm");
+        let mut step = FusedRpmStep::from_state_dict(&cfg, &dict, Precision::Int8, Isa::detect()).unwrap();
+        // Row 0 is a first decision with a NaN v_prev (ignored), row 1 is not; the same n_t.
+        let a = input(&cfg, 0, None, vec![0.0; cfg.state_dim()]);
+        let mut b = input(&cfg, 3, Some(0.4), (0..cfg.state_dim()).map(|k| (k as f32 * 0.1).sin()).collect());
+        b[1] = a[1].clone();
+        let mut a_nan = a.clone();
+        a_nan[3].data[0] = f32::NAN;
+        let both: Vec<Tensor> = a_nan
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| {
+                let mut shape = x.shape.clone();
+                shape[0] = 2;
+                Tensor::new(shape, [x.data.clone(), y.data.clone()].concat()).unwrap()
+            })
+            .collect();
+        let out = step.run(&both).unwrap();
+        let (ra, rb) = (step.run(&a).unwrap(), step.run(&b).unwrap());
+        assert_eq!(out[0].data, [ra[0].data[0], rb[0].data[0]]);
+        assert_eq!(out[1].data, [ra[1].data.clone(), rb[1].data.clone()].concat());
+    }
+
+    #[test]
+    fn bad_inputs_and_bad_weights_are_errors_that_say_what_is_wrong() {
+        let (cfg, dict) = fixture("rpm");
+        let mut step = FusedRpmStep::from_state_dict(&cfg, &dict, Precision::Fp32, Isa::detect()).unwrap();
+        assert_eq!(step.runtime(), Runtime::Fused);
+        let good = input(&cfg, 1, Some(0.5), vec![0.0; cfg.state_dim()]);
+        assert!(step.run(&good).is_ok());
+        let e = step.run(&good[..6]).unwrap_err().to_string();
+        assert!(e.contains("number of step-graph inputs"), "{e}");
+        let mut bad = good.clone();
+        bad[6] = Tensor::new(vec![1, 32], vec![0.0; 32]).unwrap();
+        let e = step.run(&bad).unwrap_err().to_string();
+        assert!(e.contains("input `state` of shape [1, 32] (want [1, 16])"), "{e}");
+        let mut bad = good.clone();
+        bad[4].data[0] = 2.5;
+        let e = step.run(&bad).unwrap_err().to_string();
+        assert!(e.contains("fused") && e.contains("input `t` holds 2.5"), "{e}");
+        let mut bad = good.clone();
+        bad[3].data[0] = f32::NAN;
+        assert!(matches!(step.run(&bad).unwrap_err(), Error::NonFinite { .. }));
+        // A NaN weight surfaces as a non-finite output, not as an estimate.
+        let mut broken = dict.clone();
+        broken.get_mut("head.fc2.weight").unwrap().data[0] = f32::NAN;
+        let mut step = FusedRpmStep::from_state_dict(&cfg, &broken, Precision::Fp32, Isa::detect()).unwrap();
+        let e = step.run(&good).unwrap_err();
+        assert!(
+            matches!(&e, Error::NonFinite { .. }) && e.to_string().contains("fused step output `v`"),
+            "{e}"
+        );
+        // A missing key is refused when the step is built.
+        let mut partial = dict.clone();
+        partial.remove("core.weight_hh");
+        let e = FusedRpmStep::from_state_dict(&cfg, &partial, Precision::Int8, Isa::detect()).unwrap_err();
+        assert!(e.to_string().contains("key `core.weight_hh` missing"), "{e}");
+    }
+
+    #[test]
+    fn bytes_per_decision_count_the_recurrent_matrix_once_per_further_action() {
+        // d = 16, F = 12 -> rows padded to 32 columns (int8: 1 byte each, plus a 4-byte scale).
+        let (cfg, dict) = fixture("rpm");
+        let step = FusedRpmStep::from_state_dict(&cfg, &dict, Precision::Int8, Isa::Portable).unwrap();
+        let rows = |r: usize, stride: usize| r * stride + 4 * r;
+        let once = rows(16, 32) // obs.fc1 [16, 12]
+            + rows(16, 32) // obs.fc2
+            + 48 * 5 * 4 // act_gru.weight_ih [48, 5], narrow: f32
+            + 16 * 4 // v.fc1 [16, 1], narrow
+            + rows(16, 32) // v.fc2
+            + 2 * rows(48, 32) // core.weight_ih, weight_hh
+            + rows(16, 64) // head.fc1 [16, 48]
+            + rows(1, 32) // head.fc2 [1, 16]
+            + 3 * 16 * 4; // one row of len_emb, pos_emb, task_emb
+        assert_eq!(step.bytes_per_decision(1), once);
+        assert_eq!(step.bytes_per_decision(10), once + 9 * rows(48, 32));
     }
 }
