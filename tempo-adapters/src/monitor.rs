@@ -29,7 +29,8 @@ pub struct RpmMonitor {
 impl RpmMonitor {
     /// Loads the monitor at `dir` on `runtime`, with the feature source its card names; `source`
     /// overrides it (`Own` needs the card's `features.encoder` folder, relative to the working
-    /// directory or absolute).
+    /// directory or absolute; the encoder runs on `runtime` too, or on ort, burn or tch where
+    /// `runtime` is `fused`, which runs the monitor's step only).
     pub fn open(
         dir: impl AsRef<Path>,
         runtime: Runtime,
@@ -57,7 +58,7 @@ impl RpmMonitor {
         let encoder = match source.unwrap_or(card.features.source) {
             FeatureSource::Shared => None,
             FeatureSource::Own => {
-                let enc = FeatureEncoder::open(&card.features.encoder, runtime, opts)?;
+                let enc = FeatureEncoder::open(&card.features.encoder, encoder_runtime(runtime)?, opts)?;
                 if enc.card().hash() != card.features.model_card_sha256 {
                     return Err(Error::model_file(
                         enc.card().dir().join("card.json"),
@@ -102,6 +103,23 @@ impl RpmMonitor {
     pub fn own_encoding(&self) -> bool {
         self.encoder.is_some()
     }
+}
+
+/// The runtime a monitor's own encoder runs on: the monitor's, unless that runs no model (`fused`,
+/// which runs the step only); then the first of ort, burn and tch this build contains.
+fn encoder_runtime(runtime: Runtime) -> Result<Runtime> {
+    if runtime.runs_models() {
+        return Ok(runtime);
+    }
+    [Runtime::Ort, Runtime::Burn(tempo_backends::BurnDevice::Flex), Runtime::Tch]
+        .into_iter()
+        .find(|r| r.compiled_in())
+        .ok_or_else(|| {
+            Error::config(
+                "source",
+                format!("is own with the {runtime} runtime, whose step needs the encoder on ort, burn or tch, and this build has none: rebuild with `--features ort`, or use shared features"),
+            )
+        })
 }
 
 impl ProgressMonitor for RpmMonitor {
