@@ -14,7 +14,7 @@ cargo fmt --all --check
 
 step "cargo clippy (all targets, warnings are errors)"
 cargo clippy --workspace --all-targets --features renderer --locked -- -D warnings
-cargo clippy -p tempo-backends --all-targets --features tch,ort,burn,burn-wgpu --locked -- -D warnings
+cargo clippy -p tempo-backends --all-targets --features tch,ort,burn,burn-wgpu,fused --locked -- -D warnings
 
 step "cargo test (workspace)"
 cargo test --workspace --locked
@@ -33,8 +33,8 @@ if cargo tree -p tempowam --no-default-features --edges normal,features | grep '
     exit 1
 fi
 
-step "model runtimes against PyTorch's outputs, and broken model files (tempo-backends: tch, ort, burn on flex, ndarray and wgpu)"
-cargo test --locked -p tempo-backends --features tch,ort,burn,burn-wgpu
+step "model runtimes against PyTorch's outputs, and broken model files (tempo-backends: tch, ort, burn on flex, ndarray and wgpu, fused)"
+cargo test --locked -p tempo-backends --features tch,ort,burn,burn-wgpu,fused
 
 step "offscreen rendering (feature renderer, headless EGL), and the image model evaluated on rendered frames"
 cargo test --locked -p tempo-adapters --features renderer --test camera

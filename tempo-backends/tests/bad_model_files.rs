@@ -102,7 +102,7 @@ fn each_broken_file(
         for runtime in ONE_PER_FILE {
             let dir = Scratch::copy_of(family, tag);
             let card = dir.card();
-            let name = card.part(part).unwrap().2.for_runtime(runtime).to_owned();
+            let name = card.part(part).unwrap().2.for_runtime(runtime).expect("a model runtime").to_owned();
             break_file(&dir, &name);
             assert_model_file(card.weights(part, runtime), &dir.path(&name), needles);
             if runtime.compiled_in() {
@@ -140,7 +140,7 @@ fn a_truncated_weight_file_fails_its_sha256_check() {
 fn a_truncated_weight_file_without_a_hash_is_rejected_by_the_runtime() {
     for runtime in ONE_PER_FILE.into_iter().filter(|r| r.compiled_in()) {
         let dir = Scratch::copy_of("motus", "unhashed");
-        let name = dir.card().files.for_runtime(runtime).to_owned();
+        let name = dir.card().files.for_runtime(runtime).expect("a model runtime").to_owned();
         dir.edit_card(|card| {
             card["sha256"].as_object_mut().unwrap().remove(&name);
         });
@@ -370,4 +370,18 @@ fn ort_library_child() {
         assert!(text.contains(needle), "the message lacks {needle:?}: {text}");
     }
     println!("ort child: checked: {text}");
+}
+
+#[test]
+fn a_model_on_the_fused_runtime_is_refused_with_the_runtimes_that_run_it() {
+    let dir = Scratch::copy_of("motus", "fused");
+    let card = dir.card();
+    let e = card.weights(Part::Model, Runtime::Fused).unwrap_err();
+    assert!(matches!(&e, Error::Config { field, .. } if field == "runtime"), "{e}");
+    let text = e.to_string();
+    assert!(text.contains("runs a monitor's step graph only") && text.contains("ort, tch or burn"), "{text}");
+    // open_graph says the same, or that fused is not compiled in.
+    let e =
+        open_graph(&card, Part::Model, Runtime::Fused, RuntimeOptions::default()).map(|_| ()).unwrap_err();
+    assert!(matches!(&e, Error::Config { .. } | Error::FeatureDisabled { .. }), "{e}");
 }

@@ -13,7 +13,12 @@
 //! Rows are stored padded with zeros to a multiple of [`PAD`] columns, so every kernel runs whole
 //! vectors. A matrix of fewer than 8 columns (the action encoder's input projection, `A = 5`)
 //! is stored transposed in `f32` at every precision and applied column by column: padding it would
-//! multiply its work several times over, and it is 0.2% of the weights.
+//! multiply its work several times over, and it is 0.2% of the weights. A matrix of fewer than 8
+//! rows (the head's last layer, one row) stays `f32` too: its rounding goes straight into its few
+//! outputs instead of averaging out over the many inputs of a next layer. On the shipped monitor's
+//! held-out demonstrations (not the evaluation's seeds), `int8` with the head's last layer in `f32`
+//! decides as `fp32` on 99.1% of the decisions, and on 97.2% with it in `int8` (its 704 weights share
+//! one scale there).
 //!
 //! Every path gives the same products up to `f32` rounding (the portable one, for CPUs without
 //! AVX2 and FMA or not x86-64, sums in another order); the tests compare each one the CPU has with
@@ -24,7 +29,8 @@ use crate::rpm::Precision;
 /// Columns each stored row is padded to a multiple of (one AVX-512 register of 16-bit values).
 pub const PAD: usize = 32;
 
-/// Matrices with fewer columns are stored transposed and applied column by column.
+/// Matrices with fewer columns are stored transposed and applied column by column, and matrices
+/// with fewer rows in `f32`, at every precision.
 const NARROW: usize = 8;
 
 /// The vector instructions the kernels use, as detected on this CPU.
@@ -146,6 +152,8 @@ impl Matrix {
             }
             out
         };
+        // Fewer than NARROW rows: the few outputs keep full precision (see the module's docs).
+        let precision = if rows < NARROW { Precision::Fp32 } else { precision };
         let weights = if cols < NARROW {
             let mut t = vec![0.0; rows * cols];
             for (r, row) in w.chunks_exact(cols).enumerate() {
@@ -158,9 +166,8 @@ impl Matrix {
             match precision {
                 Precision::Fp32 => Weights::F32(padded(&mut |row, out| out.extend_from_slice(row))),
                 Precision::Bf16 => {
-                    let rounded =
-                        padded(&mut |row, out| out.extend(row.iter().map(|&v| from_bf16(to_bf16(v)))));
-                    Weights::Bf16(rounded.into_iter().map(to_bf16).collect())
+                    let rows = padded(&mut |row, out| out.extend_from_slice(row));
+                    Weights::Bf16(rows.into_iter().map(to_bf16).collect())
                 }
                 Precision::Int8 => {
                     let mut q = Vec::with_capacity(rows * stride);
@@ -340,7 +347,7 @@ mod simd {
     }
 
     fn check(w: usize, rows: usize, stride: usize, x: usize, y: usize) {
-        assert!(stride % super::PAD == 0 && w == rows * stride && x == stride && y == rows);
+        assert!(stride.is_multiple_of(super::PAD) && w == rows * stride && x == stride && y == rows);
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -566,13 +573,16 @@ mod tests {
         // 1 + 3 * 2^-8 lies halfway between 1 + 2^-7 and 1 + 2^-6: it goes to the even 1 + 2^-6.
         assert_eq!(from_bf16(to_bf16(1.0 + 3.0 / 256.0)), 1.0 + 1.0 / 64.0);
         assert_eq!(from_bf16(to_bf16(-2.5)), -2.5);
-        assert_eq!(from_bf16(to_bf16(0.1)), 0.10009765625);
+        // 0.1 is 0x3dcc_cccd: the dropped half 0xcccd is over halfway, so it rounds up to 0x3dcd.
+        assert_eq!(to_bf16(0.1), 0x3dcd);
+        assert_eq!(from_bf16(0x3dcd), f32::from_bits(0x3dcd_0000));
     }
 
     #[test]
     fn hand_computed_products_at_every_precision_on_every_isa() {
-        // [3, 40]: row 0 is 0.5 everywhere, row 1 is c / 40 at column c, row 2 is -1 at column 39.
-        let (rows, cols) = (3, 40);
+        // [8, 40]: row 0 is 0.5 everywhere, row 1 is c / 40 at column c, row 2 is -1 at column 39,
+        // rows 3..8 are zeros.
+        let (rows, cols) = (8, 40);
         let mut w = vec![0.0; rows * cols];
         for c in 0..cols {
             w[c] = 0.5;
@@ -580,10 +590,10 @@ mod tests {
         }
         w[2 * cols + 39] = -1.0;
         let x: Vec<f32> = vec![1.0; cols];
-        // Row sums: 20; (0 + 1 + ... + 39) / 40 = 19.5; -1; plus biases 1, 2, 3.
-        let want = [21.0, 21.5, 2.0];
+        // Row sums: 20; (0 + 1 + ... + 39) / 40 = 19.5; -1; 0; plus biases 1, 2, 3, 0.
+        let want = [21.0, 21.5, 2.0, 0.0, 0.0, 0.0, 0.0, 0.0];
         for p in Precision::ALL {
-            let m = Matrix::new(&w, rows, cols, vec![1.0, 2.0, 3.0], p);
+            let m = Matrix::new(&w, rows, cols, [vec![1.0, 2.0, 3.0], vec![0.0; 5]].concat(), p);
             for isa in Isa::available() {
                 let y = apply(&m, isa, &x);
                 // bf16 keeps c / 40 to 8 bits (relative error <= 2^-9 each); int8 rounds row 1 to
@@ -602,18 +612,24 @@ mod tests {
 
     #[test]
     fn int8_stores_each_row_as_multiples_of_its_scale() {
-        // Row [1.27, -0.635, 0.01] has scale 0.01: codes 127, -64 (-63.5 rounds away from 0), 1.
-        let m = Matrix::new(&[1.27, -0.635, 0.01].repeat(11), 1, 33, vec![0.0], Precision::Int8);
+        // 8 rows of [1.27, -0.635, 0.01] x 11 have scale 0.01: codes 127, -64 (-63.5 rounds away
+        // from 0), 1.
+        let m = Matrix::new(&[1.27, -0.635, 0.01].repeat(88), 8, 33, vec![0.0; 8], Precision::Int8);
         let Weights::Int8 { q, scale } = &m.weights else { panic!("int8") };
         assert!((scale[0] - 0.01).abs() < 1e-7);
         assert_eq!(&q[..3], &[127, -64, 1]);
-        assert_eq!(q.len(), 64, "padded to 64 columns");
-        assert_eq!(m.weight_bytes(), 64 + 4);
-        // x = e_0: the product is exactly the first weight as stored, 127 * 0.01.
+        assert_eq!(q.len(), 8 * 64, "padded to 64 columns");
+        assert_eq!(m.weight_bytes(), 8 * (64 + 4));
+        // x = 2 e_0: the product is exactly twice the first weight as stored, 127 * 0.01.
         let mut x = vec![0.0; 33];
         x[0] = 2.0;
         for isa in Isa::available() {
             assert!((apply(&m, isa, &x)[0] - 2.54).abs() < 1e-5, "{isa:?}");
+        }
+        // Fewer than 8 rows stay f32 at every precision.
+        for p in Precision::ALL {
+            let m = Matrix::new(&[0.1; 7 * 40], 7, 40, vec![0.0; 7], p);
+            assert!(matches!(m.weights, Weights::F32(_)), "{p}");
         }
     }
 
@@ -621,9 +637,9 @@ mod tests {
     fn narrow_matrices_are_exact_and_every_isa_agrees_with_the_portable_path() {
         let m = Matrix::new(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0], 2, 3, vec![0.5, -0.5], Precision::Int8);
         assert_eq!(apply(&m, Isa::detect(), &[1.0, 0.0, -1.0]), [-1.5, -2.5]);
-        // Wide matrices of awkward sizes: 7 rows (a group of 4 and one of 3), 100 columns (padded
-        // to 128), on every ISA against the portable path.
-        let (rows, cols) = (7, 100);
+        // Wide matrices of awkward sizes: 11 rows (groups of 4, 4 and 3), 100 columns (padded to
+        // 128), on every ISA against the portable path.
+        let (rows, cols) = (11, 100);
         let w: Vec<f32> = (0..rows * cols).map(|i| ((i * 37 % 101) as f32 / 50.0 - 1.0) * 0.3).collect();
         let x: Vec<f32> = (0..cols).map(|i| ((i * 13 % 29) as f32 / 14.0 - 1.0) * 2.0).collect();
         for p in Precision::ALL {
@@ -642,11 +658,11 @@ mod tests {
     fn int8_sums_past_a_block_without_overflow() {
         // 3000 columns of the largest codes and inputs: 127 * 32767 * 3000 = 1.25e10 overflows an
         // i32 but not the flushed sums.
-        let cols = 3000;
-        let m = Matrix::new(&vec![1.0; cols], 1, cols, vec![0.0], Precision::Int8);
+        let (rows, cols) = (8, 3000);
+        let m = Matrix::new(&vec![1.0; rows * cols], rows, cols, vec![0.0; rows], Precision::Int8);
         for isa in Isa::available() {
             let y = apply(&m, isa, &vec![1.0; cols]);
-            assert!((y[0] - 3000.0).abs() < 1e-2, "{isa:?}: {y:?}");
+            assert!(y.iter().all(|v| (v - 3000.0).abs() < 1e-2), "{isa:?}: {y:?}");
         }
     }
 }

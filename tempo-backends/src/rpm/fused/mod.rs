@@ -9,7 +9,8 @@
 //! recurrent matrix is 0.37 MB, so it stays in a core's L2 across the actions of a slice.
 //!
 //! The weights are quantised when the step is opened (`bf16` and `int8`: see [`kernels`]); the
-//! embeddings, biases, `e0` and the narrow input projections stay `f32` at every precision. Same
+//! embeddings, biases, `e0`, and the matrices with fewer than 8 rows or columns (the action
+//! encoder's and `v.fc1`'s input projections, the head's last layer) stay `f32` at every precision. Same
 //! inputs and outputs as every other runtime's step graph, any batch `B >= 1` (row by row).
 
 mod activations;
@@ -90,6 +91,10 @@ impl FusedRpmStep {
                 "fused",
                 format!("this CPU has no {} instructions (it has {:?})", isa.name(), Isa::available()),
             ));
+        }
+        // A NaN weight would vanish into int8's codes (its row's scale ignores it): refuse it here.
+        for (key, t) in dict {
+            check_finite(&format!("weight `{key}`"), &t.data)?;
         }
         let data = |key: &str| dict[key].data.clone();
         let matrix = |weight: &str, bias: &str| {
@@ -267,7 +272,7 @@ impl Graph for FusedRpmStep {
                 &mut next[row * s..(row + 1) * s],
             ));
         }
-        // Inputs are finite and the activations clamped: a NaN here comes from the weight file.
+        // Inputs and weights are finite and the activations clamped; a product can still overflow.
         check_finite("fused step output `v`", &v)?;
         check_finite("fused step output `state_next`", &next)?;
         Ok(vec![Tensor { shape: vec![b, 1], data: v }, Tensor { shape: vec![b, s], data: next }])
@@ -380,15 +385,16 @@ mod tests {
         let mut bad = good.clone();
         bad[3].data[0] = f32::NAN;
         assert!(matches!(step.run(&bad).unwrap_err(), Error::NonFinite { .. }));
-        // A NaN weight surfaces as a non-finite output, not as an estimate.
+        // A NaN weight is refused when the step is built, at every precision.
         let mut broken = dict.clone();
-        broken.get_mut("head.fc2.weight").unwrap().data[0] = f32::NAN;
-        let mut step = FusedRpmStep::from_state_dict(&cfg, &broken, Precision::Fp32, Isa::detect()).unwrap();
-        let e = step.run(&good).unwrap_err();
-        assert!(
-            matches!(&e, Error::NonFinite { .. }) && e.to_string().contains("fused step output `v`"),
-            "{e}"
-        );
+        broken.get_mut("head.fc1.weight").unwrap().data[3] = f32::NAN;
+        for p in Precision::ALL {
+            let e = FusedRpmStep::from_state_dict(&cfg, &broken, p, Isa::detect()).unwrap_err();
+            assert!(
+                matches!(&e, Error::NonFinite { .. }) && e.to_string().contains("head.fc1.weight"),
+                "{e}"
+            );
+        }
         // A missing key is refused when the step is built.
         let mut partial = dict.clone();
         partial.remove("core.weight_hh");
@@ -409,7 +415,7 @@ mod tests {
             + rows(16, 32) // v.fc2
             + 2 * rows(48, 32) // core.weight_ih, weight_hh
             + rows(16, 64) // head.fc1 [16, 48]
-            + rows(1, 32) // head.fc2 [1, 16]
+            + 32 * 4 // head.fc2 [1, 16]: one row, kept f32
             + 3 * 16 * 4; // one row of len_emb, pos_emb, task_emb
         assert_eq!(step.bytes_per_decision(1), once);
         assert_eq!(step.bytes_per_decision(10), once + 9 * rows(48, 32));
