@@ -165,6 +165,12 @@ def test_errors_carry_the_rust_message_and_kind(tmp_path):
         tw.TempoBench("fly")
     with pytest.raises(tw.ConfigError, match="source"):
         tw.RpmMonitor(MONITOR, source="both")
+    with pytest.raises(tw.ConfigError, match="pick one of"):
+        tw.RpmMonitor(MONITOR, precision="fp16")
+    with pytest.raises(tw.ConfigError, match="precision"):
+        tw.RpmMonitor(MONITOR, runtime="burn", precision="int8")
+    with pytest.raises(tw.ConfigError, match="step graph only"):
+        tw.Model.open(ZOO, runtime="fused")
 
 
 def test_call_seed_and_runtimes():
@@ -185,6 +191,11 @@ def test_the_monitor_runs_on_every_runtime_compiled_in():
         r = tw.Executor(model, scheme, max_steps=12).run_episode(env, 0)
         assert r.stop == "step_limit" and r.steps == 12
         first[runtime] = r.decisions[0].v_t
-    assert {"ort", "burn"} <= set(first)
+    assert {"ort", "burn", "fused"} <= set(first)
     for runtime, v in first.items():
         assert abs(v - first["ort"]) < 1e-3, (runtime, first)
+    # The fused step at int8 (weights quantised when it opens) decides the same first step.
+    monitor = tw.RpmMonitor(MONITOR, runtime="fused", precision="int8")
+    scheme = tw.tempowam(monitor, f"{MONITOR}/calibration.json")
+    r = tw.Executor(model, scheme, max_steps=12).run_episode(env, 0)
+    assert abs(r.decisions[0].v_t - first["ort"]) < 2e-3, (r.decisions[0].v_t, first)

@@ -87,15 +87,17 @@ pub struct RpmMonitor {
 #[pymethods]
 impl RpmMonitor {
     #[new]
-    #[pyo3(signature = (dir, runtime="ort", source=None, threads=1))]
+    #[pyo3(signature = (dir, runtime="ort", source=None, threads=1, precision=None))]
     fn new(
         py: Python<'_>,
         dir: PathBuf,
         runtime: &str,
         source: Option<&str>,
         threads: usize,
+        precision: Option<&str>,
     ) -> PyResult<Self> {
         let runtime: Runtime = runtime.parse().py()?;
+        let precision: Option<tempo_backends::Precision> = precision.map(str::parse).transpose().py()?;
         let source = match source {
             None => None,
             Some("own") => Some(FeatureSource::Own),
@@ -108,7 +110,8 @@ impl RpmMonitor {
                 .py();
             }
         };
-        let monitor = py.detach(|| CoreRpm::open(&dir, runtime, RuntimeOptions { threads }, source)).py()?;
+        let opts = RuntimeOptions { threads };
+        let monitor = py.detach(|| CoreRpm::open_at(&dir, runtime, opts, source, precision)).py()?;
         let (card, own_encoding) = (monitor.card().clone(), monitor.own_encoding());
         Ok(RpmMonitor { monitor: Arc::new(Mutex::new(monitor)), card, own_encoding })
     }
