@@ -15,6 +15,7 @@ use tempo_core::quantile::nearest_rank;
 use tempo_core::{BoxModel, Image, InferRequest, Observation, TaskInfo, write_atomic};
 
 use crate::floor::Streams;
+use crate::peak::Peak;
 use crate::machine::Machine;
 use crate::output::{Table, write_json};
 
@@ -47,6 +48,9 @@ pub struct LatencyRow {
     pub mean_ms: f64,
     /// p50 over the model's floor on this machine ([`ModelFloor`]).
     pub p50_over_floor: f64,
+    /// p50 over the batch's compute floor: `batch x` the model's multiply-adds per call at the
+    /// core's peak rate ([`ModelFloor::compute_floor_ms`]).
+    pub p50_over_compute_floor: f64,
 }
 
 /// The floor of one batch-1 call of a model on this machine: its weights streamed once per pass
@@ -67,6 +71,11 @@ pub struct ModelFloor {
     pub floor_ms: f64,
     /// The floor, best round (ms).
     pub best_ms: f64,
+    /// Multiply-adds of one batch-1 call ([`tempo_backends::macs_per_call`]).
+    pub macs_per_call: u64,
+    /// Those at the core's peak multiply-add rate (median round; ms): the least time a batch-1
+    /// call can take in arithmetic, as `floor_ms` is in bytes.
+    pub compute_floor_ms: f64,
 }
 
 /// The benchmark's result.
@@ -84,6 +93,13 @@ pub struct ModelBench {
     pub machine: Machine,
     /// Each model's floor, measured in rounds between the calls.
     pub floors: Vec<ModelFloor>,
+    /// One core's fp32 multiply-adds per second, median round, measured between the calls
+    /// ([`crate::peak`]).
+    pub peak_macs_per_s: f64,
+    /// The best round.
+    pub peak_best_macs_per_s: f64,
+    /// The instructions the peak was measured with.
+    pub peak_isa: String,
 }
 
 /// A model's weight buffers: `(all weights, the part each further flow step reads again, steps
@@ -135,7 +151,8 @@ pub fn run(
     for dir in models {
         let card = ModelCard::load(dir)?;
         let split = weight_split(&card)?;
-        streams.push((card.name.clone(), split, Streams::new(&[split.0, split.1.max(16)])));
+        let macs = tempo_backends::macs_per_call(&card)?;
+        streams.push((card.name.clone(), split, macs, Streams::new(&[split.0, split.1.max(16)])));
         let instruction = card.instructions[0].clone();
         // A typical state: the training data's mean.
         let mut obs = Observation::new(card.normalization.state.mean.clone(), "bench", instruction.clone());
@@ -180,6 +197,7 @@ pub fn run(
     }
     let rounds = 10;
     let mut seed = 100;
+    let mut peak = Peak::default();
     for round in 0..rounds {
         let n = calls / rounds + usize::from(round < calls % rounds);
         for c in &mut cells {
@@ -189,13 +207,15 @@ pub fn run(
                 c.times.push(ms);
             }
         }
-        for (_, _, s) in &mut streams {
+        for (_, _, _, s) in &mut streams {
             s.round(20);
         }
+        peak.round(20);
     }
+    let (rate, best_rate) = peak.rate();
     let floors: Vec<ModelFloor> = streams
         .iter()
-        .map(|(model, (all, step, extra), s)| {
+        .map(|(model, (all, step, extra), macs, s)| {
             let (floor_ms, best_ms) = s.floor(&[1.0, *extra as f64]);
             ModelFloor {
                 model: model.clone(),
@@ -204,10 +224,14 @@ pub fn run(
                 extra_steps: *extra,
                 floor_ms,
                 best_ms,
+                macs_per_call: *macs,
+                compute_floor_ms: *macs as f64 / rate * 1e3,
             }
         })
         .collect();
-    let floor_of = |name: &str| floors.iter().find(|f| f.model == name).map_or(f64::NAN, |f| f.floor_ms);
+    let floor_of = |name: &str| floors.iter().find(|f| f.model == name);
+    let bytes_floor = |name: &str| floor_of(name).map_or(f64::NAN, |f| f.floor_ms);
+    let compute_floor = |name: &str| floor_of(name).map_or(f64::NAN, |f| f.compute_floor_ms);
     let rows = cells
         .into_iter()
         .map(|mut c| {
@@ -222,7 +246,8 @@ pub fn run(
                 p50_ms: p50,
                 p99_ms: nearest_rank(&c.times, 0.99),
                 mean_ms: c.times.iter().sum::<f64>() / c.times.len() as f64,
-                p50_over_floor: p50 / floor_of(&c.card.name),
+                p50_over_floor: p50 / bytes_floor(&c.card.name),
+                p50_over_compute_floor: p50 / (c.batch as f64 * compute_floor(&c.card.name)),
             }
         })
         .collect();
@@ -233,6 +258,9 @@ pub fn run(
         rows,
         machine: machine.finish(),
         floors,
+        peak_macs_per_s: rate,
+        peak_best_macs_per_s: best_rate,
+        peak_isa: Peak::isa().to_string(),
     };
     if let Some(path) = json {
         write_json(path, &bench)?;
@@ -247,7 +275,7 @@ impl ModelBench {
     pub fn to_markdown(&self) -> String {
         let mut t = Table::left_right(
             &["model", "runtime"],
-            &["batch", "p50 (ms)", "p99 (ms)", "mean (ms)", "p50 / best p50", "p50 / floor"],
+            &["batch", "p50 (ms)", "p99 (ms)", "mean (ms)", "p50 / best p50", "p50 / floor", "p50 / compute floor"],
         );
         for r in &self.rows {
             let best = self
@@ -265,11 +293,20 @@ impl ModelBench {
                 format!("{:.3}", r.mean_ms),
                 format!("{:.2}", r.p50_ms / best),
                 format!("{:.1}", r.p50_over_floor),
+                format!("{:.2}", r.p50_over_compute_floor),
             ]);
         }
         let mut f = Table::left_right(
             &["model"],
-            &["weights (MB)", "re-read per flow step (MB)", "extra steps", "floor (ms)", "best round (ms)"],
+            &[
+                "weights (MB)",
+                "re-read per flow step (MB)",
+                "extra steps",
+                "floor (ms)",
+                "best round (ms)",
+                "multiply-adds (M)",
+                "compute floor (ms)",
+            ],
         );
         for x in &self.floors {
             f.row([
@@ -279,12 +316,17 @@ impl ModelBench {
                 x.extra_steps.to_string(),
                 format!("{:.4}", x.floor_ms),
                 format!("{:.4}", x.best_ms),
+                format!("{:.1}", x.macs_per_call as f64 / 1e6),
+                format!("{:.4}", x.compute_floor_ms),
             ]);
         }
         format!(
-            "{}\nEach model's floor on this machine ({}): its weights streamed once per pass a call takes over them, measured between the calls.\n\n{}",
+            "{}\nEach model's floor on this machine ({}): its weights streamed once per pass a call takes over them, measured between the calls; its compute floor: its multiply-adds at one core's peak rate, {:.1} G/s ({}, best round {:.1}), measured between the calls too (a batch of B: B times it).\n\n{}",
             t.finish(),
             self.machine.summary(),
+            self.peak_macs_per_s / 1e9,
+            self.peak_isa,
+            self.peak_best_macs_per_s / 1e9,
             f.finish()
         )
     }

@@ -43,6 +43,7 @@ pub use tempo_core::machine;
 pub mod monitor;
 pub mod output;
 pub mod paced;
+pub mod peak;
 pub mod plot;
 mod pool;
 #[cfg(feature = "remote")]

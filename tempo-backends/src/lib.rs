@@ -18,6 +18,7 @@
 pub mod card;
 mod files;
 pub mod graph;
+pub mod macs;
 mod open;
 pub mod runtime;
 
@@ -32,6 +33,7 @@ pub mod tch;
 pub use card::{CardFiles, Family, ModelCard, Normalization, Stats};
 pub use files::{file_sha256, hex_sha256};
 pub use graph::{Graph, Part, Tensor};
+pub use macs::macs_per_call;
 pub use open::open_graph;
 pub use rpm::Precision;
 pub use rpm::calibration::{CALIBRATION_FORMAT, Calibration, TaskCalibration};
