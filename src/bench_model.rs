@@ -15,9 +15,9 @@ use tempo_core::quantile::nearest_rank;
 use tempo_core::{BoxModel, Image, InferRequest, Observation, TaskInfo, write_atomic};
 
 use crate::floor::Streams;
-use crate::peak::Peak;
 use crate::machine::Machine;
 use crate::output::{Table, write_json};
+use crate::peak::Peak;
 
 /// The batch sizes measured: one chunk, and AAC's five samples in one batched forward.
 pub const BATCHES: [usize; 2] = [1, 5];
@@ -275,7 +275,15 @@ impl ModelBench {
     pub fn to_markdown(&self) -> String {
         let mut t = Table::left_right(
             &["model", "runtime"],
-            &["batch", "p50 (ms)", "p99 (ms)", "mean (ms)", "p50 / best p50", "p50 / floor", "p50 / compute floor"],
+            &[
+                "batch",
+                "p50 (ms)",
+                "p99 (ms)",
+                "mean (ms)",
+                "p50 / best p50",
+                "p50 / floor",
+                "p50 / compute floor",
+            ],
         );
         for r in &self.rows {
             let best = self

@@ -17,9 +17,16 @@ pub fn macs_per_call(card: &ModelCard) -> Result<u64> {
     Ok(match card.family {
         Family::Fastwam => {
             let arch = card.fastwam_arch()?;
-            let [d, ctx, eh, mlp, layers, steps, future] =
-                [arch.d, arch.ctx, arch.enc_hidden, arch.mlp_hidden, arch.layers, arch.flow_steps, arch.future]
-                    .map(|v| v as u64);
+            let [d, ctx, eh, mlp, layers, steps, future] = [
+                arch.d,
+                arch.ctx,
+                arch.enc_hidden,
+                arch.mlp_hidden,
+                arch.layers,
+                arch.flow_steps,
+                arch.future,
+            ]
+            .map(|v| v as u64);
             let mut encoder = (s + t) * eh + eh * d;
             if arch.image > 0 {
                 // Four 4x4 convolutions of stride 2 (channels 3, c, 2c, 2c, 2c), then a Linear.
@@ -33,14 +40,16 @@ pub fn macs_per_call(card: &ModelCard) -> Result<u64> {
             }
             let context = d * (ctx - 1) * d + t * d;
             let future_head = d * eh + eh * future * s;
-            let attention = |queries: u64, keys: u64| queries * d * d * 2 + keys * d * d * 2 + 2 * queries * keys * d;
+            let attention =
+                |queries: u64, keys: u64| queries * d * d * 2 + keys * d * d * 2 + 2 * queries * keys * d;
             let layer = attention(h, h) + attention(h, ctx) + 2 * h * d * mlp;
             let step = h * a * d + d + d * d + layers * layer + h * d * a;
             encoder + context + future_head + steps * step
         }
         Family::Motus => {
             let arch = card.motus_arch()?;
-            let [eh, f, latent, g] = [arch.enc_hidden, arch.feature, arch.latent, arch.gru_hidden].map(|v| v as u64);
+            let [eh, f, latent, g] =
+                [arch.enc_hidden, arch.feature, arch.latent, arch.gru_hidden].map(|v| v as u64);
             let encoder = (s + t) * eh + eh * f;
             let gru = h * (latent * 3 * g + g * 3 * g);
             encoder + f * latent + f * g + gru + h * g * a
@@ -63,7 +72,10 @@ mod tests {
             (128, 4, 256, 512, 2, 5, 0)
         );
         let (s, t, a, h) = (16, 11, 5, 32);
-        assert_eq!((fastwam.state_dim, fastwam.instructions.len(), fastwam.action_dim, fastwam.horizon), (s, t, a, h));
+        assert_eq!(
+            (fastwam.state_dim, fastwam.instructions.len(), fastwam.action_dim, fastwam.horizon),
+            (s, t, a, h)
+        );
         // encoder 27*256 + 256*128 = 39680; context 128*3*128 + 11*128 = 50560;
         // future head 128*256 + 256*8*16 = 65536
         let fixed = 39_680 + 50_560 + 65_536;
@@ -82,7 +94,11 @@ mod tests {
         // The image model (8 tasks, a 64-pixel frame, c = 16) adds its CNN: four convolutions at
         // sides 32, 16, 8, 4 (3->16->32->32->32 channels, 16 taps each) and a Linear(32*4*4, 256).
         let img = ModelCard::load(root.join("fastwam-img")).unwrap();
-        let cnn = 32 * 32 * 16 * 3 * 16 + 16 * 16 * 32 * 16 * 16 + 8 * 8 * 32 * 32 * 16 + 4 * 4 * 32 * 32 * 16 + 512 * 256;
+        let cnn = 32 * 32 * 16 * 3 * 16
+            + 16 * 16 * 32 * 16 * 16
+            + 8 * 8 * 32 * 32 * 16
+            + 4 * 4 * 32 * 32 * 16
+            + 512 * 256;
         // 8 tasks instead of 11: the encoder, the task token and nothing else change.
         let fixed8 = 24 * 256 + 256 * 128 + 128 * 3 * 128 + 8 * 128 + 65_536;
         assert_eq!(macs_per_call(&img).unwrap(), (fixed8 + cnn + 5 * step) as u64);

@@ -303,8 +303,7 @@ mod simd {
         check(q.len(), rows, stride, xq.len(), y.len());
         assert_eq!(scale.len(), rows);
         // Exact integer sums: at most 127 * 32767 = 4.2e6 per product, so an i32 lane holds the sum
-        // of 516 products; the vector kernels flush their lanes to f32 every 1024 (AVX-512) or 512
-        // (AVX2) columns, 64 products per lane.
+        // of 516 products; the vector kernels flush their lanes to f32 every 64 products per lane.
         match isa {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: as in `f32_rows`.
@@ -354,54 +353,119 @@ mod simd {
     mod x86 {
         use std::arch::x86_64::*;
 
-        /// Columns summed in i32 lanes before a flush to f32: 2 products per lane per 32 columns
-        /// (AVX-512) or 16 (AVX2, which flushes every `BLOCK / 2`), 64 per flush, below the 516 a
-        /// lane holds.
-        const BLOCK: usize = 1024;
+        /// Steps of a row's 8-bit product summed in i32 lanes before a flush to f32: each step adds
+        /// 2 products of at most 127 * 32767 to a lane, so 32 steps add 64, below the 516 a lane
+        /// holds.
+        const FLUSH: usize = 32;
 
-        #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,fma")]
-        pub fn to_i16_512(x: &[f32], xq: &mut [i16]) -> f32 {
-            super::to_i16_any(x, xq)
+        /// A register of f32 lanes. The kernels are generic over it and inlined into the wrappers
+        /// at the end, whose `target_feature` enables the instructions.
+        pub trait Lanes: Copy {
+            /// f32 lanes.
+            const N: usize;
+            unsafe fn zero() -> Self;
+            unsafe fn load(p: *const f32) -> Self;
+            /// `a * b + c`.
+            unsafe fn fma(a: Self, b: Self, c: Self) -> Self;
+            unsafe fn add(a: Self, b: Self) -> Self;
+            unsafe fn sum(self) -> f32;
         }
 
-        #[target_feature(enable = "avx2,fma")]
-        pub fn to_i16_256(x: &[f32], xq: &mut [i16]) -> f32 {
-            super::to_i16_any(x, xq)
+        /// A weight type widened to f32 lanes as it loads.
+        pub trait Widen<V: Lanes>: Copy {
+            unsafe fn load(p: *const Self) -> V;
         }
 
-        /// A weight type the f32 kernels widen as they load.
-        pub trait Widen: Copy {
-            /// 16 weights at `p` as f32 (AVX-512).
-            unsafe fn load16(p: *const Self) -> __m512;
-            /// 8 weights at `p` as f32 (AVX2).
-            unsafe fn load8(p: *const Self) -> __m256;
+        /// i32 lanes that sum products of 8-bit weights with 16-bit inputs exactly.
+        pub trait Dot<V: Lanes>: Copy {
+            /// Columns one step takes.
+            const STEP: usize;
+            unsafe fn zero() -> Self;
+            /// Adds the products of the `STEP` weights at `w` with the `STEP` inputs at `x`.
+            unsafe fn dot(self, w: *const i8, x: *const i16) -> Self;
+            unsafe fn to_f32(self) -> V;
         }
 
-        impl Widen for f32 {
+        impl Lanes for __m512 {
+            const N: usize = 16;
             #[inline(always)]
-            unsafe fn load16(p: *const f32) -> __m512 {
-                // SAFETY: the caller reads within the row (checked lengths, whole vectors).
+            unsafe fn zero() -> Self {
+                unsafe { _mm512_setzero_ps() }
+            }
+            #[inline(always)]
+            unsafe fn load(p: *const f32) -> Self {
                 unsafe { _mm512_loadu_ps(p) }
             }
             #[inline(always)]
-            unsafe fn load8(p: *const f32) -> __m256 {
-                // SAFETY: as above.
+            unsafe fn fma(a: Self, b: Self, c: Self) -> Self {
+                unsafe { _mm512_fmadd_ps(a, b, c) }
+            }
+            #[inline(always)]
+            unsafe fn add(a: Self, b: Self) -> Self {
+                unsafe { _mm512_add_ps(a, b) }
+            }
+            #[inline(always)]
+            unsafe fn sum(self) -> f32 {
+                unsafe { _mm512_reduce_add_ps(self) }
+            }
+        }
+
+        impl Lanes for __m256 {
+            const N: usize = 8;
+            #[inline(always)]
+            unsafe fn zero() -> Self {
+                unsafe { _mm256_setzero_ps() }
+            }
+            #[inline(always)]
+            unsafe fn load(p: *const f32) -> Self {
+                unsafe { _mm256_loadu_ps(p) }
+            }
+            #[inline(always)]
+            unsafe fn fma(a: Self, b: Self, c: Self) -> Self {
+                unsafe { _mm256_fmadd_ps(a, b, c) }
+            }
+            #[inline(always)]
+            unsafe fn add(a: Self, b: Self) -> Self {
+                unsafe { _mm256_add_ps(a, b) }
+            }
+            #[inline(always)]
+            unsafe fn sum(self) -> f32 {
+                unsafe {
+                    let s = _mm_add_ps(_mm256_castps256_ps128(self), _mm256_extractf128_ps(self, 1));
+                    let s = _mm_add_ps(s, _mm_movehl_ps(s, s));
+                    _mm_cvtss_f32(_mm_add_ss(s, _mm_shuffle_ps(s, s, 1)))
+                }
+            }
+        }
+
+        impl Widen<__m512> for f32 {
+            #[inline(always)]
+            unsafe fn load(p: *const f32) -> __m512 {
+                unsafe { _mm512_loadu_ps(p) }
+            }
+        }
+
+        impl Widen<__m256> for f32 {
+            #[inline(always)]
+            unsafe fn load(p: *const f32) -> __m256 {
                 unsafe { _mm256_loadu_ps(p) }
             }
         }
 
-        impl Widen for u16 {
+        // A bf16 value is the high half of its f32.
+        impl Widen<__m512> for u16 {
             #[inline(always)]
-            unsafe fn load16(p: *const u16) -> __m512 {
-                // SAFETY: as above; a bf16 value is the high half of its f32.
+            unsafe fn load(p: *const u16) -> __m512 {
                 unsafe {
                     let h = _mm256_loadu_si256(p as *const __m256i);
                     _mm512_castsi512_ps(_mm512_slli_epi32(_mm512_cvtepu16_epi32(h), 16))
                 }
             }
+        }
+
+        impl Widen<__m256> for u16 {
             #[inline(always)]
-            unsafe fn load8(p: *const u16) -> __m256 {
-                // SAFETY: as above.
+            unsafe fn load(p: *const u16) -> __m256 {
                 unsafe {
                     let h = _mm_loadu_si128(p as *const __m128i);
                     _mm256_castsi256_ps(_mm256_slli_epi32(_mm256_cvtepu16_epi32(h), 16))
@@ -409,62 +473,142 @@ mod simd {
             }
         }
 
-        /// Four rows at a time share each load of `x`; a last group of fewer rows runs alone.
+        /// AVX-512 VNNI: 32 columns a step, `vpdpwssd`.
+        #[derive(Clone, Copy)]
+        pub struct Vnni(__m512i);
+
+        impl Dot<__m512> for Vnni {
+            const STEP: usize = 32;
+            #[inline(always)]
+            unsafe fn zero() -> Self {
+                Vnni(unsafe { _mm512_setzero_si512() })
+            }
+            #[inline(always)]
+            unsafe fn dot(self, w: *const i8, x: *const i16) -> Self {
+                unsafe {
+                    let w = _mm512_cvtepi8_epi16(_mm256_loadu_si256(w as *const __m256i));
+                    Vnni(_mm512_dpwssd_epi32(self.0, w, _mm512_loadu_si512(x as *const __m512i)))
+                }
+            }
+            #[inline(always)]
+            unsafe fn to_f32(self) -> __m512 {
+                unsafe { _mm512_cvtepi32_ps(self.0) }
+            }
+        }
+
+        /// AVX2: 16 columns a step, `vpmaddwd` and an add.
+        #[derive(Clone, Copy)]
+        pub struct Madd(__m256i);
+
+        impl Dot<__m256> for Madd {
+            const STEP: usize = 16;
+            #[inline(always)]
+            unsafe fn zero() -> Self {
+                Madd(unsafe { _mm256_setzero_si256() })
+            }
+            #[inline(always)]
+            unsafe fn dot(self, w: *const i8, x: *const i16) -> Self {
+                unsafe {
+                    let w = _mm256_cvtepi8_epi16(_mm_loadu_si128(w as *const __m128i));
+                    let x = _mm256_loadu_si256(x as *const __m256i);
+                    Madd(_mm256_add_epi32(self.0, _mm256_madd_epi16(w, x)))
+                }
+            }
+            #[inline(always)]
+            unsafe fn to_f32(self) -> __m256 {
+                unsafe { _mm256_cvtepi32_ps(self.0) }
+            }
+        }
+
+        /// `y += W x` on f32 lanes: four rows at a time share each load of `x`; a last group of
+        /// fewer rows runs alone. The caller checked the lengths (`stride` a multiple of 32).
+        #[inline(always)]
+        unsafe fn rows<V: Lanes, T: Widen<V>>(w: &[T], rows: usize, stride: usize, x: &[f32], y: &mut [f32]) {
+            let (wp, xp) = (w.as_ptr(), x.as_ptr());
+            let mut r = 0;
+            while r < rows {
+                let n = (rows - r).min(4);
+                let mut acc = [unsafe { V::zero() }; 4];
+                let mut c = 0;
+                while c < stride {
+                    // SAFETY: r + k < rows and c + N <= stride: inside `w` and `x`.
+                    unsafe {
+                        let xv = V::load(xp.add(c));
+                        for (k, a) in acc.iter_mut().enumerate().take(n) {
+                            *a = V::fma(T::load(wp.add((r + k) * stride + c)), xv, *a);
+                        }
+                    }
+                    c += V::N;
+                }
+                for (k, a) in acc.iter().enumerate().take(n) {
+                    y[r + k] += unsafe { a.sum() };
+                }
+                r += n;
+            }
+        }
+
+        /// `y += s_row s_x (Q xq)` in exact integer sums, flushed to f32 lanes every [`FLUSH`]
+        /// steps; four rows at a time, as [`rows`].
+        #[inline(always)]
+        #[allow(clippy::too_many_arguments)]
+        unsafe fn i8_rows<V: Lanes, D: Dot<V>>(
+            q: &[i8],
+            rows: usize,
+            stride: usize,
+            xq: &[i16],
+            y: &mut [f32],
+            scale: &[f32],
+            s_x: f32,
+        ) {
+            let (wp, xp) = (q.as_ptr(), xq.as_ptr());
+            let mut r = 0;
+            while r < rows {
+                let n = (rows - r).min(4);
+                let mut tot = [unsafe { V::zero() }; 4];
+                let mut c0 = 0;
+                while c0 < stride {
+                    let end = (c0 + FLUSH * D::STEP).min(stride);
+                    let mut acc = [unsafe { D::zero() }; 4];
+                    let mut c = c0;
+                    while c < end {
+                        // SAFETY: r + k < rows and c + STEP <= stride: inside `q` and `xq`.
+                        for (k, a) in acc.iter_mut().enumerate().take(n) {
+                            *a = unsafe { a.dot(wp.add((r + k) * stride + c), xp.add(c)) };
+                        }
+                        c += D::STEP;
+                    }
+                    for (t, a) in tot.iter_mut().zip(&acc).take(n) {
+                        *t = unsafe { V::add(*t, a.to_f32()) };
+                    }
+                    c0 = end;
+                }
+                for (k, t) in tot.iter().enumerate().take(n) {
+                    y[r + k] += unsafe { t.sum() } * (scale[r + k] * s_x);
+                }
+                r += n;
+            }
+        }
+
         #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,fma")]
-        pub unsafe fn rows512<T: Widen>(w: &[T], rows: usize, stride: usize, x: &[f32], y: &mut [f32]) {
-            let (wp, xp) = (w.as_ptr(), x.as_ptr());
-            let mut r = 0;
-            while r < rows {
-                let n = (rows - r).min(4);
-                let mut acc = [_mm512_setzero_ps(); 4];
-                let mut c = 0;
-                while c < stride {
-                    // SAFETY: r + k < rows and c + 16 <= stride: inside `w` and `x`.
-                    unsafe {
-                        let xv = _mm512_loadu_ps(xp.add(c));
-                        for (k, a) in acc.iter_mut().enumerate().take(n) {
-                            *a = _mm512_fmadd_ps(T::load16(wp.add((r + k) * stride + c)), xv, *a);
-                        }
-                    }
-                    c += 16;
-                }
-                for (k, a) in acc.iter().enumerate().take(n) {
-                    y[r + k] += _mm512_reduce_add_ps(*a);
-                }
-                r += n;
-            }
+        pub unsafe fn rows512<T: Widen<__m512>>(
+            w: &[T],
+            rows: usize,
+            stride: usize,
+            x: &[f32],
+            y: &mut [f32],
+        ) {
+            unsafe { self::rows::<__m512, T>(w, rows, stride, x, y) }
         }
 
         #[target_feature(enable = "avx2,fma")]
-        fn sum256(v: __m256) -> f32 {
-            let s = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
-            let s = _mm_add_ps(s, _mm_movehl_ps(s, s));
-            _mm_cvtss_f32(_mm_add_ss(s, _mm_shuffle_ps(s, s, 1)))
-        }
-
-        #[target_feature(enable = "avx2,fma")]
-        pub unsafe fn rows256<T: Widen>(w: &[T], rows: usize, stride: usize, x: &[f32], y: &mut [f32]) {
-            let (wp, xp) = (w.as_ptr(), x.as_ptr());
-            let mut r = 0;
-            while r < rows {
-                let n = (rows - r).min(4);
-                let mut acc = [_mm256_setzero_ps(); 4];
-                let mut c = 0;
-                while c < stride {
-                    // SAFETY: r + k < rows and c + 8 <= stride: inside `w` and `x`.
-                    unsafe {
-                        let xv = _mm256_loadu_ps(xp.add(c));
-                        for (k, a) in acc.iter_mut().enumerate().take(n) {
-                            *a = _mm256_fmadd_ps(T::load8(wp.add((r + k) * stride + c)), xv, *a);
-                        }
-                    }
-                    c += 8;
-                }
-                for (k, a) in acc.iter().enumerate().take(n) {
-                    y[r + k] += sum256(*a);
-                }
-                r += n;
-            }
+        pub unsafe fn rows256<T: Widen<__m256>>(
+            w: &[T],
+            rows: usize,
+            stride: usize,
+            x: &[f32],
+            y: &mut [f32],
+        ) {
+            unsafe { self::rows::<__m256, T>(w, rows, stride, x, y) }
         }
 
         #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,fma,avx512vnni")]
@@ -477,37 +621,7 @@ mod simd {
             scale: &[f32],
             s_x: f32,
         ) {
-            let (wp, xp) = (q.as_ptr(), xq.as_ptr());
-            let mut r = 0;
-            while r < rows {
-                let n = (rows - r).min(4);
-                let mut tot = [_mm512_setzero_ps(); 4];
-                let mut c0 = 0;
-                while c0 < stride {
-                    let end = (c0 + BLOCK).min(stride);
-                    let mut acc = [_mm512_setzero_si512(); 4];
-                    let mut c = c0;
-                    while c < end {
-                        // SAFETY: r + k < rows and c + 32 <= stride: inside `q` and `xq`.
-                        unsafe {
-                            let xv = _mm512_loadu_si512(xp.add(c) as *const __m512i);
-                            for (k, a) in acc.iter_mut().enumerate().take(n) {
-                                let wv = _mm256_loadu_si256(wp.add((r + k) * stride + c) as *const __m256i);
-                                *a = _mm512_dpwssd_epi32(*a, _mm512_cvtepi8_epi16(wv), xv);
-                            }
-                        }
-                        c += 32;
-                    }
-                    for (t, a) in tot.iter_mut().zip(&acc).take(n) {
-                        *t = _mm512_add_ps(*t, _mm512_cvtepi32_ps(*a));
-                    }
-                    c0 = end;
-                }
-                for (k, t) in tot.iter().enumerate().take(n) {
-                    y[r + k] += _mm512_reduce_add_ps(*t) * (scale[r + k] * s_x);
-                }
-                r += n;
-            }
+            unsafe { i8_rows::<__m512, Vnni>(q, rows, stride, xq, y, scale, s_x) }
         }
 
         #[target_feature(enable = "avx2,fma")]
@@ -520,38 +634,17 @@ mod simd {
             scale: &[f32],
             s_x: f32,
         ) {
-            let (wp, xp) = (q.as_ptr(), xq.as_ptr());
-            let mut r = 0;
-            while r < rows {
-                let n = (rows - r).min(4);
-                let mut tot = [_mm256_setzero_ps(); 4];
-                let mut c0 = 0;
-                while c0 < stride {
-                    let end = (c0 + BLOCK / 2).min(stride);
-                    let mut acc = [_mm256_setzero_si256(); 4];
-                    let mut c = c0;
-                    while c < end {
-                        // SAFETY: r + k < rows and c + 16 <= stride: inside `q` and `xq`.
-                        unsafe {
-                            let xv = _mm256_loadu_si256(xp.add(c) as *const __m256i);
-                            for (k, a) in acc.iter_mut().enumerate().take(n) {
-                                let wv = _mm_loadu_si128(wp.add((r + k) * stride + c) as *const __m128i);
-                                let prod = _mm256_madd_epi16(_mm256_cvtepi8_epi16(wv), xv);
-                                *a = _mm256_add_epi32(*a, prod);
-                            }
-                        }
-                        c += 16;
-                    }
-                    for (t, a) in tot.iter_mut().zip(&acc).take(n) {
-                        *t = _mm256_add_ps(*t, _mm256_cvtepi32_ps(*a));
-                    }
-                    c0 = end;
-                }
-                for (k, t) in tot.iter().enumerate().take(n) {
-                    y[r + k] += sum256(*t) * (scale[r + k] * s_x);
-                }
-                r += n;
-            }
+            unsafe { i8_rows::<__m256, Madd>(q, rows, stride, xq, y, scale, s_x) }
+        }
+
+        #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,fma")]
+        pub fn to_i16_512(x: &[f32], xq: &mut [i16]) -> f32 {
+            super::to_i16_any(x, xq)
+        }
+
+        #[target_feature(enable = "avx2,fma")]
+        pub fn to_i16_256(x: &[f32], xq: &mut [i16]) -> f32 {
+            super::to_i16_any(x, xq)
         }
     }
 }
