@@ -438,17 +438,10 @@ mod simd {
             }
         }
 
-        impl Widen<__m512> for f32 {
+        impl<V: Lanes> Widen<V> for f32 {
             #[inline(always)]
-            unsafe fn load(p: *const f32) -> __m512 {
-                unsafe { _mm512_loadu_ps(p) }
-            }
-        }
-
-        impl Widen<__m256> for f32 {
-            #[inline(always)]
-            unsafe fn load(p: *const f32) -> __m256 {
-                unsafe { _mm256_loadu_ps(p) }
+            unsafe fn load(p: *const f32) -> V {
+                unsafe { V::load(p) }
             }
         }
 
