@@ -144,10 +144,10 @@ impl Matrix {
         assert_eq!(w.len(), rows * cols, "a [{rows}, {cols}] matrix");
         assert_eq!(bias.len(), rows, "one bias per row");
         let stride = cols.next_multiple_of(PAD);
-        let padded = |f: &mut dyn FnMut(&[f32], &mut Vec<f32>)| {
+        let padded = || {
             let mut out = Vec::with_capacity(rows * stride);
             for row in w.chunks_exact(cols) {
-                f(row, &mut out);
+                out.extend_from_slice(row);
                 out.resize(out.len() + stride - cols, 0.0);
             }
             out
@@ -164,11 +164,8 @@ impl Matrix {
             Weights::Narrow(t)
         } else {
             match precision {
-                Precision::Fp32 => Weights::F32(padded(&mut |row, out| out.extend_from_slice(row))),
-                Precision::Bf16 => {
-                    let rows = padded(&mut |row, out| out.extend_from_slice(row));
-                    Weights::Bf16(rows.into_iter().map(to_bf16).collect())
-                }
+                Precision::Fp32 => Weights::F32(padded()),
+                Precision::Bf16 => Weights::Bf16(padded().into_iter().map(to_bf16).collect()),
                 Precision::Int8 => {
                     let mut q = Vec::with_capacity(rows * stride);
                     let mut scale = Vec::with_capacity(rows);
@@ -183,15 +180,6 @@ impl Matrix {
             }
         };
         Matrix { rows, cols, stride, weights, bias }
-    }
-
-    /// Bytes of the stored weights (what one product reads).
-    pub fn weight_bytes(&self) -> usize {
-        match &self.weights {
-            Weights::F32(w) | Weights::Narrow(w) => w.len() * 4,
-            Weights::Bf16(w) => w.len() * 2,
-            Weights::Int8 { q, scale } => q.len() + scale.len() * 4,
-        }
     }
 
     /// The bias alone: `W 0 + b`.
@@ -705,7 +693,6 @@ mod tests {
         assert!((scale[0] - 0.01).abs() < 1e-7);
         assert_eq!(&q[..3], &[127, -64, 1]);
         assert_eq!(q.len(), 8 * 64, "padded to 64 columns");
-        assert_eq!(m.weight_bytes(), 8 * (64 + 4));
         // x = 2 e_0: the product is exactly twice the first weight as stored, 127 * 0.01.
         let mut x = vec![0.0; 33];
         x[0] = 2.0;

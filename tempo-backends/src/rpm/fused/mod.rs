@@ -147,25 +147,6 @@ impl FusedRpmStep {
         self.isa
     }
 
-    /// Bytes of weights one decision with a slice of `n_t` actions reads, counting the action
-    /// encoder's recurrent matrix once per action after the first (embeddings: one row each).
-    pub fn bytes_per_decision(&self, n_t: usize) -> usize {
-        let once = [
-            &self.obs_fc1,
-            &self.obs_fc2,
-            &self.act_ih,
-            &self.v_fc1,
-            &self.v_fc2,
-            &self.core_ih,
-            &self.core_hh,
-        ]
-        .iter()
-        .chain([&&self.head_fc1, &&self.head_fc2])
-        .map(|m| m.weight_bytes())
-        .sum::<usize>();
-        once + n_t.saturating_sub(1) * self.act_hh.weight_bytes() + 3 * self.cfg.d * 4
-    }
-
     /// One row of the batch: `v` and the core's next state (written over `state`).
     #[allow(clippy::too_many_arguments)]
     fn decide(
@@ -400,24 +381,5 @@ mod tests {
         partial.remove("core.weight_hh");
         let e = FusedRpmStep::from_state_dict(&cfg, &partial, Precision::Int8, Isa::detect()).unwrap_err();
         assert!(e.to_string().contains("key `core.weight_hh` missing"), "{e}");
-    }
-
-    #[test]
-    fn bytes_per_decision_count_the_recurrent_matrix_once_per_further_action() {
-        // d = 16, F = 12 -> rows padded to 32 columns (int8: 1 byte each, plus a 4-byte scale).
-        let (cfg, dict) = fixture("rpm");
-        let step = FusedRpmStep::from_state_dict(&cfg, &dict, Precision::Int8, Isa::Portable).unwrap();
-        let rows = |r: usize, stride: usize| r * stride + 4 * r;
-        let once = rows(16, 32) // obs.fc1 [16, 12]
-            + rows(16, 32) // obs.fc2
-            + 48 * 5 * 4 // act_gru.weight_ih [48, 5], narrow: f32
-            + 16 * 4 // v.fc1 [16, 1], narrow
-            + rows(16, 32) // v.fc2
-            + 2 * rows(48, 32) // core.weight_ih, weight_hh
-            + rows(16, 64) // head.fc1 [16, 48]
-            + 32 * 4 // head.fc2 [1, 16]: one row, kept f32
-            + 3 * 16 * 4; // one row of len_emb, pos_emb, task_emb
-        assert_eq!(step.bytes_per_decision(1), once);
-        assert_eq!(step.bytes_per_decision(10), once + 9 * rows(48, 32));
     }
 }
