@@ -189,3 +189,24 @@ impl ProgressMonitor for RpmMonitor {
         Ok(out[0].data[0])
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tempo_backends::BurnDevice;
+
+    #[test]
+    fn the_encoder_runs_on_the_monitor_s_runtime_unless_that_runs_no_model() {
+        for r in [Runtime::Ort, Runtime::Tch, Runtime::Burn(BurnDevice::Ndarray)] {
+            assert_eq!(encoder_runtime(r).unwrap(), r);
+        }
+        let first = [Runtime::Ort, Runtime::Burn(BurnDevice::Flex), Runtime::Tch]
+            .into_iter()
+            .find(|r| r.compiled_in());
+        match (encoder_runtime(Runtime::Fused), first) {
+            (Ok(r), Some(want)) => assert_eq!(r, want),
+            (Err(e), None) => assert!(e.to_string().contains("rebuild with `--features ort`"), "{e}"),
+            (got, want) => panic!("{got:?} for {want:?}"),
+        }
+    }
+}
