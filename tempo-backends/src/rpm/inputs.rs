@@ -19,8 +19,8 @@ pub struct StepShape {
 }
 
 /// Checks `inputs` against `cfg`: seven tensors in [`STEP_INPUTS`] order, of the contract's shapes
-/// (any batch `B >= 1`), finite (`v_prev` is the caller's to check where `first = 0`: it is ignored
-/// elsewhere), `t` whole and `>= 0`. Errors name the input and the runtime `backend`.
+/// (any batch `B >= 1`), finite (`v_prev` only where `first != 1`: it is ignored where `first = 1`,
+/// even when NaN), `t` whole and `>= 0`. Errors name the input and the runtime `backend`.
 pub fn check_step_inputs(cfg: &RpmConfig, inputs: &[Tensor], backend: &'static str) -> Result<StepShape> {
     if inputs.len() != STEP_INPUTS.len() {
         return Err(Error::Shape {
@@ -53,7 +53,7 @@ pub fn check_step_inputs(cfg: &RpmConfig, inputs: &[Tensor], backend: &'static s
             });
         }
     }
-    let [features, slice, first, _v_prev, t, task, state] = inputs else { unreachable!("checked above") };
+    let [features, slice, first, v_prev, t, task, state] = inputs else { unreachable!("checked above") };
     for (name, x) in [
         ("features", features),
         ("slice", slice),
@@ -64,6 +64,9 @@ pub fn check_step_inputs(cfg: &RpmConfig, inputs: &[Tensor], backend: &'static s
     ] {
         check_finite(&format!("step-graph input `{name}`"), &x.data)?;
     }
+    let used: Vec<f32> =
+        first.data.iter().zip(&v_prev.data).map(|(&f, &v)| if f == 1.0 { 0.0 } else { v }).collect();
+    check_finite("step-graph input `v_prev`", &used)?;
     let mut positions = Vec::with_capacity(b);
     for &x in &t.data {
         if x < 0.0 || x.fract() != 0.0 {

@@ -5,7 +5,7 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::Path;
 
 use burn::prelude::*;
-use tempo_core::{Error, Result, check_finite};
+use tempo_core::{Error, Result};
 
 use super::config::RpmConfig;
 use super::inputs::{StepShape, check_step_inputs};
@@ -73,13 +73,11 @@ impl BurnRpmStep {
         let prev = if first.data.iter().all(|&f| f == 1.0) {
             Prev::First
         } else if first.data.iter().all(|&f| f == 0.0) {
-            check_finite("step-graph input `v_prev`", &v_prev.data)?;
             Prev::Value(tensor2(v_prev))
         } else {
             // v_prev is ignored where first = 1: zero it there so a NaN cannot leak through 0 * NaN.
             let vp: Vec<f32> =
                 first.data.iter().zip(&v_prev.data).map(|(&f, &v)| if f == 1.0 { 0.0 } else { v }).collect();
-            check_finite("step-graph input `v_prev`", &vp)?;
             Prev::Mixed {
                 first: tensor2(first),
                 v_prev: tensor2(&HostTensor { shape: vec![b, 1], data: vp }),

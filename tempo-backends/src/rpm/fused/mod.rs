@@ -73,8 +73,8 @@ impl FusedRpmStep {
     pub fn open(cfg: &RpmConfig, path: &Path, precision: Precision) -> Result<Self> {
         cfg.validate()?;
         let file = if path.is_dir() { path.join(SAFETENSORS_FILE) } else { path.to_path_buf() };
-        let dict = load_state_dict(cfg, &file)?;
-        Self::from_state_dict(cfg, &dict, precision, Isa::detect())
+        // load_state_dict checks the keys and shapes, naming the file
+        Self::build(cfg, &load_state_dict(cfg, &file)?, precision, Isa::detect())
     }
 
     /// The step of a checked `state_dict` (PyTorch names and layout) at `precision` on `isa`
@@ -86,6 +86,11 @@ impl FusedRpmStep {
         isa: Isa,
     ) -> Result<Self> {
         super::state_dict::check_state_dict(cfg, dict).map_err(|r| Error::model_file("<state dict>", r))?;
+        Self::build(cfg, dict, precision, isa)
+    }
+
+    /// [`FusedRpmStep::from_state_dict`] of a dictionary whose keys and shapes were checked.
+    fn build(cfg: &RpmConfig, dict: &StateDict, precision: Precision, isa: Isa) -> Result<Self> {
         if !Isa::available().contains(&isa) {
             return Err(Error::backend(
                 "fused",
@@ -238,15 +243,10 @@ impl Graph for FusedRpmStep {
         let mut v = Vec::with_capacity(b);
         let mut next = state.data.clone();
         for row in 0..b {
-            // v_prev is ignored where first = 1, even when it is NaN.
-            let first = first.data[row];
-            if first != 1.0 {
-                check_finite("step-graph input `v_prev`", &v_prev.data[row..row + 1])?;
-            }
             v.push(self.decide(
                 &features.data[row * f..(row + 1) * f],
                 &slice.data[row * n_t * a..(row + 1) * n_t * a],
-                first,
+                first.data[row],
                 v_prev.data[row],
                 positions[row],
                 &task.data[row * cfg.tasks..(row + 1) * cfg.tasks],
