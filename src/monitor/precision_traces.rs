@@ -67,8 +67,8 @@ pub fn run(
     let open = |p: Precision, r: Runtime| -> anyhow::Result<Box<dyn Graph>> {
         Ok(open_monitor_step(&card.clone().with_precision(p), r, RuntimeOptions::default())?)
     };
-    let fp32 = open(Precision::Fp32, default_runtime(Precision::Fp32));
-    let (mut fp32, mut reduced) = (fp32?, open(precision, runtime.unwrap_or(default_runtime(precision)))?);
+    let mut fp32 = open(Precision::Fp32, default_runtime(Precision::Fp32))?;
+    let mut reduced = open(precision, runtime.unwrap_or_else(|| default_runtime(precision)))?;
     let tempo = TempoConfig::default();
     let rule = AepRate { floor: tempo.rho_floor, span: tempo.rate_span };
     let datasets: Vec<PathBuf> = card.training["datasets"]

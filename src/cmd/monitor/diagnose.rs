@@ -205,7 +205,6 @@ impl PrecisionArgs {
         let heldout = match &self.heldout_monitor {
             Some(m) => {
                 let cal = self.heldout_calibration.clone().unwrap_or_else(|| m.join("calibration.json"));
-                let runtime = self.runtime.map(tempo_backends::Runtime::from);
                 Some(
                     tempowam::monitor::precision_traces::run(
                         m,
