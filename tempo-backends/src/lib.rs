@@ -8,8 +8,10 @@
 //!   by default, `ndarray` selectable, `wgpu` with feature `burn-wgpu` (feature `burn`).
 //!
 //! The recurrent progress monitor ([`rpm`]) is trained and run in burn (its step graph also runs on
-//! tch and ort, exported from the same weights); [`MonitorCard`] describes a trained monitor and
-//! [`Calibration`] its per-task calibration file.
+//! tch and ort, exported from the same weights, and on `fused`, tempowam's own CPU kernels for the
+//! step alone, feature `fused`, at fp32, bf16 or int8); [`MonitorCard`] describes a trained monitor
+//! and [`Calibration`] its per-task calibration file. [`macs_per_call`] counts a zoo model's
+//! multiply-adds per call.
 //!
 //! A runtime that was not compiled in gives [`tempo_core::Error::FeatureDisabled`], which says which
 //! feature to rebuild with. The family conventions (normalisation, noise, chunk sizes) live in
