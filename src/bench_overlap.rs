@@ -40,18 +40,36 @@ pub enum OverlapScheme {
     TempowamOverlap,
     /// TempoWAM overlapped as above, but the robot holds after a replan until the new chunk is there.
     TempowamOverlapHold,
+    /// `tempowam-overlap` whose calls inpaint the actions that run while they are out (a model
+    /// that honours a committed prefix: the FastWAM-style model on burn).
+    TempowamOverlapInpaint,
+    /// `tempowam-overlap-hold` with inpainting.
+    TempowamOverlapHoldInpaint,
     /// LeRobot's async client: a request at half a queue, overlaps merged 0.3 old / 0.7 new.
     LerobotAsync,
 }
 
 impl OverlapScheme {
     /// Every scheme, in table order.
-    pub const ALL: [OverlapScheme; 4] = [
+    pub const ALL: [OverlapScheme; 6] = [
         OverlapScheme::TempowamSync,
         OverlapScheme::TempowamOverlap,
         OverlapScheme::TempowamOverlapHold,
+        OverlapScheme::TempowamOverlapInpaint,
+        OverlapScheme::TempowamOverlapHoldInpaint,
         OverlapScheme::LerobotAsync,
     ];
+
+    /// The schemes a model runs when `inpainting` says whether its calls honour a committed
+    /// prefix: all of them, or all but the inpainting ones.
+    pub fn runnable(inpainting: bool) -> Vec<OverlapScheme> {
+        Self::ALL.into_iter().filter(|s| inpainting || !s.inpaints()).collect()
+    }
+
+    /// Whether its calls inpaint.
+    pub fn inpaints(self) -> bool {
+        matches!(self, OverlapScheme::TempowamOverlapInpaint | OverlapScheme::TempowamOverlapHoldInpaint)
+    }
 
     /// The name in tables.
     pub fn name(self) -> &'static str {
@@ -59,6 +77,8 @@ impl OverlapScheme {
             OverlapScheme::TempowamSync => "tempowam-sync",
             OverlapScheme::TempowamOverlap => "tempowam-overlap",
             OverlapScheme::TempowamOverlapHold => "tempowam-overlap-hold",
+            OverlapScheme::TempowamOverlapInpaint => "tempowam-overlap-inpaint",
+            OverlapScheme::TempowamOverlapHoldInpaint => "tempowam-overlap-hold-inpaint",
             OverlapScheme::LerobotAsync => "lerobot-async",
         }
     }
@@ -70,6 +90,8 @@ pub struct OverlapSetup {
     /// Backbone: `fastwam` (the shipped `zoo/fastwam-s2` with `monitors/rpm-fastwam-s2` on ort)
     /// or `mock` (the toy's mock WAM with the oracle monitor).
     pub backbone: String,
+    /// The zoo model's runtime (`None`: ort); a remote backbone runs where it is served.
+    pub runtime: Option<tempo_backends::Runtime>,
     /// Tasks; empty: every task the backbone knows.
     pub tasks: Vec<String>,
     /// Settings.
@@ -288,6 +310,9 @@ fn eval_config(setup: &OverlapSetup) -> EvalConfig {
         settings: setup.settings.clone(),
         ..EvalConfig::default()
     };
+    if let Some(r) = setup.runtime {
+        cfg.runtimes = vec![crate::eval::EvalRuntime::Model(r)];
+    }
     if setup.backbone != "mock" {
         default_model_lists(&mut cfg);
     }
@@ -323,6 +348,10 @@ pub fn run(
         !cfg.is_remote(&setup.backbone) || setup.latencies_ms == [0.0],
         "against a remote backbone the latency is the server's own, measured: give no --latency (a \
          `tempo serve --delay-ms MS` server adds a simulated one)"
+    );
+    anyhow::ensure!(
+        !cfg.is_remote(&setup.backbone) || setup.runtime.is_none(),
+        "a remote backbone runs on the server's runtime: give no --runtime (pick it with `tempo serve --runtime`)"
     );
     let plan = EvalPlan::resolve(&cfg)?;
     let mut jobs = Vec::new();
@@ -400,23 +429,6 @@ fn run_group(
     let Pipelined { mut env, monitor, kappa, model, paced } = pipelined(plan, key, latency, period)?;
     let max_steps = cfg.core.executor.max_steps;
     let mut run: Box<Episodes> = match scheme {
-        OverlapScheme::TempowamSync | OverlapScheme::TempowamOverlap | OverlapScheme::TempowamOverlapHold => {
-            let monitor = monitor.context("TempoWAM needs a backbone with a progress monitor")?;
-            let tempo = cfg.core.tempo.build(monitor, kappa, SharedDeltaBook::in_memory())?;
-            let base = match scheme {
-                OverlapScheme::TempowamSync => OverlapParams::synchronous(),
-                OverlapScheme::TempowamOverlapHold => {
-                    OverlapParams { bridge: false, ..setup.overlap.clone() }
-                }
-                _ => setup.overlap.clone(),
-            };
-            let params = OverlapParams { period_ms: period, threshold: cfg.core.tempo.threshold, ..base };
-            let mut exec = OverlapExecutor::new(model, tempo, params)?;
-            if let Some(m) = max_steps {
-                exec = exec.with_max_steps(m)?;
-            }
-            Box::new(move |env, seed| exec.run_episode(env, seed))
-        }
         OverlapScheme::LerobotAsync => {
             let params = LeRobotParams { period_ms: period, ..setup.lerobot.clone() };
             let mut lr = LeRobotAsync::new(model, params)?;
@@ -424,6 +436,24 @@ fn run_group(
                 lr = lr.with_max_steps(m)?;
             }
             Box::new(move |env, seed| lr.run_episode(env, seed))
+        }
+        _ => {
+            let monitor = monitor.context("TempoWAM needs a backbone with a progress monitor")?;
+            let tempo = cfg.core.tempo.build(monitor, kappa, SharedDeltaBook::in_memory())?;
+            let base = match scheme {
+                OverlapScheme::TempowamSync => OverlapParams::synchronous(),
+                OverlapScheme::TempowamOverlapHold | OverlapScheme::TempowamOverlapHoldInpaint => {
+                    OverlapParams { bridge: false, ..setup.overlap.clone() }
+                }
+                _ => setup.overlap.clone(),
+            };
+            let base = OverlapParams { inpaint: scheme.inpaints(), ..base };
+            let params = OverlapParams { period_ms: period, threshold: cfg.core.tempo.threshold, ..base };
+            let mut exec = OverlapExecutor::new(model, tempo, params)?;
+            if let Some(m) = max_steps {
+                exec = exec.with_max_steps(m)?;
+            }
+            Box::new(move |env, seed| exec.run_episode(env, seed))
         }
     };
     let mut sums = Sums::default();
@@ -534,12 +564,13 @@ mod tests {
     fn setup(episodes: usize) -> OverlapSetup {
         OverlapSetup {
             backbone: "mock".into(),
+            runtime: None,
             tasks: vec!["traverse".into()],
             settings: vec![SettingName::Clean],
             seed: 0,
             episodes,
             latencies_ms: vec![0.0, 50.0],
-            schemes: OverlapScheme::ALL.to_vec(),
+            schemes: OverlapScheme::runnable(false),
             overlap: OverlapParams::overlapped(),
             lerobot: LeRobotParams::default(),
             threads: 2,

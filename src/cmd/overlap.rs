@@ -1,11 +1,12 @@
 //! `tempo bench overlap`: its flags.
 
 use anyhow::Context;
+use tempo_backends::Runtime;
 use tempo_core::overlap::{BlendShape, LeRobotParams, OverlapParams};
 use tempowam::bench_overlap::{OverlapScheme, OverlapSetup};
 use tempowam::eval::{EvalConfig, SettingName};
 
-use crate::cmd::args::{Json, Tasks, Threads};
+use crate::cmd::args::{Json, RuntimeName, Tasks, Threads};
 
 /// `tempo bench overlap`.
 #[derive(clap::Args)]
@@ -14,8 +15,10 @@ pub struct OverlapBench {
     /// or a server's URL (`ws://HOST:PORT`, serving zoo/fastwam-s2: `tempo serve --model fastwam
     /// --delay-ms 50`), run in real time with monitors/rpm-fastwam-s2 here.
     #[arg(long, default_value = "fastwam")]
-    #[arg(long, default_value = "fastwam")]
     backbone: String,
+    /// The zoo model's runtime (default ort); the inpainting schemes need burn.
+    #[arg(long)]
+    runtime: Option<RuntimeName>,
     #[command(flatten)]
     tasks: Tasks,
     /// Settings (repeat); default both.
@@ -31,7 +34,7 @@ pub struct OverlapBench {
     /// whose latency is measured).
     #[arg(long = "latency")]
     latencies: Vec<f64>,
-    /// Schemes (repeat); default all four.
+    /// Schemes (repeat); default every one the model runs (the inpainting ones on burn only).
     #[arg(long = "scheme", value_enum)]
     schemes: Vec<OverlapScheme>,
     /// Control period (ms).
@@ -70,8 +73,10 @@ impl OverlapBench {
             if v.is_empty() { vec![SettingName::Clean, SettingName::Randomized] } else { v }
         };
         let remote = EvalConfig::default().is_remote(&self.backbone);
+        let runtime: Option<Runtime> = self.runtime.map(Into::into);
         let setup = OverlapSetup {
             backbone: self.backbone,
+            runtime,
             tasks: self.tasks.tasks,
             settings: or(self.settings),
             seed: self.seed,
@@ -82,7 +87,11 @@ impl OverlapBench {
                 (true, false) => vec![0.0, 50.0, 200.0],
                 (false, _) => self.latencies,
             },
-            schemes: if self.schemes.is_empty() { OverlapScheme::ALL.to_vec() } else { self.schemes },
+            schemes: if self.schemes.is_empty() {
+                OverlapScheme::runnable(matches!(runtime, Some(Runtime::Burn(_))))
+            } else {
+                self.schemes
+            },
             overlap: OverlapParams {
                 period_ms: self.period,
                 trend_window: self.trend_window,

@@ -8,16 +8,18 @@ use tempo_backends::{BurnDevice, Graph, ModelCard, Runtime, Tensor};
 use tempo_core::{Error, Image, InferRequest, Observation, TaskInfo, WorldActionModel};
 
 /// A graph that returns its noise (the last input) as actions, the normalised state as features,
-/// uniform attention; it keeps the inputs of its last call.
+/// uniform attention; it keeps the inputs of its last call. One that inpaints returns the noise
+/// (input 2) with each sample's first actions replaced by its prefix (input 3).
 struct Echo {
     nan: bool,
     motus: bool,
+    inpaint: bool,
     seen: Arc<Mutex<Vec<Tensor>>>,
 }
 
 impl Echo {
     fn new(nan: bool, motus: bool) -> Self {
-        Echo { nan, motus, seen: Arc::default() }
+        Echo { nan, motus, inpaint: false, seen: Arc::default() }
     }
 }
 
@@ -26,8 +28,24 @@ impl Graph for Echo {
         Runtime::Burn(BurnDevice::Flex)
     }
 
+    fn inpaints(&self) -> bool {
+        self.inpaint
+    }
+
     fn run(&mut self, inputs: &[Tensor]) -> tempo_core::Result<Vec<Tensor>> {
         *self.seen.lock().unwrap() = inputs.to_vec();
+        if self.inpaint && inputs.len() == 4 {
+            let (noise, prefix) = (&inputs[2], &inputs[3]);
+            let mut actions = noise.data.clone();
+            let d = prefix.shape[1] * 2;
+            for (a, p) in actions.chunks_mut(8).zip(prefix.data.chunks(d)) {
+                a[..d].copy_from_slice(p);
+            }
+            let echo = Echo::new(false, false).run(&inputs[..3])?;
+            return Ok(
+                [vec![Tensor { shape: noise.shape.clone(), data: actions }], echo[1..].to_vec()].concat()
+            );
+        }
         let n = inputs[0].shape[0];
         let mut features = Vec::new();
         for i in 0..n {
@@ -268,4 +286,37 @@ fn an_image_model_gets_the_frame_channel_major_in_zero_to_one() {
     let err = m.infer(&InferRequest::new(&o, &t, 1)).unwrap_err();
     assert!(matches!(err, Error::Shape { expected: 768, got: 192, .. }), "{err}");
     assert!(err.to_string().contains("8x8x3") && err.to_string().contains("want 16x16x3"), "{err}");
+}
+
+#[test]
+fn a_committed_prefix_is_normalised_for_a_graph_that_inpaints_and_refused_by_one_that_does_not() {
+    let (o, t) = obs();
+    // action_n = (action - mean) / max(std, 0.01), with mean [0.5, -0.5] and std [2, 0.001 -> 0.01].
+    let prefix = [2.5, -0.49, 0.5, -0.52];
+    let want_n = [1.0, 1.0, 0.0, -2.0];
+    let echo = Echo { inpaint: true, ..Echo::new(false, false) };
+    let seen = Arc::clone(&echo.seen);
+    let mut m = FastWam::with_graph(card("fastwam"), Box::new(echo)).unwrap();
+    assert!(m.spec().inpainting);
+    let out = m.infer(&InferRequest::new(&o, &t, 42).with_samples(2).with_prefix(&prefix)).unwrap();
+    let fed = seen.lock().unwrap()[3].clone();
+    assert_eq!(fed.shape, [2, 2, 2], "one prefix per sample");
+    for (g, w) in fed.data.iter().zip(want_n.iter().chain(&want_n)) {
+        assert!((g - w).abs() < 1e-4, "{g} vs {w}");
+    }
+    for chunk in std::iter::once(&out.actions).chain(&out.samples) {
+        for (g, w) in chunk.steps(0, 2).iter().zip(&prefix) {
+            assert!((g - w).abs() < 1e-5, "{g} vs {w}");
+        }
+    }
+    // Bad prefixes are typed errors; a graph that runs its flow inside cannot take one.
+    let bad = m.infer(&InferRequest::new(&o, &t, 42).with_prefix(&[0.0; 3])).unwrap_err();
+    assert!(matches!(bad, Error::Shape { .. }), "{bad}");
+    let nan = m.infer(&InferRequest::new(&o, &t, 42).with_prefix(&[0.0, f32::NAN])).unwrap_err();
+    assert!(matches!(nan, Error::NonFinite { .. }), "{nan}");
+    let mut plain = FastWam::with_graph(card("fastwam"), Box::new(Echo::new(false, false))).unwrap();
+    assert!(!plain.spec().inpainting);
+    let err = plain.infer(&InferRequest::new(&o, &t, 42).with_prefix(&prefix)).unwrap_err();
+    assert!(err.to_string().contains("cannot start its chunk with committed actions"), "{err}");
+    assert!(plain.infer(&InferRequest::new(&o, &t, 42)).is_ok());
 }

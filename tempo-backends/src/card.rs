@@ -79,6 +79,16 @@ impl Normalization {
         }
     }
 
+    /// `(action - mean) / max(std, std_floor)`, in place, over a flat `[.., action_dim]` buffer:
+    /// the inverse of [`denormalize_actions`](Self::denormalize_actions).
+    pub fn normalize_actions(&self, actions: &mut [f32]) {
+        let d = self.action.mean.len();
+        for (i, a) in actions.iter_mut().enumerate() {
+            let j = i % d;
+            *a = (*a - self.action.mean[j]) / self.action.std[j].max(self.std_floor);
+        }
+    }
+
     /// `action_n * max(std, std_floor) + mean`, in place, over a flat `[.., action_dim]` buffer.
     pub fn denormalize_actions(&self, actions: &mut [f32]) {
         let d = self.action.mean.len();

@@ -57,4 +57,11 @@ pub trait Graph: Send {
     fn runtime(&self) -> Runtime;
     /// One forward pass.
     fn run(&mut self, inputs: &[Tensor]) -> Result<Vec<Tensor>>;
+    /// Whether [`run`](Self::run) takes one more input after the card's: `prefix [B, d,
+    /// action_dim]` (normalised, `1 <= d < horizon`), the actions the chunk must start with, which
+    /// the flow holds fixed while it generates the rest (real-time chunking's inpainting). Only a
+    /// graph that runs the flow's steps itself can: a FastWAM-style model on burn.
+    fn inpaints(&self) -> bool {
+        false
+    }
 }

@@ -159,6 +159,7 @@ struct InferJob {
     num_samples: usize,
     attention: bool,
     seed: u64,
+    prefix: Vec<f32>,
     reply: Reply,
 }
 
@@ -183,8 +184,15 @@ impl ThreadedModel {
                     match job {
                         Job::Reset => model.reset(),
                         Job::Infer(job) => {
-                            let InferJob { obs, task, num_samples, attention, seed, reply } = *job;
-                            let req = InferRequest { obs: &obs, task: &task, num_samples, attention, seed };
+                            let InferJob { obs, task, num_samples, attention, seed, prefix, reply } = *job;
+                            let req = InferRequest {
+                                obs: &obs,
+                                task: &task,
+                                num_samples,
+                                attention,
+                                seed,
+                                prefix: &prefix,
+                            };
                             reply.send(model.infer(&req));
                         }
                     }
@@ -218,6 +226,7 @@ impl AsyncWorldActionModel for ThreadedModel {
             num_samples: req.num_samples,
             attention: req.attention,
             seed: req.seed,
+            prefix: req.prefix.to_vec(),
             reply: Reply(slot.clone()),
         })))?;
         Pending { slot, what: self.what() }.await

@@ -22,6 +22,10 @@ pub struct ModelSpec {
     pub attention: bool,
     /// Dimension of the observation features outputs carry, if any.
     pub feature_dim: Option<usize>,
+    /// Whether a call honours [`crate::InferRequest::prefix`]: its chunk starts with the committed
+    /// actions and continues them.
+    #[serde(default)]
+    pub inpainting: bool,
 }
 
 impl ModelSpec {
@@ -35,6 +39,7 @@ impl ModelSpec {
             max_samples: 1,
             attention: false,
             feature_dim: None,
+            inpainting: false,
         }
     }
 
@@ -53,6 +58,12 @@ impl ModelSpec {
     /// Declares that outputs carry `dim` observation features.
     pub fn with_feature_dim(mut self, dim: usize) -> Self {
         self.feature_dim = Some(dim);
+        self
+    }
+
+    /// Declares that calls honour a committed prefix ([`crate::InferRequest::prefix`]).
+    pub fn with_inpainting(mut self) -> Self {
+        self.inpainting = true;
         self
     }
 

@@ -16,7 +16,9 @@ pub const MAX_SAMPLES: usize = 16;
 /// `noise_scale`), so a seed fixes the chunk;
 /// `num_samples = N` runs N noise draws in one batched forward, and sample 0 is the same chunk a
 /// one-sample call returns. Outputs: actions (denormalised), the observation features, and the
-/// action self-attention averaged over layers and heads at the card's `attention_step`.
+/// action self-attention averaged over layers and heads at the card's `attention_step`. On a
+/// runtime whose graph runs the flow steps here (burn), a request's committed prefix
+/// ([`InferRequest::prefix`]) is inpainted: every sample starts with those actions.
 pub struct FastWam {
     card: ModelCard,
     graph: Box<dyn Graph>,
@@ -34,10 +36,14 @@ impl FastWam {
     /// Wraps an already loaded graph of `card`.
     pub fn with_graph(card: ModelCard, graph: Box<dyn Graph>) -> Result<Self> {
         let arch = card.fastwam_arch()?;
-        let spec = ModelSpec::new(card.name.clone(), card.action_dim, card.horizon, card.default_execution)
-            .with_max_samples(MAX_SAMPLES)
-            .with_attention()
-            .with_feature_dim(card.feature_dim);
+        let mut spec =
+            ModelSpec::new(card.name.clone(), card.action_dim, card.horizon, card.default_execution)
+                .with_max_samples(MAX_SAMPLES)
+                .with_attention()
+                .with_feature_dim(card.feature_dim);
+        if graph.inpaints() {
+            spec = spec.with_inpainting();
+        }
         let (h, a, s) = (card.horizon, card.action_dim, card.state_dim);
         let shapes = vec![vec![h, a], vec![card.feature_dim], vec![h, h], vec![arch.future, s]];
         Ok(FastWam { card, graph, spec, shapes })
@@ -71,6 +77,19 @@ impl WorldActionModel for FastWam {
             noise.iter_mut().for_each(|x| *x *= self.card.noise_scale);
         }
         inputs.push(Tensor { shape: vec![n, h, a], data: noise });
+        let d = req.check_prefix(&self.spec)?;
+        if d > 0 {
+            if !self.graph.inpaints() {
+                return Err(Error::Refused(format!(
+                    "model `{}` on {} cannot start its chunk with committed actions (its exported graph runs every flow step inside): run it on burn, or send no prefix",
+                    self.card.name,
+                    self.graph.runtime()
+                )));
+            }
+            let mut prefix = req.prefix.to_vec();
+            self.card.normalization.normalize_actions(&mut prefix);
+            inputs.push(Tensor { shape: vec![n, d, a], data: prefix.repeat(n) });
+        }
         let shapes: Vec<Vec<usize>> = self.shapes.iter().map(|s| [&[n][..], s].concat()).collect();
         let mut out = io::run(self.graph.as_mut(), &self.card, &inputs, &self.card.outputs, &shapes)?;
         let attention = std::mem::take(&mut out[2].data);

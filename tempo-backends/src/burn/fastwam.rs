@@ -154,7 +154,17 @@ impl Decoder {
     }
 }
 
-/// The full model: `state`, `task`, `noise` -> `actions`, `features`, `attention`,
+/// `x` with its first `d` actions replaced by where the flow's straight path from `noise` to the
+/// committed `prefix` is at time `tau`: `(1 - tau) noise + tau prefix` (inpainting by
+/// replacement: the velocity field then sees the committed actions at every step, and the
+/// chunk ends exactly on them at `tau = 1`).
+fn inpaint(x: Tensor<3>, noise: &Tensor<3>, prefix: &Tensor<3>, d: usize, tau: f64) -> Tensor<3> {
+    let [b, _, a] = x.dims();
+    let at = noise.clone().slice([0..b, 0..d, 0..a]).mul_scalar(1.0 - tau) + prefix.clone().mul_scalar(tau);
+    x.slice_assign([0..b, 0..d, 0..a], at)
+}
+
+/// The full model: `state`, `task`, `noise` [, `prefix`] -> `actions`, `features`, `attention`,
 /// `future_states`.
 #[derive(Module, Debug)]
 pub struct FastWam {
@@ -223,16 +233,23 @@ impl Net for FastWam {
         let future =
             self.future_head.forward(features.clone(), silu).reshape([b, self.future, self.state_dim]);
 
+        let prefix = inputs.prefix(device)?;
         let k_steps = self.flow_steps as f64;
-        let mut x = noise;
+        let mut x = noise.clone();
         let mut attention = None;
         for k in 0..self.flow_steps {
-            let tau = Tensor::full([b, 1], (k as f64 / k_steps) as f32, device);
-            let (v, p) = self.dec.forward(x.clone(), tau, ctx.clone());
+            let tau = k as f64 / k_steps;
+            if let Some((c, d)) = &prefix {
+                x = inpaint(x, &noise, c, *d, tau);
+            }
+            let (v, p) = self.dec.forward(x.clone(), Tensor::full([b, 1], tau as f32, device), ctx.clone());
             if k + 1 == self.attention_step {
                 attention = Some(p);
             }
             x = x + v.div_scalar(k_steps);
+        }
+        if let Some((c, d)) = &prefix {
+            x = inpaint(x, &noise, c, *d, 1.0);
         }
         // The card checks 1 <= attention_step <= flow_steps, so the step above ran.
         let attention = attention.expect("attention_step is within flow_steps (checked by the card)");

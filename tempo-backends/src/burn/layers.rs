@@ -92,14 +92,18 @@ pub struct Inputs<'a> {
     state_dim: usize,
     tasks: usize,
     image: Option<usize>,
+    horizon: usize,
+    action_dim: usize,
 }
 
 impl<'a> Inputs<'a> {
-    /// The inputs of `part` of `card`; fails unless there is one per name the card lists and the
+    /// The inputs of `part` of `card`; fails unless there is one per name the card lists (and,
+    /// where the part [`inpaints`](super::inpaints), an optional `prefix` after them) and the
     /// batch (the first input's leading dimension) is at least 1.
     pub fn new(inputs: &'a [crate::Tensor], card: &'a ModelCard, part: Part) -> Result<Self> {
         let (names, _, _) = card.part(part)?;
-        if inputs.len() != names.len() {
+        let optional = usize::from(super::inpaints(card, part));
+        if !(names.len()..=names.len() + optional).contains(&inputs.len()) {
             return Err(Error::Shape {
                 what: format!("number of graph inputs (want {names:?})"),
                 expected: names.len(),
@@ -123,7 +127,29 @@ impl<'a> Inputs<'a> {
             state_dim: card.state_dim,
             tasks: card.instructions.len(),
             image: card.image_side(),
+            horizon: card.horizon,
+            action_dim: card.action_dim,
         })
+    }
+
+    /// The optional input after the card's, `prefix [B, d, action_dim]` with `1 <= d < horizon`
+    /// (`None` when it was not passed).
+    pub fn prefix(&self, device: &Device) -> Result<Option<(Tensor<3>, usize)>> {
+        let Some(t) = self.inputs.get(self.names.len()) else { return Ok(None) };
+        let d = t.shape.get(1).copied().unwrap_or(0);
+        let want = [self.batch, d, self.action_dim];
+        if t.shape != want || t.data.len() != want.iter().product::<usize>() || d == 0 || d >= self.horizon {
+            return Err(Error::Shape {
+                what: format!(
+                    "input `prefix` of shape {:?} (want [{}, d, {}], 1 <= d < {})",
+                    t.shape, self.batch, self.action_dim, self.horizon
+                ),
+                expected: want.iter().product(),
+                got: t.data.len(),
+                hint: "commit between 1 and horizon - 1 whole actions per sample, or pass no prefix",
+            });
+        }
+        Ok(Some((Tensor::from_data(TensorData::new(t.data.clone(), want), device), d)))
     }
 
     /// The batch size `B`.

@@ -56,6 +56,12 @@ pub fn open(
     Ok(Box::new(BurnGraph { card: card.clone(), part, net, device, runtime }))
 }
 
+/// Whether `part` of `card` takes an optional committed prefix ([`Graph::inpaints`]): the
+/// FastWAM-style model, whose flow steps run here.
+pub(crate) fn inpaints(card: &ModelCard, part: Part) -> bool {
+    card.family == Family::Fastwam && part == Part::Model
+}
+
 /// The burn device a [`BurnDevice`] names (no autodiff). On wgpu a first one-value transfer runs
 /// here, so that a machine without a wgpu driver gets an error that says what to install instead of
 /// a panic at the first forward pass.
@@ -104,6 +110,10 @@ struct BurnGraph {
 impl Graph for BurnGraph {
     fn runtime(&self) -> Runtime {
         self.runtime
+    }
+
+    fn inpaints(&self) -> bool {
+        inpaints(&self.card, self.part)
     }
 
     fn run(&mut self, inputs: &[HostTensor]) -> Result<Vec<HostTensor>> {
@@ -211,6 +221,42 @@ pub(crate) mod tests {
             "encoder",
         );
         assert_eq!(enc[0].shape, [2, 8]);
+    }
+
+    #[test]
+    fn a_committed_prefix_starts_every_sample_and_shapes_the_rest() {
+        let card = test_card();
+        let device = Device::flex();
+        let net = fastwam::FastWam::new(&card, &device).unwrap();
+        let ins = inputs(&card, Part::Model, 2);
+        let run = |extra: Option<HostTensor>| {
+            let mut all = ins.clone();
+            all.extend(extra);
+            net.run(&Inputs::new(&all, &card, Part::Model)?, &device)
+        };
+        let plain = run(None).unwrap();
+        // One committed action of 5 values per sample (horizon 3).
+        let prefix = host(vec![2, 1, 5], 0.9);
+        let out = run(Some(prefix.clone())).unwrap();
+        for b in 0..2 {
+            let got = &out[0].data[b * 15..b * 15 + 5];
+            assert_eq!(got, &prefix.data[b * 5..b * 5 + 5], "sample {b} ends exactly on its prefix");
+        }
+        // The velocity field saw the prefix: the actions after it moved.
+        let moved =
+            (0..2).any(|b| out[0].data[b * 15 + 5..b * 15 + 15] != plain[0].data[b * 15 + 5..b * 15 + 15]);
+        assert!(moved, "the rest of the chunk does not depend on the prefix");
+        assert_eq!(out[1], plain[1], "the features do not depend on it");
+        assert!(inpaints(&card, Part::Model) && !inpaints(&card, Part::Encoder));
+        for bad in [vec![2, 3, 5], vec![2, 0, 5], vec![1, 1, 5], vec![2, 1, 4]] {
+            let n = bad.iter().product();
+            let err = run(Some(HostTensor::new(bad.clone(), vec![0.0; n]).unwrap())).unwrap_err();
+            assert!(matches!(err, Error::Shape { .. }), "{bad:?}: {err}");
+            assert!(err.to_string().contains("input `prefix`"), "{err}");
+        }
+        let mut too_many = ins.clone();
+        too_many.extend([prefix.clone(), prefix]);
+        assert!(matches!(Inputs::new(&too_many, &card, Part::Model), Err(Error::Shape { .. })));
     }
 
     #[test]

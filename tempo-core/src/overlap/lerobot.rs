@@ -218,6 +218,7 @@ impl<P: PipelinedModel> LeRobotAsync<P> {
                         &self.task,
                         seed,
                         needs,
+                        &[],
                         tl.u,
                         tl.ticks,
                         self.clock.as_ref(),

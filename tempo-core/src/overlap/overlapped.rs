@@ -105,6 +105,13 @@ impl<P: PipelinedModel, S: ExecutionScheme> OverlapExecutor<P, S> {
         params.validate()?;
         model.spec().validate()?;
         scheme.bind(model.spec())?;
+        if params.inpaint && !model.spec().inpainting {
+            return Err(Error::Capability {
+                scheme: format!("{}, overlapped with inpaint", scheme.name()),
+                model: model.spec().name.clone(),
+                need: "calls that honour a committed prefix (ModelSpec::inpainting: the zoo's FastWAM-style models on runtime burn have it)".into(),
+            });
+        }
         Ok(OverlapExecutor {
             link: Link::new(model),
             scheme,
@@ -303,7 +310,20 @@ impl<P: PipelinedModel, S: ExecutionScheme> OverlapExecutor<P, S> {
         if !(need || early) {
             return Ok(false);
         }
-        self.link.submit(env.observation(), &self.task, seed, needs, tl.u, tl.ticks, self.clock.as_ref())?;
+        let prefix = match run.active.as_ref() {
+            Some(a) if self.params.inpaint => committed(a, self.params.bridge, self.link.latency),
+            _ => &[],
+        };
+        self.link.submit(
+            env.observation(),
+            &self.task,
+            seed,
+            needs,
+            prefix,
+            tl.u,
+            tl.ticks,
+            self.clock.as_ref(),
+        )?;
         report.early_starts += usize::from(early);
         if let Some(a) = run.active.as_mut() {
             a.early_at = None;
@@ -384,6 +404,20 @@ impl<P: PipelinedModel, S: ExecutionScheme> OverlapExecutor<P, S> {
         self.scratch.extend_from_slice(new);
         Some(Mix::pure(a.call))
     }
+}
+
+/// The actions of `a` the robot will surely execute during a round trip of `latency` ticks from
+/// now: the plan's budget, or with `bridge` everything up to the horizon; none after a replan
+/// without `bridge` (the robot holds). Fewer than the horizon, as a prefix must be.
+fn committed(a: &Active, bridge: bool, latency: usize) -> &[f32] {
+    let h = a.out.actions.horizon();
+    let end = match (a.ended, bridge) {
+        (_, true) => h,
+        (None, false) => a.budget,
+        (Some(_), false) => a.i,
+    };
+    let end = end.min(a.i + latency).min(a.i + h - 1);
+    a.out.actions.steps(a.i, end.max(a.i))
 }
 
 /// Records a chunk that is not used: it came back after its last step, or as insurance against a

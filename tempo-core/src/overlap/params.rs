@@ -28,6 +28,11 @@ pub struct OverlapParams {
     /// After a replan, keep executing the discarded actions until the new chunk is there, instead
     /// of holding.
     pub bridge: bool,
+    /// Send each call the actions the robot will surely execute while it is out (the round trip's
+    /// worth, see [`crate::InferRequest::prefix`]), so that the chunk starts with them and
+    /// continues from where they lead (real-time chunking's inpainting). Needs a model whose spec
+    /// declares [`crate::ModelSpec::inpainting`].
+    pub inpaint: bool,
     /// The scheme's continue threshold on the calibrated ratio (TempoWAM: 1), for the trend.
     pub threshold: f32,
     /// The longest hold (ticks) before the episode fails: a model that never answers.
@@ -44,6 +49,7 @@ impl Default for OverlapParams {
             blend: 0,
             blend_shape: BlendShape::Linear,
             bridge: true,
+            inpaint: false,
             threshold: 1.0,
             max_wait_ticks: 400,
         }
@@ -60,7 +66,13 @@ impl OverlapParams {
 
     /// The synchronous reference: the robot holds while every call is out.
     pub fn synchronous() -> Self {
-        OverlapParams { early_start: false, bridge: false, blend: 0, ..OverlapParams::default() }
+        OverlapParams {
+            early_start: false,
+            bridge: false,
+            blend: 0,
+            inpaint: false,
+            ..OverlapParams::default()
+        }
     }
 
     /// Checks every field.
@@ -92,7 +104,7 @@ mod tests {
     #[test]
     fn the_synchronous_reference_turns_every_overlap_off() {
         let s = OverlapParams::synchronous();
-        assert!(!s.early_start && !s.bridge && s.blend == 0);
+        assert!(!s.early_start && !s.bridge && s.blend == 0 && !s.inpaint);
         assert_eq!(s.period_ms, OverlapParams::overlapped().period_ms);
         for bad in [
             OverlapParams { period_ms: 0.0, ..OverlapParams::default() },

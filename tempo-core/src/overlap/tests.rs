@@ -122,6 +122,68 @@ fn a_bridge_runs_the_rest_of_the_chunk_while_the_call_is_out() {
     assert_eq!(r.actions, [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 102.0, 103.0]);
 }
 
+/// [`Ramp`] that honours a committed prefix (its chunk starts with it) and keeps every prefix it
+/// was sent.
+struct Inpainter {
+    ramp: Ramp,
+    seen: std::sync::Arc<std::sync::Mutex<Vec<Vec<f32>>>>,
+}
+
+impl WorldActionModel for Inpainter {
+    fn spec(&self) -> &ModelSpec {
+        &self.ramp.spec
+    }
+    fn infer(&mut self, req: &InferRequest<'_>) -> Result<ChunkOutput> {
+        self.seen.lock().unwrap().push(req.prefix.to_vec());
+        let mut v = self.ramp.infer(req)?.actions.into_vec();
+        v[..req.prefix.len()].copy_from_slice(req.prefix);
+        Ok(ChunkOutput::new(ActionChunk::new(v, self.ramp.spec.horizon, 1)?))
+    }
+}
+
+#[test]
+fn inpainting_sends_each_call_the_actions_that_surely_run_while_it_is_out() {
+    let run = |params: OverlapParams| {
+        let seen = std::sync::Arc::default();
+        let mut ramp = ramp(6);
+        ramp.spec = ramp.spec.with_inpainting();
+        let model = SimulatedLatency::new(Inpainter { ramp, seen: std::sync::Arc::clone(&seen) }, 50.0, 25.0)
+            .unwrap();
+        let params = OverlapParams { inpaint: true, margin: 0, ..params };
+        let r = OverlapExecutor::new(model, FixedScheme::new(4), params)
+            .unwrap()
+            .run_episode(&mut Line::new(8), 0)
+            .unwrap();
+        let seen = seen.lock().unwrap().clone();
+        (seen, r.actions)
+    };
+    let early = OverlapParams::overlapped();
+    // Early starts (a 2-tick round trip): call 1 at step 2 commits chunk 0's actions 2-3, which
+    // run while it is out; its chunk [2, 3, 102, ..] is used from index 2. Call 2 at step 6
+    // commits chunk 1's actions 4-5. The first call has nothing running and knows no latency.
+    let (seen, actions) = run(early.clone());
+    assert_eq!(seen, [vec![], vec![2.0, 3.0], vec![104.0, 105.0]]);
+    assert_eq!(actions, [0.0, 1.0, 2.0, 3.0, 102.0, 103.0, 104.0, 105.0]);
+    // Holding after a replan: the plan's budget still runs (here the same actions).
+    assert_eq!(run(OverlapParams { bridge: false, ..early }).0, [vec![], vec![2.0, 3.0], vec![104.0, 105.0]]);
+    // Without early starts, a bridge runs the rest of the chunk: call 1 at step 4 commits 4-5 ...
+    let late = OverlapParams { early_start: false, ..OverlapParams::synchronous() };
+    let (seen, actions) = run(OverlapParams { bridge: true, ..late.clone() });
+    assert_eq!(seen, [vec![], vec![4.0, 5.0]]);
+    assert_eq!(actions, [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 102.0, 103.0]);
+    // ... and a robot that holds commits nothing.
+    assert_eq!(run(late).0, [Vec::<f32>::new(), vec![]]);
+}
+
+#[test]
+fn inpainting_needs_a_model_that_honours_the_prefix() {
+    let model = SimulatedLatency::new(ramp(6), 50.0, 25.0).unwrap();
+    let params = OverlapParams { inpaint: true, ..OverlapParams::overlapped() };
+    let Err(err) = OverlapExecutor::new(model, FixedScheme::new(4), params) else { panic!("accepted") };
+    assert!(matches!(err, crate::Error::Capability { .. }), "{err}");
+    assert!(err.to_string().contains("honour a committed prefix"), "{err}");
+}
+
 /// Continues while its scripted ratios are >= 1; decides slices of 2 after a prefix of 2.
 struct Script(Vec<f32>, usize);
 

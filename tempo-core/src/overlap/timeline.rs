@@ -196,7 +196,8 @@ impl<P: PipelinedModel> Link<P> {
         self.flight.is_some()
     }
 
-    /// Sends a request on `obs` at step `u`, tick `tick`, seeded by the episode seed and the call.
+    /// Sends a request on `obs` at step `u`, tick `tick`, seeded by the episode seed and the call,
+    /// with the actions the robot commits to while it is out (`prefix`, possibly empty).
     #[allow(clippy::too_many_arguments)]
     pub fn submit(
         &mut self,
@@ -204,6 +205,7 @@ impl<P: PipelinedModel> Link<P> {
         task: &TaskInfo,
         seed: u64,
         needs: SchemeNeeds,
+        prefix: &[f32],
         u: usize,
         tick: usize,
         clock: &dyn Clock,
@@ -214,7 +216,8 @@ impl<P: PipelinedModel> Link<P> {
         let call = self.calls;
         let req = InferRequest::new(obs, task, call_seed(seed, call))
             .with_samples(needs.samples)
-            .with_attention(needs.attention);
+            .with_attention(needs.attention)
+            .with_prefix(prefix);
         let t0 = clock.now();
         self.model.submit(&req)?;
         self.model_time += clock.now().saturating_sub(t0);
