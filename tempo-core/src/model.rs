@@ -57,7 +57,7 @@ impl<'a> InferRequest<'a> {
     pub fn check_prefix(&self, spec: &ModelSpec) -> Result<usize> {
         let a = spec.action_dim.max(1);
         let d = self.prefix.len() / a;
-        if self.prefix.len() % a != 0 || d >= spec.horizon.max(1) {
+        if !self.prefix.len().is_multiple_of(a) || d >= spec.horizon.max(1) {
             return Err(crate::Error::Shape {
                 what: format!("committed prefix of {} values for model `{}`", self.prefix.len(), spec.name),
                 expected: (spec.horizon.saturating_sub(1)) * a,
