@@ -46,6 +46,8 @@ WARMUP_STEPS = 200
 MIN_LR_FRACTION = 0.02
 GRAD_CLIP = 1.0
 WEIGHT_DECAY = 1e-4
+# What --freeze-encoder keeps: the modules that make the features and read only them.
+FROZEN_WITH_ENCODER = ("enc.", "future_head.")
 # TempoBench actions: dx, dy, dz, dyaw are per-step deltas, the gripper an absolute opening target
 # (docs/TEMPOBENCH.md). Past a demonstration's end a chunk target either repeats the last action
 # (`--pad repeat`, what the shipped zoo was trained with) or stays (`--pad stay`: zero deltas and the
@@ -71,7 +73,7 @@ class Samples:
     """
 
     def __init__(self, dirs: list[str], seed: int, pad: str = "repeat", image: int = 0,
-                 chunk_dirs: list[str] | None = None):
+                 chunk_dirs: list[str] | None = None, normalization: dict | None = None):
         if pad not in PAD_MODES:
             raise SystemExit(f"--pad {pad}: use one of {PAD_MODES}")
         self.pad = pad
@@ -95,8 +97,12 @@ class Samples:
             for d in self.datasets:
                 print(f"  {d.root}: {d.instructions}")
         # Normalisation comes from the demonstrations alone, so labelled chunks leave it unchanged.
-        self.state_stats = lerobot.pool_stats([d.stats[lerobot.STATE] for d in demos])
-        self.action_stats = lerobot.pool_stats([d.stats[lerobot.ACTION] for d in demos])
+        # A given normalisation (a model's card, --freeze-encoder) replaces them.
+        if normalization:
+            self.state_stats, self.action_stats = normalization["state"], normalization["action"]
+        else:
+            self.state_stats = lerobot.pool_stats([d.stats[lerobot.STATE] for d in demos])
+            self.action_stats = lerobot.pool_stats([d.stats[lerobot.ACTION] for d in demos])
         s_mean = np.asarray(self.state_stats["mean"], np.float32)
         s_scale = np.maximum(np.asarray(self.state_stats["std"], np.float32), STD_FLOOR)
         a_mean = np.asarray(self.action_stats["mean"], np.float32)
@@ -186,8 +192,20 @@ def fastwam_loss(model: wam_models.FastWam, b: dict, gen: torch.Generator | None
     x_tau = (1.0 - tau[:, :, None]) * noise + tau[:, :, None] * a
     features = model.enc(b["state"], b["task"], b.get("image"))
     ctx = model.context(features, b["task"])
-    v = model.velocity(x_tau, tau, ctx)
-    flow = torch.mean((v - (a - noise)) ** 2)
+    max_d = model.arch.prefix_conditioning
+    if max_d:
+        # Training-time action conditioning: the first d ~ U{0..max_d} actions are committed, held
+        # clean at flow time 1; the flow loss is on the others.
+        d = torch.randint(0, max_d + 1, (a.shape[0], 1), generator=gen)
+        held = torch.arange(a.shape[1])[None, :] < d  # [B, H]
+        x_tau = torch.where(held[..., None], a, x_tau)
+        times = torch.where(held, torch.ones_like(held, dtype=a.dtype), tau)[..., None]  # [B, H, 1]
+        err = ((model.velocity(x_tau, times, ctx) - (a - noise)) ** 2).mean(dim=2)
+        free = (~held).to(a.dtype)
+        flow = (err * free).sum() / free.sum()
+    else:
+        v = model.velocity(x_tau, tau, ctx)
+        flow = torch.mean((v - (a - noise)) ** 2)
     fut = torch.mean((model.future_states(features) - b["future"]) ** 2)
     return flow + 0.1 * fut
 
@@ -260,6 +278,29 @@ def _grow_tasks(own: dict, state: dict, old: list[str], new: list[str]) -> list[
     return grown
 
 
+def _init_card(init_dir: str) -> dict:
+    """The card of the model folder `init_dir`."""
+    card_path = Path(init_dir) / "card.json"
+    if not card_path.is_file():
+        raise SystemExit(f"--init {init_dir}: no card.json there (expected a model folder written by this "
+                         f"script, or a .safetensors file of its weights)")
+    return json.loads(card_path.read_text())
+
+
+def _init_normalization(init: str) -> dict:
+    """The normalisation of --init: its card's, or what a failed export kept beside the weights."""
+    if not Path(init).is_file():
+        return _init_card(init)["normalization"]
+    from safetensors import safe_open
+
+    with safe_open(init, framework="pt") as f:
+        kept = (f.metadata() or {}).get("normalization")
+    if kept is None:
+        raise SystemExit(f"--init {init}: the file records no normalisation; --freeze-encoder needs the model "
+                         f"folder it came from")
+    return json.loads(kept)
+
+
 def _load_init(model: nn.Module, init_dir: str, family: str, instructions: list[str]) -> dict:
     """Loads the weights of the model folder `init_dir` (same family and sizes) into `model`, or
     of a safetensors file of its state_dict (what a failed export keeps, `unexported.safetensors`).
@@ -269,17 +310,16 @@ def _load_init(model: nn.Module, init_dir: str, family: str, instructions: list[
     if Path(init_dir).is_file():
         weights = Path(init_dir)
     else:
-        card_path = Path(init_dir) / "card.json"
-        if not card_path.is_file():
-            raise SystemExit(f"--init {init_dir}: no card.json there (expected a model folder written by this "
-                             f"script, or a .safetensors file of its weights)")
-        card = json.loads(card_path.read_text())
+        card = _init_card(init_dir)
         if card.get("family") != family:
             raise SystemExit(f"--init {init_dir}: a {card.get('family')} model, not {family}")
         weights = Path(init_dir) / card["files"]["safetensors"]
     state = load_file(str(weights))
     own = model.state_dict()
     grown = []
+    if not Path(init_dir).is_file() and card["instructions"] != instructions[:len(card["instructions"])]:
+        raise SystemExit(f"--init {init_dir}: the model knows the instructions {card['instructions']}; the "
+                         f"datasets' instructions must start with them in that order (they are {instructions})")
     if not Path(init_dir).is_file() and len(card["instructions"]) < len(instructions):
         grown = _grow_tasks(own, state, card["instructions"], instructions)
         print(f"init: {len(instructions) - len(card['instructions'])} new tasks; widened {grown}")
@@ -308,7 +348,11 @@ def train(args) -> None:
     arch = json.loads(Path(args.arch_json).read_text()) if args.arch_json and Path(args.arch_json).is_file() \
         else json.loads(args.arch_json or "{}")
     image = int(arch.get("image", 0)) if args.family == "fastwam" else 0
-    data = Samples(args.dataset, args.seed, args.pad, image, args.chunks)
+    if args.prefix_conditioning:
+        arch["prefix_conditioning"] = args.prefix_conditioning
+    # A frozen encoder reads states as its model was trained to: that model's normalisation.
+    normalization = _init_normalization(args.init) if args.freeze_encoder else None
+    data = Samples(args.dataset, args.seed, args.pad, image, args.chunks, normalization)
     print(f"data: {data.frames} frames, {data.episodes} episodes ({len(data.train_rows)} train frames, "
           f"{data.chunk_samples} of them labelled chunks; "
           f"{len(data.heldout_rows)} held-out frames in {data.heldout_episodes} episodes), "
@@ -335,7 +379,15 @@ def train(args) -> None:
           f"batch {args.batch_size} ({steps / per_epoch:.2f} epochs), lr {args.lr} (warm-up + cosine), "
           f"clip {GRAD_CLIP}, {args.threads} threads")
 
-    opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=WEIGHT_DECAY)
+    if args.freeze_encoder:
+        # The features (and the future states read from them) stay the init model's, so a monitor
+        # trained on its features and its calibration carry over unchanged.
+        for name, p in model.named_parameters():
+            if name.startswith(FROZEN_WITH_ENCODER):
+                p.requires_grad_(False)
+        print(f"frozen: {', '.join(FROZEN_WITH_ENCODER)} (the features stay those of {args.init})")
+    opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=args.lr,
+                            weight_decay=WEIGHT_DECAY)
     perm_gen = torch.Generator().manual_seed(args.seed)
     perm = torch.randperm(len(data.train_rows), generator=perm_gen)
     pos = 0
@@ -408,6 +460,8 @@ def train(args) -> None:
         "pad": args.pad,
         "weights_ema": args.ema,
     }
+    if args.freeze_encoder:
+        training["frozen"] = list(FROZEN_WITH_ENCODER)
     if init:
         training["init"] = init
     t_exp = time.time()
@@ -420,7 +474,8 @@ def train(args) -> None:
 
         keep = Path(args.out) / "unexported.safetensors"
         tensors = {k: v.detach().contiguous().clone() for k, v in model.state_dict().items()}
-        _atomic(keep, lambda p: save_file(tensors, str(p)))
+        meta = {"normalization": json.dumps(data.normalization())}
+        _atomic(keep, lambda p: save_file(tensors, str(p), metadata=meta))
         raise SystemExit(f"export failed: {e}\nthe trained weights are kept in {keep}: once the cause is "
                          f"fixed, export them with the same command and `--init {keep} --steps 0`") from e
     (Path(args.out) / "unexported.safetensors").unlink(missing_ok=True)
@@ -453,8 +508,18 @@ def main(argv: list[str] | None = None) -> None:
                     help="export an exponential moving average of the weights with this decay (e.g. 0.999; 0: off)")
     ap.add_argument("--init", default=None,
                     help="start from the weights of this model folder (same family and sizes) instead of a seeded init")
+    ap.add_argument("--prefix-conditioning", type=int, default=0, metavar="D",
+                    help="fastwam: train to continue up to D committed actions (training-time action conditioning "
+                         "for the overlapped mode, docs/OVERLAP.md); 0: off")
+    ap.add_argument("--freeze-encoder", action="store_true",
+                    help="keep the --init model's encoder, future head and normalisation: its features, and so "
+                         "the monitors trained on them, stay valid")
     args = ap.parse_args(argv)
     args.name = args.name or Path(args.out).resolve().name
+    if args.prefix_conditioning < 0 or (args.prefix_conditioning and args.family != "fastwam"):
+        ap.error(f"--prefix-conditioning {args.prefix_conditioning}: a count >= 0, for the fastwam family only")
+    if args.freeze_encoder and not args.init:
+        ap.error("--freeze-encoder: give --init a model folder, whose encoder and normalisation are kept")
     if not 0.0 <= args.ema < 1.0:
         ap.error(f"--ema {args.ema}: a decay in [0, 1) (0 turns the average off)")
     for flag, dirs in (("--dataset", args.dataset), ("--chunks", args.chunks)):

@@ -16,6 +16,8 @@ import numpy as np
 import torch
 from torch import nn
 
+import wam_models
+
 CARD_FORMAT = "tempowam-model-card/1"
 OPSET = 17
 # TorchScript and ONNX against eager PyTorch, max abs difference: the bar of the Rust conformance

@@ -34,9 +34,15 @@ class FastWamArch:
     # channels of the CNN's first convolution (docs/ZOO.md, "Images").
     image: int = 0
     cnn: int = 16
+    # The most committed actions the model was trained to continue (training-time action
+    # conditioning, docs/OVERLAP.md; 0: trained without). Written to the card only when set.
+    prefix_conditioning: int = 0
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        if not d["prefix_conditioning"]:
+            del d["prefix_conditioning"]
+        return d
 
 
 @dataclass
@@ -214,8 +220,10 @@ class Decoder(nn.Module):
 
     def forward(self, x: torch.Tensor, tau: torch.Tensor, ctx: torch.Tensor,
                 need_probs: bool = True) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """x [B, H, A], tau [B, 1], ctx [B, ctx, d] -> velocity [B, H, A], P [B, H, H] (or None)."""
-        h = self.in_proj(x) + self.pos_emb.unsqueeze(0) + self.time_fc2(silu(self.time_fc1(tau))).unsqueeze(1)
+        """x [B, H, A], tau [B, 1] (one flow time for the chunk) or [B, H, 1] (one per action),
+        ctx [B, ctx, d] -> velocity [B, H, A], P [B, H, H] (or None)."""
+        time = self.time_fc2(silu(self.time_fc1(tau)))
+        h = self.in_proj(x) + self.pos_emb.unsqueeze(0) + (time.unsqueeze(1) if tau.dim() == 2 else time)
         probs = []
         for layer in self.layers:
             h, p = layer(h, ctx, need_probs)

@@ -1,6 +1,7 @@
 //! `tempo bench overlap`: overlapped inference in simulated time. TempoWAM run synchronously (the
 //! robot holds during each call), TempoWAM overlapped ([`OverlapExecutor`] with early starts,
-//! step-index alignment and a blend) and LeRobot's async client ([`LeRobotAsync`]) on the same
+//! step-index alignment and a blend; with or without inpainting the actions committed while a
+//! call is out) and LeRobot's async client ([`LeRobotAsync`]) on the same
 //! tasks, seeds and simulated call latencies, at one control period; SR, wall time per successful
 //! episode against its floor, executed / predicted actions, starved ticks and jerk.
 
@@ -87,8 +88,9 @@ impl OverlapScheme {
 /// What the benchmark runs.
 #[derive(Debug, Clone, Serialize)]
 pub struct OverlapSetup {
-    /// Backbone: `fastwam` (the shipped `zoo/fastwam-s2` with `monitors/rpm-fastwam-s2` on ort)
-    /// or `mock` (the toy's mock WAM with the oracle monitor).
+    /// Backbone: `fastwam` (the shipped `zoo/fastwam-s2` with `monitors/rpm-fastwam-s2`),
+    /// `fastwam-rtc` (`zoo/fastwam-s2-rtc` with the same monitor) or `mock` (the toy's mock WAM
+    /// with the oracle monitor).
     pub backbone: String,
     /// The zoo model's runtime (`None`: ort); a remote backbone runs where it is served.
     pub runtime: Option<tempo_backends::Runtime>,

@@ -11,9 +11,11 @@ use crate::cmd::args::{Json, RuntimeName, Tasks, Threads};
 /// `tempo bench overlap`.
 #[derive(clap::Args)]
 pub struct OverlapBench {
-    /// Backbone: `fastwam` (zoo/fastwam-s2 with monitors/rpm-fastwam-s2 on ort), `mock` (the toy),
-    /// or a server's URL (`ws://HOST:PORT`, serving zoo/fastwam-s2: `tempo serve --model fastwam
-    /// --delay-ms 50`), run in real time with monitors/rpm-fastwam-s2 here.
+    /// Backbone: `fastwam` (zoo/fastwam-s2 with monitors/rpm-fastwam-s2), `fastwam-rtc`
+    /// (zoo/fastwam-s2-rtc, trained to continue committed actions, with the same monitor; its
+    /// inpainting schemes need `--runtime burn`), `mock` (the toy), or a server's URL
+    /// (`ws://HOST:PORT`, serving zoo/fastwam-s2: `tempo serve --model fastwam --delay-ms 50`), run
+    /// in real time with monitors/rpm-fastwam-s2 here.
     #[arg(long, default_value = "fastwam")]
     backbone: String,
     /// The zoo model's runtime (default ort); the inpainting schemes need burn.

@@ -248,6 +248,12 @@ fn a_card_of_the_wrong_family_or_with_inconsistent_dims_is_refused() {
     let no_image = card_json("fastwam", 16).replace(r#""image", "noise""#, r#""noise""#);
     let msg = load_card(&no_image).unwrap_err().to_string();
     assert!(msg.contains(r#"has inputs ["state", "task", "image", "noise"]"#), "{msg}");
+    // A prefix as long as the horizon leaves nothing to generate.
+    let long = card_json("fastwam", 0).replace(r#""cnn": 2}"#, r#""cnn": 2, "prefix_conditioning": 4}"#);
+    let msg = load_card(&long).unwrap_err().to_string();
+    assert!(msg.contains("arch.prefix_conditioning 4 must be below the horizon 4"), "{msg}");
+    let ok = card_json("fastwam", 0).replace(r#""cnn": 2}"#, r#""cnn": 2, "prefix_conditioning": 3}"#);
+    assert_eq!(load_card(&ok).unwrap().fastwam_arch().unwrap().prefix_conditioning, 3);
 }
 
 #[test]

@@ -164,6 +164,15 @@ pub struct FastWamArch {
     /// Channels of the CNN's first convolution (the others have twice as many).
     #[serde(default = "default_cnn")]
     pub cnn: usize,
+    /// The most committed actions the model was trained to continue (training-time action
+    /// conditioning: a prefix of up to this many actions held clean at flow time 1, the loss on
+    /// the rest); 0 (the default) for a model trained without.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub prefix_conditioning: usize,
+}
+
+fn is_zero(v: &usize) -> bool {
+    *v == 0
 }
 
 fn unit_scale() -> f32 {
@@ -453,6 +462,12 @@ impl ModelCard {
                     return Err(format!(
                         "arch.attention_step {} must be in 1..={}",
                         a.attention_step, a.flow_steps
+                    ));
+                }
+                if a.prefix_conditioning >= self.horizon {
+                    return Err(format!(
+                        "arch.prefix_conditioning {} must be below the horizon {}",
+                        a.prefix_conditioning, self.horizon
                     ));
                 }
             }

@@ -137,11 +137,12 @@ struct Decoder {
 }
 
 impl Decoder {
-    /// `x [B, H, A]`, `tau [B, 1]`, `ctx [B, ctx, d]` -> velocity `[B, H, A]` and the
-    /// self-attention probabilities averaged over layers and heads, `[B, H, H]`.
-    fn forward(&self, x: Tensor<3>, tau: Tensor<2>, ctx: Tensor<3>) -> (Tensor<3>, Tensor<3>) {
+    /// `x [B, H, A]`, flow times `tau [B, 1, 1]` (one for the chunk) or `[B, H, 1]` (one per
+    /// action), `ctx [B, ctx, d]` -> velocity `[B, H, A]` and the self-attention probabilities
+    /// averaged over layers and heads, `[B, H, H]`.
+    fn forward(&self, x: Tensor<3>, tau: Tensor<3>, ctx: Tensor<3>) -> (Tensor<3>, Tensor<3>) {
         let time = self.time_fc2.forward(silu(self.time_fc1.forward(tau)));
-        let mut h = self.in_proj.forward(x) + self.pos_emb.val().unsqueeze_dim(0) + time.unsqueeze_dim(1);
+        let mut h = self.in_proj.forward(x) + self.pos_emb.val().unsqueeze_dim(0) + time;
         let mut probs = Vec::with_capacity(self.layers.len());
         for layer in &self.layers {
             let (next, p) = layer.forward(h, ctx.clone());
@@ -154,14 +155,14 @@ impl Decoder {
     }
 }
 
-/// `x` with its first `d` actions replaced by where the flow's straight path from `noise` to the
-/// committed `prefix` is at time `tau`: `(1 - tau) noise + tau prefix` (inpainting by
-/// replacement: the velocity field then sees the committed actions at every step, and the
-/// chunk ends exactly on them at `tau = 1`).
-fn inpaint(x: Tensor<3>, noise: &Tensor<3>, prefix: &Tensor<3>, d: usize, tau: f64) -> Tensor<3> {
-    let [b, _, a] = x.dims();
-    let at = noise.clone().slice([0..b, 0..d, 0..a]).mul_scalar(1.0 - tau) + prefix.clone().mul_scalar(tau);
-    x.slice_assign([0..b, 0..d, 0..a], at)
+/// `x` with its first `d` actions set to the committed `prefix`, and the flow time of every action:
+/// 1 for the committed ones (clean data, which the flow holds fixed), `tau` for the rest
+/// (training-time action conditioning, `docs/OVERLAP.md`).
+fn inpaint(x: Tensor<3>, prefix: &Tensor<3>, d: usize, tau: f64) -> (Tensor<3>, Tensor<3>) {
+    let [b, h, a] = x.dims();
+    let device = x.device();
+    let times = Tensor::full([b, h, 1], tau as f32, &device).slice_fill([0..b, 0..d, 0..1], 1.0);
+    (x.slice_assign([0..b, 0..d, 0..a], prefix.clone()), times)
 }
 
 /// The full model: `state`, `task`, `noise` [, `prefix`] -> `actions`, `features`, `attention`,
@@ -235,21 +236,26 @@ impl Net for FastWam {
 
         let prefix = inputs.prefix(device)?;
         let k_steps = self.flow_steps as f64;
-        let mut x = noise.clone();
+        let mut x = noise;
         let mut attention = None;
         for k in 0..self.flow_steps {
             let tau = k as f64 / k_steps;
-            if let Some((c, d)) = &prefix {
-                x = inpaint(x, &noise, c, *d, tau);
-            }
-            let (v, p) = self.dec.forward(x.clone(), Tensor::full([b, 1], tau as f32, device), ctx.clone());
+            let times = match &prefix {
+                Some((c, d)) => {
+                    let (held, times) = inpaint(x, c, *d, tau);
+                    x = held;
+                    times
+                }
+                None => Tensor::full([b, 1, 1], tau as f32, device),
+            };
+            let (v, p) = self.dec.forward(x.clone(), times, ctx.clone());
             if k + 1 == self.attention_step {
                 attention = Some(p);
             }
             x = x + v.div_scalar(k_steps);
         }
         if let Some((c, d)) = &prefix {
-            x = inpaint(x, &noise, c, *d, 1.0);
+            x = inpaint(x, c, *d, 1.0).0;
         }
         // The card checks 1 <= attention_step <= flow_steps, so the step above ran.
         let attention = attention.expect("attention_step is within flow_steps (checked by the card)");
