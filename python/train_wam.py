@@ -250,6 +250,16 @@ def evaluate(model, data: Samples, rows: torch.Tensor, execution: int, max_actio
     return total / max(n, 1), err / max(m, 1)
 
 
+def ema_update(averaged: dict, model: nn.Module, decay: float) -> None:
+    """averaged <- decay averaged + (1 - decay) weights, for every weight that trains: a frozen
+    one stays exactly what it was (the average of a constant is not, in floating point)."""
+    frozen = {name for name, p in model.named_parameters() if not p.requires_grad}
+    with torch.no_grad():
+        for k, v in model.state_dict().items():
+            if k not in frozen:
+                averaged[k].mul_(decay).add_(v, alpha=1.0 - decay)
+
+
 def lr_at(step: int, steps: int, lr: float) -> float:
     """Linear warm-up, then cosine decay to MIN_LR_FRACTION * lr."""
     warm = min(WARMUP_STEPS, max(1, steps // 10))
@@ -411,9 +421,7 @@ def train(args) -> None:
         torch.nn.utils.clip_grad_norm_(model.parameters(), GRAD_CLIP)
         opt.step()
         if averaged is not None:
-            with torch.no_grad():
-                for k, v in model.state_dict().items():
-                    averaged[k].mul_(args.ema).add_(v, alpha=1.0 - args.ema)
+            ema_update(averaged, model, args.ema)
         value = loss.item()
         if not math.isfinite(value):
             raise SystemExit(f"training diverged at step {step} (loss {value}); try a lower --lr")

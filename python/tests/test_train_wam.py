@@ -121,3 +121,16 @@ def test_bad_flags_are_refused_before_any_data_is_read(argv, says, capsys, tmp_p
     with pytest.raises(SystemExit):
         train_wam.main(base + argv)
     assert says in capsys.readouterr().err
+
+
+def test_the_weight_average_leaves_frozen_weights_bit_for_bit():
+    model = torch.nn.Sequential(torch.nn.Linear(3, 3), torch.nn.Linear(3, 1))
+    model[0].requires_grad_(False)
+    averaged = {k: v.detach().clone() for k, v in model.state_dict().items()}
+    with torch.no_grad():
+        model[1].weight.add_(1.0)
+    before = averaged["0.weight"].clone()
+    train_wam.ema_update(averaged, model, 0.9)
+    assert torch.equal(averaged["0.weight"], before)
+    # 0.9 w + 0.1 (w + 1) = w + 0.1 for the weight that trains.
+    assert torch.allclose(averaged["1.weight"], model[1].weight - 0.9)
