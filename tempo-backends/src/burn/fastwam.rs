@@ -157,7 +157,7 @@ impl Decoder {
 
 /// `x` with its first `d` actions set to the committed `prefix`, and the flow time of every action:
 /// 1 for the committed ones (clean data, which the flow holds fixed), `tau` for the rest
-/// (training-time action conditioning, `docs/OVERLAP.md`).
+/// (training-time action conditioning, `docs/ZOO.md`, "Committed prefixes").
 fn inpaint(x: Tensor<3>, prefix: &Tensor<3>, d: usize, tau: f64) -> (Tensor<3>, Tensor<3>) {
     let [b, h, a] = x.dims();
     let device = x.device();
