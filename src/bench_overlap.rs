@@ -30,6 +30,11 @@ pub const TUNING: &str = "bridge, blend, margin and trend_window of the overlapp
     bridge settings kept as the two ends of the trade-off (tempowam-overlap bridges, tempowam-overlap-hold holds); \
     evaluation seeds 0..=49 and 100000..=100049 were not used";
 
+/// The backbone name of the model trained for inpainting, and its folder.
+pub const RTC_BACKBONE: &str = "fastwam-rtc";
+/// See [`RTC_BACKBONE`].
+pub const RTC_MODEL: &str = "zoo/fastwam-s2-rtc";
+
 /// An execution mode of the benchmark.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
@@ -314,6 +319,15 @@ fn eval_config(setup: &OverlapSetup) -> EvalConfig {
     };
     if let Some(r) = setup.runtime {
         cfg.runtimes = vec![crate::eval::EvalRuntime::Model(r)];
+    }
+    // `fastwam-rtc` is `fastwam-s2` trained on to continue committed actions with its encoder
+    // frozen: the same features, so the same monitor. (Named here, not in the default config,
+    // whose resolved bytes decide whether an evaluation folder may resume.)
+    if setup.backbone == RTC_BACKBONE {
+        cfg.models.insert(RTC_BACKBONE.into(), RTC_MODEL.into());
+        if let Some(m) = cfg.monitors.get("fastwam").cloned() {
+            cfg.monitors.insert(RTC_BACKBONE.into(), m);
+        }
     }
     if setup.backbone != "mock" {
         default_model_lists(&mut cfg);

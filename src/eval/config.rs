@@ -219,13 +219,6 @@ pub struct EvalConfig {
 
 impl Default for EvalConfig {
     fn default() -> Self {
-        let fastwam_monitor = MonitorSpec {
-            dir: PathBuf::from("monitors/rpm-fastwam-s2"),
-            calibration: Some(PathBuf::from("monitors/rpm-fastwam-s2/calibration.json")),
-            source: None,
-            runtime: None,
-            precision: None,
-        };
         EvalConfig {
             seed: 0,
             trials: 50,
@@ -233,14 +226,19 @@ impl Default for EvalConfig {
             runtimes: vec![EvalRuntime::Native],
             models: BTreeMap::from([
                 ("fastwam".to_string(), PathBuf::from("zoo/fastwam-s2")),
-                ("fastwam-rtc".to_string(), PathBuf::from("zoo/fastwam-s2-rtc")),
                 ("motus".to_string(), PathBuf::from("zoo/motus-s2")),
             ]),
             monitors: BTreeMap::from([
-                ("fastwam".to_string(), fastwam_monitor.clone()),
-                // fastwam-s2 trained on for committed prefixes with its encoder frozen: the same
-                // features, so the same monitor.
-                ("fastwam-rtc".to_string(), fastwam_monitor),
+                (
+                    "fastwam".to_string(),
+                    MonitorSpec {
+                        dir: PathBuf::from("monitors/rpm-fastwam-s2"),
+                        calibration: Some(PathBuf::from("monitors/rpm-fastwam-s2/calibration.json")),
+                        source: None,
+                        runtime: None,
+                        precision: None,
+                    },
+                ),
                 (
                     "motus".to_string(),
                     MonitorSpec {
