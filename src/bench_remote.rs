@@ -131,6 +131,8 @@ pub fn run(
         layout: Default::default(),
         dtype: Default::default(),
         features: false,
+        prefix: false,
+        action_dim: 0,
     };
 
     let mut times: [Vec<f64>; 7] = Default::default();

@@ -391,3 +391,52 @@ fn pings_are_answered_while_a_slow_call_runs() {
     drop(ws);
     server.stop().expect("stops");
 }
+
+/// [`Scripted`] that honours committed actions: its chunk starts with them.
+struct Inpainting(Scripted);
+
+impl WorldActionModel for Inpainting {
+    fn spec(&self) -> &ModelSpec {
+        &self.0.0
+    }
+    fn infer(&mut self, req: &InferRequest<'_>) -> Result<ChunkOutput> {
+        let out = self.0.infer(req)?;
+        let (h, d) = (self.0.0.horizon, self.0.0.action_dim);
+        let mut v = out.actions.into_vec();
+        v[..req.prefix.len()].copy_from_slice(req.prefix);
+        Ok(ChunkOutput::new(ActionChunk::new(v, h, d)?))
+    }
+}
+
+#[test]
+fn committed_actions_reach_a_model_that_honours_them_and_stay_home_otherwise() {
+    let spec = ModelSpec::new("inpainting", 2, 4, 3).with_inpainting();
+    let factory = {
+        let spec = spec.clone();
+        Arc::new(move || Ok(Box::new(Inpainting(Scripted(spec.clone(), 0))) as tempo_core::BoxModel))
+    };
+    let (server, _) = start(factory, ServerConfig::new(vec![reach()]), None);
+    let mut remote = connect(&server.url());
+    assert!(WorldActionModel::spec(&remote).inpainting, "the metadata says inpainting");
+    let obs = observation(vec![0.1, 0.2], "reach the cube");
+    let task = reach();
+    let prefix = [9.0, 8.0, 7.0, 6.0];
+    let got = remote.infer(&InferRequest::new(&obs, &task, 3).with_prefix(&prefix)).expect("served");
+    let want = Inpainting(Scripted(spec, 0)).infer(&InferRequest::new(&obs, &task, 3).with_prefix(&prefix));
+    assert_eq!(got.actions, want.expect("local").actions);
+    assert_eq!(&got.actions.as_slice()[..4], &prefix);
+    // A malformed prefix is refused on this side, before anything is sent.
+    let err = remote.infer(&InferRequest::new(&obs, &task, 3).with_prefix(&[1.0; 3])).unwrap_err();
+    assert!(matches!(err, Error::Shape { .. }), "{err}");
+    drop(remote);
+    server.stop().expect("stops");
+    // A server whose model does not honour them is not sent any.
+    let (server, _) = scripted_server(ServerConfig::new(vec![reach()]), None);
+    let mut remote = connect(&server.url());
+    assert!(!WorldActionModel::spec(&remote).inpainting);
+    let got = remote.infer(&InferRequest::new(&obs, &task, 3).with_prefix(&prefix)).expect("served");
+    let want = Scripted(scripted_spec(), 0).infer(&InferRequest::new(&obs, &task, 3)).expect("local");
+    assert_eq!(got.actions, want.actions);
+    drop(remote);
+    server.stop().expect("stops");
+}

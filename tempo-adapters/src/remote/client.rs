@@ -93,6 +93,7 @@ impl RemoteWam {
             Err(_) => return Err(gone()),
         };
         let spec = resolve_spec(cfg, &meta)?;
+        let (prefix, action_dim) = (spec.inpainting, spec.action_dim);
         Ok(RemoteWam {
             spec,
             url,
@@ -102,6 +103,8 @@ impl RemoteWam {
                 layout: cfg.image_layout,
                 dtype: cfg.image_dtype,
                 features: cfg.features,
+                prefix,
+                action_dim,
             },
             metadata: raw,
             pending: None,
@@ -144,6 +147,9 @@ impl RemoteWam {
                 "a call to {} is already in flight: take its result with poll or wait first (the openpi protocol is lock-step)",
                 self.url
             )));
+        }
+        if self.spec.inpainting {
+            req.check_prefix(&self.spec)?;
         }
         let request = self.encoder.encode(req, self.reset);
         let (reply, rx) = oneshot::channel();
@@ -334,6 +340,9 @@ fn resolve_spec(cfg: &RemoteConfig, meta: &ServerMetadata) -> Result<ModelSpec> 
     }
     if let Some(f) = meta.feature_dim {
         spec = spec.with_feature_dim(f);
+    }
+    if meta.inpainting == Some(true) {
+        spec = spec.with_inpainting();
     }
     spec.validate()?;
     Ok(spec)

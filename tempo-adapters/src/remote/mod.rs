@@ -42,6 +42,7 @@
 //! | `tempo/attention` | bool | when true (Auto-Horizon) | returns `attention` f32 `[H, H]` |
 //! | `tempo/features` | bool | when `features = true` (a monitor sharing the model's features) | returns `features` f32 `[F]` |
 //! | `tempo/reset` | bool | on the first call after `reset()` (a new episode) | calls the model's `reset` first |
+//! | `tempo/prefix` | f32 `[d, D]` | when the request commits actions (`InferRequest::prefix`, the overlapped mode's inpainting) and the metadata says `inpainting` | passes them to the model, whose chunk starts with them |
 //!
 //! ## Response keys
 //! `actions` f32 `[H, D]` (any float dtype is read), the optional keys above, `server_timing`
@@ -50,7 +51,8 @@
 //!
 //! ## Metadata
 //! Our server sends `name`, `horizon`, `action_dim`, `execution_horizon`, `max_samples`,
-//! `attention` and `feature_dim`, so our client needs no sizes in its config; an openpi server's
+//! `attention`, `feature_dim` and, for a model that honours committed actions, `inpainting: true`,
+//! so our client needs no sizes in its config; an openpi server's
 //! empty map works too when [`RemoteConfig`] gives `horizon` and `action_dim`.
 
 mod client;

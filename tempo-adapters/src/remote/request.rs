@@ -20,6 +20,9 @@ pub const KEY_FEATURES: &str = "tempo/features";
 /// The request key that starts a new episode (bool): our server calls the model's `reset` before
 /// this call; sent on the first call after `reset`.
 pub const KEY_RESET: &str = "tempo/reset";
+/// The request key of the committed actions (f32 `[d, action_dim]`, [`InferRequest::prefix`]);
+/// sent when the request has some and the server's model honours them.
+pub const KEY_PREFIX: &str = "tempo/prefix";
 
 /// How the client writes a request.
 #[derive(Debug, Clone)]
@@ -32,6 +35,10 @@ pub struct RequestEncoder {
     pub dtype: ImageDtype,
     /// Whether to ask for features on every call.
     pub features: bool,
+    /// Whether to send a request's committed actions (the server's model honours them).
+    pub prefix: bool,
+    /// Values per action (the shape of `tempo/prefix`).
+    pub action_dim: usize,
 }
 
 impl RequestEncoder {
@@ -65,6 +72,10 @@ impl RequestEncoder {
         }
         if reset {
             entries.push((KEY_RESET, Value::Boolean(true)));
+        }
+        if self.prefix && !req.prefix.is_empty() {
+            let a = self.action_dim.max(1);
+            entries.push((KEY_PREFIX, f32_array(req.prefix, &[req.prefix.len() / a, a])));
         }
         codec::to_bytes(&str_map(entries))
     }
@@ -112,6 +123,10 @@ pub struct DecodedRequest {
     pub features: bool,
     /// `tempo/reset`.
     pub reset: bool,
+    /// `tempo/prefix`, flat (empty when absent).
+    pub prefix: Vec<f32>,
+    /// Values per action of `tempo/prefix` (0 when absent).
+    pub prefix_action_dim: usize,
 }
 
 impl DecodedRequest {
@@ -170,6 +185,19 @@ pub fn decode_request(bytes: &[u8], keys: &ObservationKeys) -> Result<DecodedReq
         get(&v, key).map_or(Ok(false), |x| scalar_bool(x).ok_or_else(|| format!("`{key}` is not a bool")))
     };
     let num_samples = int(KEY_NUM_SAMPLES)?.unwrap_or(1).max(1);
+    let (prefix, prefix_action_dim) = match get(&v, KEY_PREFIX) {
+        None => (Vec::new(), 0),
+        Some(p) => {
+            let a = array(p, KEY_PREFIX)?;
+            if a.shape.len() != 2 || a.shape.contains(&0) {
+                return Err(format!(
+                    "`{KEY_PREFIX}` has shape {:?}: send the committed actions as a 2-d [d, action_dim] array",
+                    a.shape
+                ));
+            }
+            (a.to_f32(), a.shape[1])
+        }
+    };
     Ok(DecodedRequest {
         state: state.to_f32(),
         prompt,
@@ -180,6 +208,8 @@ pub fn decode_request(bytes: &[u8], keys: &ObservationKeys) -> Result<DecodedReq
         attention: flag(KEY_ATTENTION)?,
         features: flag(KEY_FEATURES)?,
         reset: flag(KEY_RESET)?,
+        prefix,
+        prefix_action_dim,
     })
 }
 
@@ -222,7 +252,7 @@ mod tests {
 
     fn encoder(layout: ImageLayout, images: Option<&str>) -> RequestEncoder {
         let keys = ObservationKeys { images: images.map(Into::into), ..ObservationKeys::default() };
-        RequestEncoder { keys, layout, dtype: ImageDtype::Uint8, features: true }
+        RequestEncoder { keys, layout, dtype: ImageDtype::Uint8, features: true, prefix: true, action_dim: 2 }
     }
 
     #[test]
@@ -244,7 +274,27 @@ mod tests {
             assert_eq!((got.seed, got.step, got.num_samples), (Some(99), Some(12), 3));
             assert!(got.attention && got.features && got.reset);
             assert_eq!(got.observation("reach", "reach the cube"), obs);
+            assert!(got.prefix.is_empty(), "no committed actions, no key");
         }
+    }
+
+    #[test]
+    fn committed_actions_travel_as_a_d_by_action_dim_array_when_the_server_honours_them() {
+        let obs = Observation::new(vec![0.5], "reach", "reach the cube");
+        let task = TaskInfo::new("reach", "reach the cube", "clean", 40.0);
+        let prefix = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6];
+        let req = InferRequest::new(&obs, &task, 1).with_prefix(&prefix);
+        let enc = encoder(ImageLayout::Hwc, None);
+        let got = decode_request(&enc.encode(&req, false), &enc.keys).unwrap();
+        assert_eq!((got.prefix.as_slice(), got.prefix_action_dim), (&prefix[..], 2));
+        let quiet = RequestEncoder { prefix: false, ..enc.clone() };
+        assert!(decode_request(&quiet.encode(&req, false), &enc.keys).unwrap().prefix.is_empty());
+        let flat = codec::to_bytes(&str_map(vec![
+            ("state", f32_array(&[1.0], &[1])),
+            (KEY_PREFIX, f32_array(&prefix, &[6])),
+        ]));
+        let e = decode_request(&flat, &enc.keys).unwrap_err();
+        assert!(e.contains("`tempo/prefix` has shape [6]") && e.contains("[d, action_dim]"), "{e}");
     }
 
     #[test]
@@ -256,6 +306,8 @@ mod tests {
             layout: ImageLayout::Hwc,
             dtype: ImageDtype::Uint8,
             features: false,
+            prefix: true,
+            action_dim: 2,
         };
         let bytes = enc.encode(&InferRequest::new(&obs, &task, 5), false);
         let hex: String = bytes.iter().map(|b| format!("{b:02x}")).collect();

@@ -24,6 +24,8 @@ pub struct ServerMetadata {
     pub attention: Option<bool>,
     /// `feature_dim`.
     pub feature_dim: Option<usize>,
+    /// `inpainting`: the model honours committed actions (`tempo/prefix`); sent when it does.
+    pub inpainting: Option<bool>,
 }
 
 impl ServerMetadata {
@@ -37,6 +39,7 @@ impl ServerMetadata {
             max_samples: Some(spec.max_samples),
             attention: Some(spec.attention),
             feature_dim: spec.feature_dim,
+            inpainting: spec.inpainting.then_some(true),
         }
     }
 
@@ -51,6 +54,7 @@ impl ServerMetadata {
             ("max_samples", int(self.max_samples)),
             ("attention", self.attention.map(Value::Boolean)),
             ("feature_dim", int(self.feature_dim)),
+            ("inpainting", self.inpainting.map(Value::Boolean)),
         ];
         codec::to_bytes(&str_map(entries.into_iter().filter_map(|(k, v)| Some((k, v?))).collect()))
     }
@@ -72,6 +76,7 @@ impl ServerMetadata {
             max_samples: int("max_samples"),
             attention: get(&v, "attention").and_then(scalar_bool),
             feature_dim: int("feature_dim"),
+            inpainting: get(&v, "inpainting").and_then(scalar_bool),
         };
         Ok((meta, v))
     }

@@ -222,7 +222,22 @@ fn infer(
         model.reset();
     }
     let obs = req.observation(&task.task, &task.instruction);
-    let call =
-        InferRequest::new(&obs, task, seed).with_samples(req.num_samples).with_attention(req.attention);
+    let spec = model.spec();
+    if !req.prefix.is_empty() && (!spec.inpainting || req.prefix_action_dim != spec.action_dim) {
+        return Err(tempo_core::Error::refused(format!(
+            "`tempo/prefix` of {} values per action sent, but model `{}` {}",
+            req.prefix_action_dim,
+            spec.name,
+            if spec.inpainting {
+                format!("takes {} per action", spec.action_dim)
+            } else {
+                "does not honour committed actions (its metadata says no `inpainting`)".into()
+            }
+        )));
+    }
+    let call = InferRequest::new(&obs, task, seed)
+        .with_samples(req.num_samples)
+        .with_attention(req.attention)
+        .with_prefix(&req.prefix);
     model.infer(&call)
 }
