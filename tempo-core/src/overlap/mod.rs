@@ -13,7 +13,10 @@
 //!   prefix `n_p`, then slice decisions), but starts the next call early, when the chunk would run
 //!   out before an answer or the monitor's calibrated ratio trends toward the replan threshold,
 //!   aligns the new chunk by the step index the robot actually reached, and blends it in over a few
-//!   actions. [`OverlapParams::synchronous`] is the reference: the robot holds during each call.
+//!   actions. With [`OverlapParams::inpaint`] each call also carries the actions the robot will
+//!   surely execute while it is out ([`crate::InferRequest::prefix`]), for a model whose spec
+//!   declares [`crate::ModelSpec::inpainting`] to start its chunk with and continue.
+//!   [`OverlapParams::synchronous`] is the reference: the robot holds during each call.
 //! - [`LeRobotAsync`] is LeRobot's asynchronous client: a request when the action queue falls to
 //!   `g = 0.5` of the chunk, and the overlap merged 0.3 old / 0.7 new.
 //!
