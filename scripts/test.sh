@@ -4,7 +4,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./scripts/setup.sh
-# LeRobot and the torch it pins, in a venv of their own, for the LeRobot-policy test and example
+# LeRobot and the torch it pins, in a venv of their own, for the LeRobot-policy test and example and
+# the training tools' tests (the test command's one torch; .venv has none)
 ./scripts/setup-python.sh lerobot
 
 step() { echo; echo "== $*"; }
@@ -48,6 +49,9 @@ TEMPO_BIN="$target_dir/debug/tempo" .venv/bin/python -B -m pytest -p no:cachepro
 
 step "Python: a LeRobot policy as a WAM under Fixed-k and TempoWAM (pytest in .venv-lerobot)"
 .venv-lerobot/bin/python -B -m pytest -p no:cacheprovider python/tests-lerobot -q
+
+step "Python: the training tools' action conditioning and flags (pytest in .venv-lerobot, the test command's venv with torch)"
+.venv-lerobot/bin/python -B -m pytest -p no:cacheprovider python/tests-torch -q
 
 step "examples (smoke tests)"
 .venv/bin/python python/examples/python_wam.py 3

@@ -1,7 +1,12 @@
 """Tests of python/train_wam.py's training-time action conditioning (--prefix-conditioning) and the
 flags that go with it; no dataset needed.
 
-Run from the repository root: ``.venv/bin/python -m pytest python/tests -q``.
+These tests need torch, which the test command's ``.venv`` (python/requirements-test.txt) leaves
+out, so the test command runs them in ``.venv-lerobot``, its one venv with a torch (LeRobot's 2.10;
+the training set pins 2.13, whose CUDA wheels the test command does not install). The code under
+test uses nothing that differs between the two. Run from the repository root:
+``.venv-lerobot/bin/python -m pytest python/tests-torch -q``, or with ``.venv/bin/python`` after
+``scripts/setup-python.sh train``.
 """
 
 from __future__ import annotations
