@@ -110,7 +110,8 @@ pub struct OverlapSetup {
     /// Simulated call latencies (ms); `[0.0]` against a remote backbone, whose latency is
     /// measured.
     pub latencies_ms: Vec<f64>,
-    /// Schemes.
+    /// Schemes; empty: every one the model runs ([`OverlapScheme::runnable`] by its
+    /// `ModelSpec::inpainting`), resolved when the run starts.
     pub schemes: Vec<OverlapScheme>,
     /// The overlapped mode's knobs (its control period is the benchmark's).
     pub overlap: OverlapParams,
@@ -352,10 +353,7 @@ pub fn run(
     json: Option<&std::path::Path>,
 ) -> anyhow::Result<OverlapBench> {
     anyhow::ensure!(setup.episodes >= 1, "--episodes must be at least 1");
-    anyhow::ensure!(
-        !setup.latencies_ms.is_empty() && !setup.schemes.is_empty(),
-        "list at least one latency and scheme"
-    );
+    anyhow::ensure!(!setup.latencies_ms.is_empty(), "list at least one latency");
     setup.overlap.validate()?;
     setup.lerobot.validate()?;
     let period = setup.overlap.period_ms;
@@ -370,6 +368,7 @@ pub fn run(
         "a remote backbone runs on the server's runtime: give no --runtime (pick it with `tempo serve --runtime`)"
     );
     let plan = EvalPlan::resolve(&cfg)?;
+    let setup = &OverlapSetup { schemes: schemes(&plan, setup)?, ..setup.clone() };
     let mut jobs = Vec::new();
     for &latency in &setup.latencies_ms {
         for &scheme in &setup.schemes {
@@ -426,6 +425,18 @@ pub fn run(
         write_json(p, &bench)?;
     }
     Ok(bench)
+}
+
+/// The setup's schemes, or when it lists none every scheme the backbone's model runs: the
+/// inpainting ones only when its spec says it honours a committed prefix (a FastWAM-style model
+/// on burn, or a server whose metadata says `inpainting`).
+fn schemes(plan: &EvalPlan, setup: &OverlapSetup) -> anyhow::Result<Vec<OverlapScheme>> {
+    if !setup.schemes.is_empty() {
+        return Ok(setup.schemes.clone());
+    }
+    let first = JobKey { backbone: 0, runtime: 0, scheme: 0, task: 0, setting: 0 };
+    let model = pipelined(plan, first, 0.0, setup.overlap.period_ms)?.model;
+    Ok(OverlapScheme::runnable(model.spec().inpainting))
 }
 
 /// One episode of a loop, on an environment, from a seed.
@@ -586,7 +597,7 @@ mod tests {
             seed: 0,
             episodes,
             latencies_ms: vec![0.0, 50.0],
-            schemes: OverlapScheme::runnable(false),
+            schemes: Vec::new(),
             overlap: OverlapParams::overlapped(),
             lerobot: LeRobotParams::default(),
             threads: 2,
@@ -598,6 +609,8 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let json = dir.path().join("overlap.json");
         let b = run(&setup(3), false, Some(&json)).unwrap();
+        // No schemes listed: every one the mock runs, which does not inpaint.
+        assert_eq!(b.setup.schemes, OverlapScheme::runnable(false));
         assert_eq!(b.rows.len(), 8);
         let (sync0, sync50) = (&b.rows[0], &b.rows[4]);
         // Holding changes nothing but time: the same episodes, each call 2 ticks longer.

@@ -36,7 +36,8 @@ pub struct OverlapBench {
     /// whose latency is measured).
     #[arg(long = "latency")]
     latencies: Vec<f64>,
-    /// Schemes (repeat); default every one the model runs (the inpainting ones on burn only).
+    /// Schemes (repeat); default every one the model runs (the inpainting ones when it honours a
+    /// committed prefix: the FastWAM-style models on burn, a server that says `inpainting`).
     #[arg(long = "scheme", value_enum)]
     schemes: Vec<OverlapScheme>,
     /// Control period (ms).
@@ -89,11 +90,7 @@ impl OverlapBench {
                 (true, false) => vec![0.0, 50.0, 200.0],
                 (false, _) => self.latencies,
             },
-            schemes: if self.schemes.is_empty() {
-                OverlapScheme::runnable(matches!(runtime, Some(Runtime::Burn(_))))
-            } else {
-                self.schemes
-            },
+            schemes: self.schemes,
             overlap: OverlapParams {
                 period_ms: self.period,
                 trend_window: self.trend_window,

@@ -16,14 +16,30 @@ use tempo_core::Error;
 /// Max |v - v_fp32| per decision, by precision and runtime (v in [0, 1]). The fused kernels keep
 /// activations and arithmetic in f32 (int8: 16-bit inputs, exact integer sums), so only the weights'
 /// rounding is left; ort's int8 also quantises activations to 8 bits and tch's bf16 computes in
-/// bfloat16.
+/// bfloat16. On an x86 CPU without VNNI, ONNX Runtime's uint8 x int8 kernel adds pairs of products
+/// in 16 bits with saturation (`vpmaddubsw`; ONNX Runtime's quantisation guide names it), which
+/// the graphs' full-range weights reach: measured 2.45e-2 / 9.6e-3 on the GRU / LSTM fixtures on
+/// an AVX2-only EPYC, against 5.3e-4 / 4.6e-4 with AVX-512 VNNI.
 fn tolerance(p: Precision, runtime: Runtime) -> f32 {
     match (p, runtime) {
         (Precision::Fp32, _) => 1e-4,
         (Precision::Bf16, Runtime::Fused) => 1e-3,
         (Precision::Int8, Runtime::Fused) => 2e-3,
+        (Precision::Int8, Runtime::Ort) if ort_int8_saturates() => 4e-2,
         (Precision::Bf16 | Precision::Int8, _) => 2e-2,
     }
+}
+
+/// Whether ONNX Runtime's int8 matrix products saturate on this CPU: x86 without AVX-512 VNNI or
+/// AVX-VNNI (ARM's dot-product kernels sum in 32 bits).
+#[cfg(target_arch = "x86_64")]
+fn ort_int8_saturates() -> bool {
+    !(is_x86_feature_detected!("avx512vnni") || is_x86_feature_detected!("avxvnni"))
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn ort_int8_saturates() -> bool {
+    false
 }
 
 /// A copy of the GRU fixture's card and weights in a temporary folder, with `edit` applied to
