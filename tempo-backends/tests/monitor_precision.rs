@@ -32,14 +32,9 @@ fn tolerance(p: Precision, runtime: Runtime) -> f32 {
 
 /// Whether ONNX Runtime's int8 matrix products saturate on this CPU: x86 without AVX-512 VNNI or
 /// AVX-VNNI (ARM's dot-product kernels sum in 32 bits).
-#[cfg(target_arch = "x86_64")]
 fn ort_int8_saturates() -> bool {
-    !(is_x86_feature_detected!("avx512vnni") || is_x86_feature_detected!("avxvnni"))
-}
-
-#[cfg(not(target_arch = "x86_64"))]
-fn ort_int8_saturates() -> bool {
-    false
+    let isa = tempo_core::machine::isa();
+    cfg!(target_arch = "x86_64") && !isa.contains(&"avx512vnni") && !isa.contains(&"avxvnni")
 }
 
 /// A copy of the GRU fixture's card and weights in a temporary folder, with `edit` applied to
