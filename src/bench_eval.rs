@@ -102,13 +102,20 @@ fn episodes(plan: &EvalPlan, seeds: std::ops::Range<u64>) -> anyhow::Result<(f64
         let spec = plan.scheme(key);
         let inst = instance(&plan.build(key))?;
         let scheme: tempo_core::BoxScheme = match spec {
-            SchemeSpec::Tempo(_) => Box::new(spec.tempo_config(&cfg.core.tempo).build(
-                inst.monitor.context("tempo bench eval needs a backbone with a progress monitor")?,
-                tempo_core::KappaTable::default(),
-                tempo_core::SharedDeltaBook::in_memory(),
-            )?),
+            SchemeSpec::Tempo(_) => Box::new(
+                spec.tempo_config(&cfg.core.tempo)
+                    .build(
+                        inst.monitor.context("tempo bench eval needs a backbone with a progress monitor")?,
+                        tempo_core::KappaTable::default(),
+                        tempo_core::SharedDeltaBook::in_memory(),
+                    )?
+                    .with_name(spec.to_string()),
+            ),
             SchemeSpec::Fixed(k) => Box::new(tempo_core::FixedScheme::new(k.unwrap_or(cfg.core.fixed.k))),
-            _ => anyhow::bail!("tempo bench eval compares fixed and tempowam"),
+            SchemeSpec::Aac(_) => Box::new(tempo_core::AacScheme::new(spec.aac_params(&cfg.core.aac))),
+            SchemeSpec::AutoHorizon(_) => {
+                Box::new(tempo_core::AutoHorizonScheme::new(spec.auto_horizon_params(&cfg.core.auto_horizon)))
+            }
         };
         let exec = Executor::builder(inst.model).scheme(scheme).build()?;
         let env = TimedEnv { inner: inst.env, spent: Duration::ZERO };
@@ -142,7 +149,7 @@ pub fn run(n: usize, rounds: usize, json: Option<&Path>) -> anyhow::Result<EvalB
     );
     let machine = Machine::read();
     let cfg = EvalConfig::default();
-    let schemes = [SchemeSpec::Fixed(Some(24)), SchemeSpec::Tempo(None)];
+    let schemes = [SchemeSpec::Fixed(Some(24)), SchemeSpec::TEMPOWAM];
     let mut plans = Vec::new();
     for scheme in schemes {
         let plan = EvalPlan::resolve(&EvalConfig { schemes: vec![scheme], ..cfg.clone() })?;

@@ -314,7 +314,7 @@ fn eval_config(setup: &OverlapSetup) -> EvalConfig {
         seed: setup.seed,
         trials: setup.episodes,
         backbones: vec![setup.backbone.clone()],
-        schemes: vec![crate::eval::SchemeSpec::Tempo(None)],
+        schemes: vec![crate::eval::SchemeSpec::TEMPOWAM],
         settings: setup.settings.clone(),
         ..EvalConfig::default()
     };

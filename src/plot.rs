@@ -79,6 +79,116 @@ pub fn line_chart(
     .context_with(|| format!("cannot render the chart {}", path.display()))
 }
 
+/// A labelled point of a [`frontier_chart`], with its 95% intervals on either axis where known.
+pub struct Marker {
+    /// Label drawn beside the point (and, for adaptive points, in the legend).
+    pub label: String,
+    /// Cost.
+    pub x: f64,
+    /// SR (%).
+    pub y: f64,
+    /// Interval of `x`, drawn as a horizontal error bar.
+    pub x_ci: Option<[f64; 2]>,
+    /// Interval of `y`, drawn as a vertical error bar.
+    pub y_ci: Option<[f64; 2]>,
+}
+
+/// SR against cost: the fixed-k envelope as a line through `envelope` (its kept `(cost, SR)`
+/// points in cost order), every fixed point as a grey dot labelled with its `label` (k), and every
+/// adaptive point as a coloured marker with its label, its error bars and a legend entry.
+pub fn frontier_chart(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    envelope: &[(f64, f64)],
+    fixed: &[Marker],
+    adaptive: &[Marker],
+) -> Result<()> {
+    register_font();
+    let all = || fixed.iter().chain(adaptive);
+    let xs = all().flat_map(|m| [m.x, m.x_ci.map_or(m.x, |c| c[0]), m.x_ci.map_or(m.x, |c| c[1])]);
+    let (x0, x1) = xs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
+    if !x0.is_finite() {
+        return Err(Error::refused(format!("nothing to plot for {title}")));
+    }
+    let ys = all().flat_map(|m| [m.y, m.y_ci.map_or(m.y, |c| c[0]), m.y_ci.map_or(m.y, |c| c[1])]);
+    let (y0, y1) = ys.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), y| (a.min(y), b.max(y)));
+    let pad = ((x1 - x0) * 0.08).max(0.5);
+    let (x0, x1) = ((x0 - pad).max(0.0), x1 + pad);
+    let (y0, y1) = ((y0 - 5.0).max(0.0), (y1 + 5.0).min(105.0).max(y0 + 1.0));
+    write_atomic_with(path, |tmp: &Path| -> Result<(), BoxError> {
+        let root = BitMapBackend::new(tmp, (900, 560)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 20))
+            .margin(16)
+            .x_label_area_size(44)
+            .y_label_area_size(56)
+            .build_cartesian_2d(x0..x1, y0..y1)?;
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc("success rate (%)")
+            .label_style(("sans-serif", 15))
+            .draw()?;
+        let grey = RGBColor(90, 90, 90);
+        chart
+            .draw_series(LineSeries::new(envelope.iter().copied(), grey.stroke_width(2)))?
+            .label("fixed-k frontier")
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], grey.stroke_width(2)));
+        for m in fixed {
+            chart.draw_series(std::iter::once(
+                EmptyElement::at((m.x, m.y))
+                    + Circle::new((0, 0), 4, grey.filled())
+                    + Text::new(m.label.clone(), (6, 4), ("sans-serif", 14).into_font().color(&grey)),
+            ))?;
+        }
+        for (i, m) in adaptive.iter().enumerate() {
+            // Dark, distinct colours (Palette99's third is a yellow that does not read on white).
+            const COLORS: [RGBColor; 6] = [
+                RGBColor(30, 90, 200),
+                RGBColor(210, 30, 30),
+                RGBColor(30, 150, 60),
+                RGBColor(150, 60, 180),
+                RGBColor(220, 110, 0),
+                RGBColor(0, 150, 160),
+            ];
+            let color = COLORS[i % COLORS.len()].to_rgba();
+            let bar = ShapeStyle { color, filled: false, stroke_width: 1 };
+            // Error bars (plotters' `ErrorBar` is behind a feature this build leaves off): a line
+            // and a cap at each end.
+            let vertical = m.y_ci.map(|[lo, hi]| ((m.x, lo), (m.x, hi), [(-4, 0), (4, 0)]));
+            let horizontal = m.x_ci.map(|[lo, hi]| ((lo, m.y), (hi, m.y), [(0, -4), (0, 4)]));
+            for (a, b, cap) in [vertical, horizontal].into_iter().flatten() {
+                chart.draw_series(std::iter::once(PathElement::new(vec![a, b], bar)))?;
+                for end in [a, b] {
+                    chart.draw_series(std::iter::once(
+                        EmptyElement::at(end) + PathElement::new(cap.to_vec(), bar),
+                    ))?;
+                }
+            }
+            chart
+                .draw_series(std::iter::once(
+                    EmptyElement::at((m.x, m.y))
+                        + TriangleMarker::new((0, 0), 7, color.filled())
+                        + Text::new(m.label.clone(), (8, -18), ("sans-serif", 14).into_font().color(&color)),
+                ))?
+                .label(m.label.clone())
+                .legend(move |(x, y)| TriangleMarker::new((x + 10, y), 6, color.filled()));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 15))
+            .draw()?;
+        root.present()?;
+        Ok(())
+    })
+    .context_with(|| format!("cannot render the chart {}", path.display()))
+}
+
 /// One episode's calibrated ratio `r_t` against the continue threshold, with replans marked and the
 /// hard stages shaded (the paper's trace figure). `points` are `(u, r_t)`, `replans` the steps where
 /// the remainder was discarded, `hard` the `[start, end)` step spans of hard stages.

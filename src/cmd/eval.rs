@@ -40,7 +40,9 @@ pub struct Eval {
     /// Override the config's runtimes (repeat): native (mock), ort, tch, burn, burn-ndarray, burn-wgpu.
     #[arg(long = "runtime")]
     runtimes: Vec<EvalRuntime>,
-    /// Override the config's schemes (repeat): fixed, fixed:K, tempowam, aac, auto-horizon.
+    /// Override the config's schemes (repeat): fixed, fixed:K, tempowam, aac, auto-horizon, each
+    /// optionally with parameters, NAME(key=value, ...): `--scheme 'tempowam(n_p=8, threshold=0.8)'`
+    /// (quote it for the shell; keys in `configs/eval-toy.toml`).
     #[arg(long = "scheme")]
     schemes: Vec<SchemeSpec>,
     /// Override the config's tasks (repeat); with a model backbone and no config: every TempoBench task
@@ -109,7 +111,7 @@ impl Eval {
             plan = plan.sharded(s);
         }
         let stats = eval::run(&plan, &out, threads, super::tty()).context("tempo eval failed")?;
-        let md = eval::write_report(&out)?;
+        let (md, results) = eval::write_report_with_results(&out)?;
         println!(
             "tempo eval: {} episodes run, {} found done (resumed), {:.1} s on {threads} threads; seeds {}..{}\n",
             stats.ran,
@@ -119,6 +121,19 @@ impl Eval {
             cfg.seed + cfg.trials as u64
         );
         super::print_report(&md);
+        let fixed: std::collections::BTreeSet<&str> = results
+            .iter()
+            .flat_map(|b| &b.frontier)
+            .filter(|r| r.k.is_some())
+            .map(|r| r.scheme.as_str())
+            .collect();
+        if fixed.len() >= 2 {
+            println!("Against the fixed-k frontier:");
+            for line in eval::verdict_lines(&results) {
+                println!("  {line}");
+            }
+            println!();
+        }
         println!("written to {}", out.display());
         Ok(())
     }

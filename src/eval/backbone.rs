@@ -40,6 +40,13 @@ pub enum BackboneKind {
         /// Its card, loaded once.
         card: Box<ModelCard>,
     },
+    /// The privileged planner on TempoBench (`planner`, `planner(strength=S)`): it reads the
+    /// simulator's state, so it measures the regime and is never a result about a learned WAM.
+    #[cfg(feature = "mujoco")]
+    Planner {
+        /// Its strength.
+        params: tempo_adapters::suite::planner::PlannerParams,
+    },
     /// A remote model (an openpi websocket server) on TempoBench.
     #[cfg(all(feature = "remote", feature = "mujoco"))]
     Remote {
@@ -89,6 +96,9 @@ pub(super) fn resolve(cfg: &EvalConfig, name: &str) -> Result<BackboneKind> {
     if cfg.is_remote(name) {
         return resolve_remote(cfg, name);
     }
+    if is_planner(name) {
+        return resolve_planner(cfg, name);
+    }
     let dir = cfg.model_dir(name);
     let mut card = None;
     for &runtime in &cfg.runtimes {
@@ -133,6 +143,57 @@ fn resolve_remote(cfg: &EvalConfig, name: &str) -> Result<BackboneKind> {
 fn resolve_remote(_cfg: &EvalConfig, name: &str) -> Result<BackboneKind> {
     Err(Error::refused(format!(
         "backbone `{name}` is a remote model on TempoBench, which needs the `remote` and `mujoco` features: rebuild with `--features remote,mujoco`"
+    )))
+}
+
+/// Whether backbone `name` is the privileged planner (`planner` or `planner(...)`).
+pub fn is_planner(name: &str) -> bool {
+    name == "planner" || name.starts_with("planner(")
+}
+
+/// The planner's strength from its backbone name: `planner` (1) or `planner(strength=S)`.
+#[cfg(feature = "mujoco")]
+pub fn planner_params(name: &str) -> Result<tempo_adapters::suite::planner::PlannerParams> {
+    use tempo_adapters::suite::planner::PlannerParams;
+    let grammar = "name it `planner` (strength 1) or `planner(strength=S)` with S in [0, 1]";
+    let syntax = super::grammar::CallSyntax::new("backbone", "planner, planner(strength=0.9)");
+    let (head, args) = syntax.parse(name)?;
+    let strength = match (head.as_str(), args.as_slice()) {
+        ("planner", []) => 1.0,
+        ("planner", [(key, value)]) if key == "strength" => value.parse::<f64>().map_err(|_| {
+            Error::config("backbone", format!("`{name}`: strength `{value}` is not a number: {grammar}"))
+        })?,
+        _ => return Err(Error::config("backbone", format!("`{name}`: {grammar}"))),
+    };
+    let params = PlannerParams::new(strength)?;
+    if params.name() != name {
+        return Err(Error::config(
+            "backbone",
+            format!("`{name}`: write it as `{}`, its canonical name (results carry it)", params.name()),
+        ));
+    }
+    Ok(params)
+}
+
+/// Checks the planner backbone `name`: its strength, the runtimes of its monitor, its tasks.
+#[cfg(feature = "mujoco")]
+fn resolve_planner(cfg: &EvalConfig, name: &str) -> Result<BackboneKind> {
+    let params = planner_params(name)?;
+    for &runtime in &cfg.runtimes {
+        model_runtime(runtime).and_then(|r| r.ensure_compiled_in()).context_with(|| {
+            format!("backbone `{name}` on runtime `{runtime}` (the runtime of its monitor)")
+        })?;
+    }
+    for t in &cfg.tasks {
+        tempo_adapters::suite::find(t)?;
+    }
+    Ok(BackboneKind::Planner { params })
+}
+
+#[cfg(not(feature = "mujoco"))]
+fn resolve_planner(_cfg: &EvalConfig, name: &str) -> Result<BackboneKind> {
+    Err(Error::refused(format!(
+        "backbone `{name}` is the privileged planner on TempoBench, which needs the `mujoco` feature: rebuild with `--features mujoco`"
     )))
 }
 
@@ -238,6 +299,8 @@ pub fn instance(build: &Build<'_>) -> Result<Instance> {
     match &build.backbone.kind {
         BackboneKind::Mock => mock_instance(task, setting),
         BackboneKind::Model { dir, card } => suite_instance(build, dir, card),
+        #[cfg(feature = "mujoco")]
+        BackboneKind::Planner { params } => planner_instance(build, *params),
         #[cfg(all(feature = "remote", feature = "mujoco"))]
         BackboneKind::Remote { config, spec } => {
             let r = remote_parts(build, config, spec)?;
@@ -354,6 +417,40 @@ fn suite_instance(build: &Build<'_>, dir: &std::path::Path, card: &ModelCard) ->
         None => (None, KappaTable::default()),
     };
     Ok(Instance { env, model, monitor, kappa })
+}
+
+/// The planner and the environment it reads, with the backbone's monitor when the job's scheme is
+/// TempoWAM. The planner returns no features, so the monitor encodes each observation itself
+/// (feature source `own`); a spec that asks for `shared` features is refused.
+#[cfg(feature = "mujoco")]
+fn planner_instance(
+    build: &Build<'_>,
+    params: tempo_adapters::suite::planner::PlannerParams,
+) -> Result<Instance> {
+    use tempo_adapters::suite::{Setting, SuiteTask, planner};
+    let backbone = build.backbone;
+    let task = SuiteTask::load(build.task)?;
+    let (env, model) = planner::privileged_pair(task, Setting::named(build.setting.name())?, params)?;
+    let (monitor, kappa) = match backbone.monitor.as_ref().filter(|_| build.with_monitor) {
+        Some(m) => {
+            if m.source == Some(tempo_backends::FeatureSource::Shared) {
+                return Err(Error::config(
+                    format!("monitors.{}.source", backbone.name),
+                    "= \"shared\": the planner returns no features; use \"own\" (the monitor runs its encoder)",
+                ));
+            }
+            let m = MonitorSpec { source: Some(tempo_backends::FeatureSource::Own), ..m.clone() };
+            let runtime = model_runtime(build.runtime)?;
+            let opts = tempo_backends::RuntimeOptions { threads: build.intra_threads };
+            let (monitor, kappa) = open_monitor(&m, runtime, opts, (planner::HORIZON, build.n_p))
+                .context_with(|| {
+                    format!("cannot load the monitor of backbone `{}` ({})", backbone.name, m.dir.display())
+                })?;
+            (Some(monitor), kappa)
+        }
+        None => (None, KappaTable::default()),
+    };
+    Ok(Instance { env: Box::new(env), model: Box::new(model), monitor, kappa })
 }
 
 /// `env` with the camera frame in every observation (for a model that reads images).

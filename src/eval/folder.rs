@@ -33,6 +33,20 @@ fn inputs(plan: &EvalPlan) -> Result<Inputs> {
             BackboneKind::Model { card, .. } => {
                 hashes.insert("model".to_string(), card.hash().to_string());
             }
+            // The planner has no weights: its strength and degradation constants define it.
+            #[cfg(feature = "mujoco")]
+            BackboneKind::Planner { params } => {
+                use tempo_adapters::suite::planner as p;
+                let what = format!(
+                    "{} (horizon {}, sigma_walk {}, sigma_noise {}, hard_gain {})",
+                    params.name(),
+                    p::HORIZON,
+                    p::SIGMA_WALK,
+                    p::SIGMA_NOISE,
+                    p::HARD_GAIN
+                );
+                hashes.insert("planner".to_string(), what);
+            }
             // A remote model's weights are out of reach: the folder records what the server said it
             // serves, so a resume against another model is refused.
             #[cfg(all(feature = "remote", feature = "mujoco"))]

@@ -52,7 +52,7 @@ const SHORT_CALLS: f64 = 10.0;
 /// Each task's group, `short` or `long`, by the baseline's (first scheme's) calls per successful
 /// episode averaged over settings (all episodes' calls where it never succeeded), as the paper's
 /// RoboTwin table does.
-fn task_kinds(summary: &Summary) -> BTreeMap<&str, &'static str> {
+pub(super) fn task_kinds(summary: &Summary) -> BTreeMap<&str, &'static str> {
     let schemes = summary.schemes();
     let Some(base) = schemes.first() else { return BTreeMap::new() };
     let mut kind: BTreeMap<&str, &'static str> = BTreeMap::new();
@@ -71,7 +71,7 @@ fn task_kinds(summary: &Summary) -> BTreeMap<&str, &'static str> {
 
 /// The groups that have tasks: `short` and / or `long`, and `overall` only when both do (with one
 /// group it would repeat that group's rows).
-fn group_names(kind: &BTreeMap<&str, &'static str>) -> Vec<&'static str> {
+pub(super) fn group_names(kind: &BTreeMap<&str, &'static str>) -> Vec<&'static str> {
     let mut names: Vec<&'static str> =
         ["short", "long"].into_iter().filter(|g| kind.values().any(|k| k == g)).collect();
     if names.len() == 2 {

@@ -11,10 +11,13 @@
 mod backbone;
 mod config;
 mod folder;
+mod frontier;
+mod grammar;
 mod groups;
 mod plan;
 mod progress;
 mod publish;
+mod replans;
 mod report;
 mod run;
 mod shard;
@@ -23,11 +26,17 @@ pub(crate) use backbone::model_runtime;
 pub use backbone::{BACKBONES, BackboneKind, Build, Instance, PlannedBackbone, instance, open_monitor};
 #[cfg(all(feature = "remote", feature = "mujoco"))]
 pub use backbone::{RemoteInstance, remote_instance};
-pub use config::{EvalConfig, EvalRuntime, MonitorSpec, SchemeSpec, SettingName, default_model_lists};
+pub use config::{
+    AacOverrides, AutoHorizonOverrides, EvalConfig, EvalRuntime, MonitorSpec, Overrides, SchemeSpec,
+    SettingName, TempoOverrides, default_model_lists,
+};
 pub use folder::results_path;
+pub use frontier::{Envelope, FrontierRow, FrontierStat, backbone_label, fixed_k, privileged, verdict_lines};
+pub use grammar::{CallSyntax, GRAMMAR, parse_call};
 pub use groups::GroupRow;
 pub use plan::{EvalPlan, JobKey, check_seeds};
 pub use publish::publish;
-pub use report::{BackboneResults, write_report};
+pub use replans::{CAUSES, ReplanRow, RuleConstants, replan_rows, replans_markdown};
+pub use report::{BackboneResults, write_report, write_report_with_results};
 pub use run::{EpisodeLine, RunStats, read_results, run};
 pub use shard::{Shard, merge, read_shard, shard_path};

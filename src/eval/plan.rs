@@ -45,7 +45,12 @@ impl EvalPlan {
             backbones.push(PlannedBackbone {
                 name: name.clone(),
                 kind: backbone::resolve(cfg, name)?,
-                monitor: cfg.monitors.get(name).cloned(),
+                // Every strength of the planner shares the `planner` monitor unless it has its own.
+                monitor: cfg
+                    .monitors
+                    .get(name)
+                    .or_else(|| backbone::is_planner(name).then(|| cfg.monitors.get("planner")).flatten())
+                    .cloned(),
                 schemes: cfg.schemes_of(name).to_vec(),
             });
         }
@@ -129,7 +134,7 @@ impl EvalPlan {
             setting: self.setting(key),
             with_monitor: self.scheme(key).is_tempo(),
             intra_threads: self.cfg.intra_threads,
-            n_p: self.cfg.core.tempo.n_p,
+            n_p: self.scheme(key).tempo_config(&self.cfg.core.tempo).n_p,
         }
     }
 }
@@ -176,7 +181,7 @@ mod tests {
     #[test]
     fn a_plan_keys_every_combination_in_the_config_order() {
         let mut cfg = EvalConfig::default();
-        cfg.backbone_schemes.insert("mock".into(), vec![SchemeSpec::Fixed(Some(8)), SchemeSpec::Tempo(None)]);
+        cfg.backbone_schemes.insert("mock".into(), vec![SchemeSpec::Fixed(Some(8)), SchemeSpec::TEMPOWAM]);
         let plan = EvalPlan::resolve(&cfg).unwrap();
         assert_eq!(plan.jobs().len(), 2 * 2 * 2);
         assert!(matches!(plan.backbones()[0].kind, BackboneKind::Mock));
@@ -196,6 +201,25 @@ mod tests {
             ]
         );
         assert_eq!(names[7], "native/tempowam/randomized/thread");
+    }
+
+    #[test]
+    fn a_job_builds_with_its_scheme_s_n_p() {
+        let mut cfg = EvalConfig::default();
+        cfg.core.tempo.n_p = 6;
+        cfg.schemes = ["fixed:24", "tempowam", "tempowam(n_p=8, threshold=0.8)", "tempowam(threshold=0.8)"]
+            .map(|s| s.parse().unwrap())
+            .to_vec();
+        let plan = EvalPlan::resolve(&cfg).unwrap();
+        let n_p = |scheme: usize| {
+            let build = plan.build(JobKey { backbone: 0, runtime: 0, scheme, task: 0, setting: 0 });
+            (build.with_monitor, build.n_p)
+        };
+        assert_eq!([n_p(0), n_p(1), n_p(2), n_p(3)], [(false, 6), (true, 6), (true, 8), (true, 6)]);
+        assert_eq!(
+            plan.scheme(JobKey { backbone: 0, runtime: 0, scheme: 2, task: 0, setting: 0 }).to_string(),
+            "tempowam(n_p=8, threshold=0.8)"
+        );
     }
 
     #[test]

@@ -7,8 +7,10 @@ use serde::Serialize;
 use tempo_core::interval::BOOTSTRAP_RESAMPLES;
 use tempo_core::{EpisodeReport, Error, Result, Summary, write_atomic};
 
+use super::frontier::{FrontierRow, backbone_label, frontier, frontier_markdown, privileged};
 use super::groups::{GroupRow, groups, groups_markdown};
 use super::plan::{SUITE_DEMO_SEEDS, TOY_DEMO_SEEDS};
+use super::replans::{ReplanRow, RuleConstants, replan_rows, replans_markdown};
 use super::run::read_results;
 use crate::plot::{Series, line_chart, trace_chart};
 
@@ -23,6 +25,11 @@ pub struct BackboneResults {
     pub summary: Summary,
     /// Short / long / overall averages (short: the baseline makes fewer than 10 calls).
     pub groups: Vec<GroupRow>,
+    /// Every scheme's point per setting and group against the fixed-k frontier, with the
+    /// adaptive schemes' dSR@calls, calls@SR, dSR@ms and ms@SR.
+    pub frontier: Vec<FrontierRow>,
+    /// Why each TempoWAM scheme replanned, per setting (see [`super::replans`]).
+    pub replans: Vec<ReplanRow>,
 }
 
 /// `name` as a file-name part (a backbone may be a model folder's path).
@@ -47,6 +54,18 @@ fn legend<'a>(config: &str, reports: impl IntoIterator<Item = &'a EpisodeReport>
     s
 }
 
+/// The continue threshold and `delta'`'s lower bound of TempoWAM scheme `scheme` under the run's
+/// `config` (its `config.toml`; the defaults when it is unreadable); `None` for other schemes.
+fn rule_constants(config: &str, scheme: &str) -> Option<RuleConstants> {
+    let spec: super::config::SchemeSpec = scheme.parse().ok()?;
+    if !spec.is_tempo() {
+        return None;
+    }
+    let core = toml::from_str::<super::config::EvalConfig>(config).map(|c| c.core).unwrap_or_default();
+    let tempo = spec.tempo_config(&core.tempo);
+    Some(RuleConstants { threshold: tempo.threshold, delta_min: tempo.delta.min })
+}
+
 /// The (scheme, task, setting) groups whose episodes made TempoWAM decisions, sorted.
 fn tempo_keys(reports: &[EpisodeReport]) -> Vec<(&str, &str, &str)> {
     let mut keys: Vec<(&str, &str, &str)> = reports
@@ -59,9 +78,14 @@ fn tempo_keys(reports: &[EpisodeReport]) -> Vec<(&str, &str, &str)> {
     keys
 }
 
-/// Regenerates `summary.md`, `summary.json` and `calls_vs_sr_<backbone>_<runtime>.png` in `dir`
-/// from `results.jsonl`. Returns the markdown.
+/// Regenerates `summary.md`, `summary.json` and the plots (`calls_vs_sr_<backbone>_<runtime>.png`,
+/// the fixed-k frontier's, ...) in `dir` from `results.jsonl`. Returns the markdown.
 pub fn write_report(dir: &Path) -> Result<String> {
+    write_report_with_results(dir).map(|(md, _)| md)
+}
+
+/// [`write_report`], returning the markdown and the results `summary.json` holds.
+pub fn write_report_with_results(dir: &Path) -> Result<(String, Vec<BackboneResults>)> {
     let lines = read_results(dir)?;
     if lines.is_empty() {
         return Err(Error::refused(format!("{} has no episodes: run `tempo eval` first", dir.display())));
@@ -100,12 +124,20 @@ pub fn write_report(dir: &Path) -> Result<String> {
     for ((backbone, runtime), reports) in &by {
         let summary = Summary::from_reports(reports);
         let groups = groups(&summary, reports);
+        let frontier = frontier(&summary, reports);
+        let label = backbone_label(backbone);
         md.push_str(&format!(
-            "\n## {backbone} on {runtime}\n\n{}\nWAM and decision time per successful episode (ms):\n\n{}\n{}",
+            "\n## {label} on {runtime}\n\n{}\nWAM and decision time per successful episode (ms):\n\n{}\n{}{}",
             summary.to_markdown(),
             summary.compute_markdown(),
-            groups_markdown(&summary, &groups)
+            groups_markdown(&summary, &groups),
+            frontier_markdown(backbone, &frontier)
         ));
+        let replans = replan_rows(reports, |scheme| rule_constants(&config, scheme));
+        if !replans.is_empty() {
+            md.push_str(&format!("\n{}", replans_markdown(&replans)));
+        }
+        super::frontier::write_plots(dir, backbone, runtime, &frontier)?;
         let series: Vec<Series> = summary
             .schemes()
             .iter()
@@ -124,7 +156,7 @@ pub fn write_report(dir: &Path) -> Result<String> {
         if !series.is_empty() {
             line_chart(
                 &dir.join(format!("calls_vs_sr_{}_{runtime}.png", slug(backbone))),
-                &format!("{backbone} / {runtime}: calls vs success, per task and setting"),
+                &format!("{label} / {runtime}: calls vs success, per task and setting"),
                 "WAM calls per successful episode",
                 "success rate (%)",
                 (0.0, 102.0),
@@ -163,9 +195,10 @@ pub fn write_report(dir: &Path) -> Result<String> {
                 let name = format!("trace_{}_{runtime}_{scheme}_{task}_{setting}.png", slug(backbone))
                     .replace([':', '/'], "_");
                 let title = format!(
-                    "{scheme} on {task} ({setting}), seed {}: {}",
+                    "{scheme} on {task} ({setting}), seed {}: {}{}",
                     ep.seed,
-                    if ep.success { "success" } else { "failure" }
+                    if ep.success { "success" } else { "failure" },
+                    if privileged(backbone) { ", privileged backbone: reads the simulator" } else { "" }
                 );
                 trace_chart(&dir.join(name), &title, &points, &replans, &hard, 1.0)?;
             }
@@ -197,7 +230,7 @@ pub fn write_report(dir: &Path) -> Result<String> {
         if trajectories.iter().any(|s| s.points.len() > 1) {
             line_chart(
                 &dir.join(format!("delta_{}_{runtime}.png", slug(backbone))),
-                &format!("{backbone} / {runtime}: cross-episode delta' per task"),
+                &format!("{label} / {runtime}: cross-episode delta' per task"),
                 "episode",
                 "delta' at the episode's first decision",
                 (0.0, 1.05),
@@ -205,14 +238,22 @@ pub fn write_report(dir: &Path) -> Result<String> {
             )?;
         }
         md.push_str(&super::progress::write(dir, &format!("{}_{runtime}", slug(backbone)), reports)?);
-        all.push(BackboneResults { backbone: backbone.clone(), runtime: runtime.clone(), summary, groups });
+        all.push(BackboneResults {
+            backbone: backbone.clone(),
+            runtime: runtime.clone(),
+            summary,
+            groups,
+            frontier,
+            replans,
+        });
     }
+    super::frontier::write_regime_plots(dir, &all)?;
     write_atomic(
         &dir.join("summary.json"),
         serde_json::to_string_pretty(&all).map_err(|e| Error::backend("serde_json", e))?.as_bytes(),
     )?;
     write_atomic(&dir.join("summary.md"), md.as_bytes())?;
-    Ok(md)
+    Ok((md, all))
 }
 
 #[cfg(test)]

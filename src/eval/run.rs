@@ -139,8 +139,10 @@ fn build_scheme(
             let kappa = std::mem::take(&mut inst.kappa);
             Box::new(spec.tempo_config(&core.tempo).build(monitor, kappa, book)?.with_name(spec.to_string()))
         }
-        SchemeSpec::Aac => Box::new(AacScheme::new(core.aac.clone())),
-        SchemeSpec::AutoHorizon => Box::new(AutoHorizonScheme::new(core.auto_horizon)),
+        SchemeSpec::Aac(_) => Box::new(AacScheme::new(spec.aac_params(&core.aac))),
+        SchemeSpec::AutoHorizon(_) => {
+            Box::new(AutoHorizonScheme::new(spec.auto_horizon_params(&core.auto_horizon)))
+        }
     })
 }
 
@@ -209,7 +211,8 @@ pub fn run(plan: &EvalPlan, out: &Path, threads: usize, progress: bool) -> Resul
             Some(book) => book.clone(),
             None => {
                 let path = out.join("delta").join(format!("{}.json", name.replace([':', '/'], "_")));
-                reconcile(&path, &cfg.core.tempo.delta, outcomes.get(&name).map_or(&[][..], Vec::as_slice))?;
+                let params = plan.scheme(key).tempo_config(&cfg.core.tempo).delta;
+                reconcile(&path, &params, outcomes.get(&name).map_or(&[][..], Vec::as_slice))?;
                 let book = SharedDeltaBook::open(path)?;
                 by_file.insert(name, book.clone());
                 book
@@ -232,7 +235,14 @@ pub fn run(plan: &EvalPlan, out: &Path, threads: usize, progress: bool) -> Resul
         let names = job_names(plan, key);
         let (backbone, runtime, scheme, task, setting) = &names;
         let done = done.get(&names);
-        let mut inst = instance(&plan.build(key))?;
+        let build = plan.build(key);
+        // A calibration fitted for another n_p is refused: say which scheme asked for which.
+        let mut inst = if build.with_monitor {
+            instance(&build)
+                .context_with(|| format!("scheme `{scheme}` runs TempoWAM with n_p = {}", build.n_p))?
+        } else {
+            instance(&build)?
+        };
         let scheme_box = build_scheme(plan, key, &mut inst, &books)?;
         let mut builder = Executor::builder(inst.model).scheme(scheme_box);
         if let Some(m) = cfg.core.executor.max_steps {
@@ -331,12 +341,69 @@ mod tests {
     }
 
     #[test]
-    fn a_delta_book_that_disagrees_with_the_results_is_rebuilt_from_them() {
-        let cfg = super::super::EvalConfig {
-            trials: 4,
-            schemes: vec![SchemeSpec::Tempo(None)],
+    #[cfg(all(feature = "mujoco", feature = "ort"))]
+    fn a_calibration_for_another_n_p_is_refused_naming_the_scheme() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let mut cfg = super::super::EvalConfig {
+            trials: 1,
+            backbones: vec!["fastwam".into()],
+            runtimes: vec!["ort".parse().unwrap()],
+            schemes: vec!["tempowam(n_p=8)".parse().unwrap()],
+            tasks: vec!["reach".into()],
+            settings: vec![super::super::SettingName::Clean],
             ..Default::default()
         };
+        for dir in cfg.models.values_mut() {
+            *dir = root.join(&*dir);
+        }
+        for m in cfg.monitors.values_mut() {
+            m.dir = root.join(&m.dir);
+            m.calibration = m.calibration.as_ref().map(|c| root.join(c));
+        }
+        let plan = EvalPlan::resolve(&cfg).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let Err(err) = run(&plan, dir.path(), 1, false) else {
+            panic!("a calibration for n_p = 10 ran n_p = 8")
+        };
+        let err = err.chain();
+        assert!(err.contains("scheme `tempowam(n_p=8)` runs TempoWAM with n_p = 8"), "{err}");
+        assert!(err.contains("fitted for chunks of 32 actions with n_p = 10"), "{err}");
+    }
+
+    #[test]
+    fn a_scheme_s_own_delta_constants_update_and_replay_its_book() {
+        let scheme: SchemeSpec = "tempowam(eta=0.2, target=0.5)".parse().unwrap();
+        let cfg = super::super::EvalConfig { trials: 4, schemes: vec![scheme], ..Default::default() };
+        let plan = EvalPlan::resolve(&cfg).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        run(&plan, dir.path(), 1, false).unwrap();
+        let path = dir.path().join("delta/mock-native-tempowam(target=0.5, eta=0.2)-clean.json");
+        let made = std::fs::read(&path).unwrap();
+        // The results replay to the same book under the scheme's constants, so a resume keeps it.
+        let outcomes: Vec<(String, bool)> = read_results(dir.path())
+            .unwrap()
+            .into_iter()
+            .filter(|l| l.report.setting == "clean")
+            .map(|l| (l.report.task, l.report.success))
+            .collect();
+        let want = DeltaBook::replay(
+            &scheme.tempo_config(&cfg.core.tempo).delta,
+            outcomes.iter().map(|(t, s)| (t.as_str(), *s)),
+        );
+        assert_eq!(DeltaBook::load(&path).unwrap(), want);
+        assert_ne!(
+            DeltaBook::replay(&cfg.core.tempo.delta, outcomes.iter().map(|(t, s)| (t.as_str(), *s))),
+            want,
+            "the base constants would fold the outcomes into another book"
+        );
+        assert_eq!(run(&plan, dir.path(), 1, false).unwrap().ran, 0);
+        assert_eq!(std::fs::read(&path).unwrap(), made);
+    }
+
+    #[test]
+    fn a_delta_book_that_disagrees_with_the_results_is_rebuilt_from_them() {
+        let cfg =
+            super::super::EvalConfig { trials: 4, schemes: vec![SchemeSpec::TEMPOWAM], ..Default::default() };
         let plan = EvalPlan::resolve(&cfg).unwrap();
         let dir = tempfile::tempdir().unwrap();
         run(&plan, dir.path(), 1, false).unwrap();

@@ -141,6 +141,11 @@ impl BenchEnv {
         self.logic.stage(&self.sim)
     }
 
+    /// Whether the episode has ended (solved, failed or at its step limit); stepping it is refused.
+    pub fn is_done(&self) -> bool {
+        self.done
+    }
+
     /// Whether the task is solved now.
     pub fn success(&self) -> bool {
         self.logic.success(&self.sim)

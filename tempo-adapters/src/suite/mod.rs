@@ -7,6 +7,7 @@
 pub mod camera;
 pub mod env;
 pub mod expert;
+pub mod planner;
 pub mod profile;
 pub mod reference;
 pub mod rollout;
