@@ -10,4 +10,4 @@ cd "$(dirname "$0")/.."
 cargo build --release --locked
 ./target/release/tempo eval --config configs/eval-frontier.toml --out runs/frontier "$@"
 ./target/release/tempo eval --config configs/eval-frontier.toml --seed 100000 --out runs/frontier-100000 "$@"
-./target/release/tempo report runs/frontier runs/frontier-100000 --publish docs/FRONTIER.md
+./target/release/tempo report runs/frontier runs/frontier-100000 --publish docs/FRONTIER.md --figures frontier,regime

@@ -15,6 +15,10 @@ pub struct Report {
     /// headed by its seed range.
     #[arg(long)]
     publish: Option<PathBuf>,
+    /// With `--publish`: copy and show only the figures whose names start with one of these
+    /// (comma-separated, e.g. `frontier,regime`); default every figure.
+    #[arg(long, value_delimiter = ',', requires = "publish")]
+    figures: Vec<String>,
     /// Merge the folders, every shard of one `tempo eval --shard I/N` split, into this new run
     /// folder and report it as one run (with `--publish`, the page shows the merged run).
     #[arg(long)]
@@ -34,7 +38,8 @@ impl Report {
             self.dirs = vec![out.clone()];
         }
         if let Some(target) = &self.publish {
-            let md = tempowam::eval::publish(&self.dirs, target).context("tempo report failed")?;
+            let md = tempowam::eval::publish_figures(&self.dirs, target, &self.figures)
+                .context("tempo report failed")?;
             super::print_report(&md);
             return Ok(());
         }

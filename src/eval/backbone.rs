@@ -179,6 +179,13 @@ pub fn planner_params(name: &str) -> Result<tempo_adapters::suite::planner::Plan
 #[cfg(feature = "mujoco")]
 fn resolve_planner(cfg: &EvalConfig, name: &str) -> Result<BackboneKind> {
     let params = planner_params(name)?;
+    if let Some(s) = cfg.schemes_of(name).iter().find(|s| matches!(s, SchemeSpec::AutoHorizon(_))) {
+        return Err(Error::Capability {
+            model: params.name(),
+            scheme: s.to_string(),
+            need: "the action self-attention map (the planner has none: list the scheme for the learned backbones only, in `backbone_schemes`)".into(),
+        });
+    }
     for &runtime in &cfg.runtimes {
         model_runtime(runtime).and_then(|r| r.ensure_compiled_in()).context_with(|| {
             format!("backbone `{name}` on runtime `{runtime}` (the runtime of its monitor)")

@@ -35,7 +35,7 @@ pub use frontier::{Envelope, FrontierRow, FrontierStat, backbone_label, fixed_k,
 pub use grammar::{CallSyntax, GRAMMAR, parse_call};
 pub use groups::GroupRow;
 pub use plan::{EvalPlan, JobKey, check_seeds};
-pub use publish::publish;
+pub use publish::{publish, publish_figures};
 pub use replans::{CAUSES, ReplanRow, RuleConstants, replan_rows, replans_markdown};
 pub use report::{BackboneResults, write_report, write_report_with_results};
 pub use run::{EpisodeLine, RunStats, read_results, run};
