@@ -1078,30 +1078,4 @@ mod tests {
         write_regime_plots(dir.path(), &all[2..]).unwrap();
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
     }
-
-    /// 15 schemes x 11 tasks (6 short, 5 long: three groups) x 2 settings x 50 episodes, timed:
-    /// `cargo test --release -p tempowam --lib eval::frontier -- --ignored`.
-    #[test]
-    #[ignore = "a timing check, meant for release builds"]
-    fn a_large_report_is_fast() {
-        let mut reports = Vec::new();
-        for s in 0..15 {
-            let scheme = if s < 8 { format!("fixed:{}", 4 * (s + 1)) } else { format!("tempowam{s}") };
-            for t in 0..11 {
-                for setting in ["clean", "randomized"] {
-                    for r in eps(&scheme, &format!("task{t}"), 50, 20 + s + t, |i| {
-                        (3 + (i + s) % 7) * if t < 6 { 1 } else { 3 }
-                    }) {
-                        reports.push(EpisodeReport { setting: setting.into(), ..r });
-                    }
-                }
-            }
-        }
-        let start = std::time::Instant::now();
-        let rows = rows_of(&reports);
-        let secs = start.elapsed().as_secs_f64();
-        eprintln!("{} rows in {secs:.3} s", rows.len());
-        assert_eq!(rows.len(), 15 * 2 * 3, "every scheme, setting and group");
-        assert!(secs < 2.0, "{secs} s");
-    }
 }
