@@ -11,6 +11,6 @@ cargo build --release --locked
 ./target/release/tempo eval --config configs/eval-frontier.toml --out runs/frontier "$@"
 ./target/release/tempo eval --config configs/eval-frontier.toml --seed 100000 --out runs/frontier-100000 "$@"
 ./target/release/tempo report runs/frontier runs/frontier-100000 --publish docs/FRONTIER.md --figures frontier,regime
-# The issue's targets, met or missed, from the two folders' summary.json (written atomically).
+# The evaluation's targets, met or missed, from the two folders' summary.json (written atomically).
 python3 scripts/frontier_targets.py runs/frontier runs/frontier-100000 > docs/frontier/targets.md.tmp
 mv docs/frontier/targets.md.tmp docs/frontier/targets.md
