@@ -11,8 +11,9 @@ use std::path::Path;
 
 use serde::Serialize;
 use tempo_core::interval::{
-    BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, Z95, bootstrap_mean_of_means, format_ci, wilson,
+    BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, SplitMix64, Z95, bootstrap_mean_of_means, format_ci, wilson,
 };
+use tempo_core::quantile::linear;
 use tempo_core::{EpisodeReport, Result, Summary};
 
 use super::groups::{group_names, task_kinds};
@@ -257,16 +258,6 @@ fn statistics(by_calls: &Envelope, by_ms: &Envelope, p: Point) -> [Option<f64>; 
     ]
 }
 
-/// The `q` quantile of sorted, non-empty `v`, linear between order statistics at rank `(n-1) q`.
-fn quantile(v: &[f64], q: f64) -> f64 {
-    let pos = (v.len() - 1) as f64 * q;
-    let (i, frac) = (pos.floor() as usize, pos - pos.floor());
-    match v.get(i + 1) {
-        Some(next) if frac > 0.0 => v[i] + (next - v[i]) * frac,
-        _ => v[i],
-    }
-}
-
 /// The defined values of every adaptive scheme's four statistics over `resamples` resamples.
 fn bootstrap(
     schemes: &[Scheme<'_>],
@@ -326,7 +317,7 @@ fn stat(
     let enough = resamples > 0 && samples.len() as f64 >= MIN_DEFINED * resamples as f64;
     let ci = enough.then(|| {
         samples.sort_by(f64::total_cmp);
-        [quantile(&samples, 0.025), quantile(&samples, 0.975)]
+        [linear(&samples, 0.025), linear(&samples, 0.975)]
     });
     let why = match (value, ci) {
         (None, _) => Some(why()),
@@ -754,25 +745,6 @@ pub fn verdict_lines(results: &[BackboneResults]) -> Vec<String> {
         }
     }
     out
-}
-
-/// SplitMix64 (Steele, Lea and Flood 2014), as tempo-core's intervals use it: a fixed stream for a
-/// fixed seed on every platform.
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-
-    /// An index in `0..n` (multiply-shift).
-    fn below(&mut self, n: usize) -> usize {
-        ((self.next_u64() as u128 * n as u128) >> 64) as usize
-    }
 }
 
 #[cfg(test)]

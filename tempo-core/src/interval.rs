@@ -73,11 +73,14 @@ pub fn bootstrap_mean_of_means(groups: &[&[f64]], resamples: usize, seed: u64) -
 }
 
 /// SplitMix64 (Steele, Lea and Flood 2014): a few lines, a fixed stream for a fixed seed on every
-/// platform and every version of the dependencies.
-struct SplitMix64(u64);
+/// platform and every version of the dependencies. Every bootstrap of the project draws from it,
+/// so a report is reproducible byte for byte.
+#[derive(Debug, Clone)]
+pub struct SplitMix64(pub u64);
 
 impl SplitMix64 {
-    fn next_u64(&mut self) -> u64 {
+    /// The next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
         let mut z = self.0;
         z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
@@ -86,7 +89,7 @@ impl SplitMix64 {
     }
 
     /// An index in `0..n` (multiply-shift; its bias, below n / 2^64, is immaterial here).
-    fn below(&mut self, n: usize) -> usize {
+    pub fn below(&mut self, n: usize) -> usize {
         ((self.next_u64() as u128 * n as u128) >> 64) as usize
     }
 }
