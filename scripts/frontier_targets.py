@@ -9,6 +9,9 @@ dSR@calls and calls@SR with their 95% bootstrap intervals). Groups are `overall`
 names `short` or `long`. The TempoWAM settings judged are fixed in advance: `tempowam` (the default
 rule), `tempowam(threshold=0.5)` as the fewer-calls setting and `tempowam(threshold=1.3)` as the
 more-success setting of the knob (chosen on tuning seeds 200000..=200019, docs/ALGORITHM.md).
+Call ratios are of calls per episode, every episode counted (the frontier's cost): calls per
+successful episode would compare different sets of tasks wherever a scheme solves none of a
+task's episodes (a group's calls per success averages the tasks with successes).
 """
 
 import json
@@ -51,13 +54,13 @@ def verdict(ok):
 
 
 def ratio_line(b, scheme, base, setting, name, max_ratio, sr_tol):
-    t, f = group(b, scheme, setting, name), group(b, base, setting, name)
-    if not t or not f or not t["calls"] or not f["calls"]:
-        return f"- {scheme} vs {base}, {name}, {setting}: no successful episodes to compare: **missed**"
+    t, f = frontier(b, scheme, setting, name), frontier(b, base, setting, name)
+    if not t or not f or not f["calls"]:
+        return f"- {scheme} vs {base}, {name}, {setting}: not in this run: **missed**"
     ratio, dsr = t["calls"] / f["calls"], t["sr"] - f["sr"]
-    ok = ratio <= max_ratio and abs(dsr) <= sr_tol if sr_tol is not None else ratio <= max_ratio
+    ok = ratio <= max_ratio and abs(dsr) <= sr_tol
     return (
-        f"- {scheme} vs {base}, {name}, {setting}: calls per success {t['calls']:.2f} / {f['calls']:.2f} = "
+        f"- {scheme} vs {base}, {name}, {setting}: calls per episode {t['calls']:.2f} / {f['calls']:.2f} = "
         f"{ratio:.2f}x (target <= {max_ratio:.2f}x), SR {t['sr']:.1f} vs {f['sr']:.1f} ({dsr:+.1f}; target within "
         f"{sr_tol} point): {verdict(ok)}"
     )
@@ -71,7 +74,7 @@ def section(folder):
     if missing:
         return "\n".join(out + [f"The run has no backbone {', '.join(missing)}: run configs/eval-frontier.toml.", ""])
     p, p87, fw, mo = (runs[k] for k in names)
-    out.append("Planner at full strength (privileged), TempoWAM <= 0.80x Fixed-24's calls per success at SR within 1 point:")
+    out.append("Planner at full strength (privileged), TempoWAM <= 0.80x Fixed-24's calls at SR within 1 point:")
     for s in ("clean", "randomized"):
         out.append(ratio_line(p, "tempowam", "fixed:24", s, "overall", 0.80, 1.0))
     out.append("")
@@ -122,11 +125,11 @@ def section(folder):
     out.append("")
     out.append(
         "Motus-style with the FastWAM-trained monitor (no retraining), `tempowam`: SR within 1 point of its "
-        "Fixed-16 or better, and >= 80% of the FastWAM side's relative call reduction (calls per success, "
+        "Fixed-16 or better, and >= 80% of the FastWAM side's relative call reduction (calls per episode, "
         "against each backbone's baseline: Fixed-16 and Fixed-24):"
     )
     for s in ("clean", "randomized"):
-        mt, mf, ft, ff = group(mo, "tempowam", s), group(mo, "fixed:16", s), group(fw, "tempowam", s), group(fw, "fixed:24", s)
+        mt, mf, ft, ff = (frontier(b, x, s) for b, x in ((mo, "tempowam"), (mo, "fixed:16"), (fw, "tempowam"), (fw, "fixed:24")))
         if not all(x and x["calls"] for x in (mt, mf, ft, ff)):
             out.append(f"- {s}: no successful episodes to compare: **missed**")
             continue
