@@ -117,6 +117,17 @@ fn report_publishes_one_or_several_run_folders() {
     }
     assert!(!dir.join("two/results/calls_vs_sr_mock_native.png").exists());
 
+    // --figures keeps only the figures whose names start with one of its prefixes.
+    let page = dir.join("three/RESULTS.md");
+    ok(&tempo(&["report", a, "--publish", page.to_str().unwrap(), "--figures", "delta,calls_vs_sr"]));
+    let text = read(&page);
+    let shown: Vec<&str> = text.lines().filter(|l| l.starts_with("![")).collect();
+    assert!(!shown.is_empty() && shown.len() < 4, "{shown:?}");
+    assert!(shown.iter().all(|l| l.starts_with("![delta_") || l.starts_with("![calls_vs_sr_")), "{shown:?}");
+    let copied = std::fs::read_dir(dir.join("three/results")).unwrap().count();
+    assert_eq!(copied, shown.len(), "only the figures shown are copied");
+    assert!(!tempo(&["report", a, "--figures", "delta"]).status.success(), "--figures needs --publish");
+
     // Without --publish every folder named gets its report again.
     for d in [a, b] {
         std::fs::remove_file(std::path::Path::new(d).join("summary.md")).unwrap();
