@@ -2,7 +2,7 @@
 # Regenerates docs/FRONTIER.md and its figures: configs/eval-frontier.toml (the fixed-k frontier,
 # TempoWAM's knob, the learned stand-ins and the privileged planner at four strengths) on both
 # evaluation seed ranges (0..=19 and 100000..=100019), then one page with a section per range.
-# Each run folder resumes where it stopped; about an hour on 2 cores once built. Extra flags go
+# Each run folder resumes where it stopped; about 35 minutes on 2 cores once built. Extra flags go
 # to both `tempo eval` runs (for example --threads 1).
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -121,6 +121,7 @@ fn report_publishes_one_or_several_run_folders() {
     let page = dir.join("three/RESULTS.md");
     ok(&tempo(&["report", a, "--publish", page.to_str().unwrap(), "--figures", "delta,calls_vs_sr"]));
     let text = read(&page);
+    assert!(text.contains(&format!("--publish {} --figures delta,calls_vs_sr`", page.display())), "{text}");
     let shown: Vec<&str> = text.lines().filter(|l| l.starts_with("![")).collect();
     assert!(!shown.is_empty() && shown.len() < 4, "{shown:?}");
     assert!(shown.iter().all(|l| l.starts_with("![delta_") || l.starts_with("![calls_vs_sr_")), "{shown:?}");
