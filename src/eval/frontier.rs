@@ -16,6 +16,8 @@ use tempo_core::interval::{
 use tempo_core::quantile::linear;
 use tempo_core::{EpisodeReport, Result, Summary};
 
+use super::backbone::is_planner;
+use super::config::SchemeSpec;
 use super::groups::{group_names, task_kinds};
 use super::report::{BackboneResults, slug};
 use crate::plot::{Marker, Series, frontier_chart, line_chart};
@@ -30,27 +32,25 @@ const FRONTIER_SEED: u64 = BOOTSTRAP_SEED ^ 0x6672_6f6e_7469_6572;
 /// Share of resamples that must define a statistic for its interval to be reported.
 const MIN_DEFINED: f64 = 0.95;
 
-/// Whether backbone `name` reads the simulator (the expert planner: a name starting with
-/// `planner`): a measuring instrument for the regime, never a result about a learned WAM.
-pub fn privileged(backbone: &str) -> bool {
-    backbone.starts_with("planner")
-}
-
-/// `backbone` as tables and plot titles name it: a privileged backbone (see [`privileged`]) with
+/// `backbone` as tables and plot titles name it: the privileged planner (see [`is_planner`]: it
+/// reads the simulator, a measuring instrument, never a result about a learned WAM) with
 /// ` (privileged: reads the simulator)` after its name.
 pub fn backbone_label(backbone: &str) -> String {
-    if privileged(backbone) { format!("{backbone}{PRIVILEGED}") } else { backbone.to_string() }
+    if is_planner(backbone) { format!("{backbone}{PRIVILEGED}") } else { backbone.to_string() }
 }
 
 /// `K` of a scheme named `fixed:K`; `None` for every other scheme (`fixed` alone, whose k the
 /// name does not say, included).
 pub fn fixed_k(scheme: &str) -> Option<usize> {
-    scheme.strip_prefix("fixed:")?.parse().ok()
+    match scheme.parse() {
+        Ok(SchemeSpec::Fixed(k)) => k,
+        _ => None,
+    }
 }
 
 /// Whether `scheme` is judged against the frontier: neither `fixed:K` nor `fixed`.
 fn adaptive(scheme: &str) -> bool {
-    fixed_k(scheme).is_none() && scheme != "fixed"
+    !matches!(scheme.parse(), Ok(SchemeSpec::Fixed(_)))
 }
 
 /// The Pareto envelope of a set of (cost, SR) points: the points no other point dominates (cost
@@ -484,7 +484,7 @@ fn kept<'a>(rows: &[&'a FrontierRow], ms: bool) -> Vec<&'a FrontierRow> {
 pub(super) fn frontier_markdown(backbone: &str, rows: &[FrontierRow]) -> String {
     let mut s = format!(
         "\n### Against the fixed-k frontier{}\n\n",
-        if privileged(backbone) { PRIVILEGED } else { "" }
+        if is_planner(backbone) { PRIVILEGED } else { "" }
     );
     if !rows.iter().any(|r| r.k.is_some()) {
         s.push_str("No `fixed:K` scheme ran, so there is no fixed-k frontier to compare with.\n");
@@ -637,7 +637,7 @@ pub(super) fn write_regime_plots(dir: &Path, results: &[BackboneResults]) -> Res
                 x: base.sr,
                 calls: value(&r.calls_at_sr),
                 dsr: value(&r.dsr_at_calls),
-                privileged: privileged(&b.backbone),
+                privileged: is_planner(&b.backbone),
             });
         }
     }
@@ -1003,7 +1003,7 @@ mod tests {
 
     #[test]
     fn a_privileged_backbone_is_labelled() {
-        assert!(privileged("planner") && privileged("planner(strength=0.5)") && !privileged("fastwam"));
+        assert!(is_planner("planner") && is_planner("planner(strength=0.5)") && !is_planner("fastwam"));
         assert_eq!(backbone_label("planner"), "planner (privileged: reads the simulator)");
         assert_eq!(backbone_label("zoo/fastwam-s2"), "zoo/fastwam-s2");
         let reports = by_hand();

@@ -23,7 +23,9 @@ mod run;
 mod shard;
 
 pub(crate) use backbone::model_runtime;
-pub use backbone::{BACKBONES, BackboneKind, Build, Instance, PlannedBackbone, instance, open_monitor};
+pub use backbone::{
+    BACKBONES, BackboneKind, Build, Instance, PlannedBackbone, instance, is_planner, open_monitor,
+};
 #[cfg(all(feature = "remote", feature = "mujoco"))]
 pub use backbone::{RemoteInstance, remote_instance};
 pub use config::{
@@ -31,7 +33,7 @@ pub use config::{
     SettingName, TempoOverrides, default_model_lists,
 };
 pub use folder::results_path;
-pub use frontier::{Envelope, FrontierRow, FrontierStat, backbone_label, fixed_k, privileged, verdict_lines};
+pub use frontier::{Envelope, FrontierRow, FrontierStat, backbone_label, fixed_k, verdict_lines};
 pub use grammar::{CallSyntax, GRAMMAR, parse_call};
 pub use groups::GroupRow;
 pub use plan::{EvalPlan, JobKey, check_seeds};

@@ -7,7 +7,8 @@ use serde::Serialize;
 use tempo_core::interval::BOOTSTRAP_RESAMPLES;
 use tempo_core::{EpisodeReport, Error, Result, Summary, write_atomic};
 
-use super::frontier::{FrontierRow, backbone_label, frontier, frontier_markdown, privileged};
+use super::backbone::is_planner;
+use super::frontier::{FrontierRow, backbone_label, frontier, frontier_markdown};
 use super::groups::{GroupRow, groups, groups_markdown};
 use super::plan::{SUITE_DEMO_SEEDS, TOY_DEMO_SEEDS};
 use super::replans::{ReplanRow, RuleConstants, replan_rows, replans_markdown};
@@ -198,7 +199,7 @@ pub fn write_report_with_results(dir: &Path) -> Result<(String, Vec<BackboneResu
                     "{scheme} on {task} ({setting}), seed {}: {}{}",
                     ep.seed,
                     if ep.success { "success" } else { "failure" },
-                    if privileged(backbone) { ", privileged backbone: reads the simulator" } else { "" }
+                    if is_planner(backbone) { ", privileged backbone: reads the simulator" } else { "" }
                 );
                 trace_chart(&dir.join(name), &title, &points, &replans, &hard, 1.0)?;
             }
