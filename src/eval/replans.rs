@@ -79,15 +79,16 @@ pub fn cause(d: &tempo_core::DecisionRecord, kappa_task: f32, first_slice: usize
 type Acc = (ReplanRow, BTreeMap<usize, usize>, usize, usize);
 
 /// Attributes every replan of the TempoWAM episodes in `reports`; `constants` gives each scheme's
-/// rule constants (`None`: not a TempoWAM scheme, left out).
+/// rule constants (`None`: not a TempoWAM scheme, left out), asked once per scheme.
 pub fn replan_rows(
     reports: &[EpisodeReport],
     constants: impl Fn(&str) -> Option<RuleConstants>,
 ) -> Vec<ReplanRow> {
     let mut rows: BTreeMap<(String, String), Acc> = BTreeMap::new();
     let mut order: Vec<(String, String)> = Vec::new();
+    let mut known: BTreeMap<&str, Option<RuleConstants>> = BTreeMap::new();
     for r in reports.iter().filter(|r| !r.decisions.is_empty()) {
-        let Some(c) = constants(&r.scheme) else { continue };
+        let Some(c) = *known.entry(&r.scheme).or_insert_with(|| constants(&r.scheme)) else { continue };
         let key = (r.scheme.clone(), r.setting.clone());
         if !rows.contains_key(&key) {
             order.push(key.clone());

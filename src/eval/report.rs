@@ -56,13 +56,12 @@ fn legend<'a>(config: &str, reports: impl IntoIterator<Item = &'a EpisodeReport>
 }
 
 /// The continue threshold and `delta'`'s lower bound of TempoWAM scheme `scheme` under the run's
-/// `config` (its `config.toml`; the defaults when it is unreadable); `None` for other schemes.
-fn rule_constants(config: &str, scheme: &str) -> Option<RuleConstants> {
+/// `core` constants; `None` for other schemes.
+fn rule_constants(core: &tempo_core::Config, scheme: &str) -> Option<RuleConstants> {
     let spec: super::config::SchemeSpec = scheme.parse().ok()?;
     if !spec.is_tempo() {
         return None;
     }
-    let core = toml::from_str::<super::config::EvalConfig>(config).map(|c| c.core).unwrap_or_default();
     let tempo = spec.tempo_config(&core.tempo);
     Some(RuleConstants { threshold: tempo.threshold, delta_min: tempo.delta.min })
 }
@@ -98,8 +97,11 @@ pub fn write_report_with_results(dir: &Path) -> Result<(String, Vec<BackboneResu
         by.entry((l.backbone, l.runtime)).or_default().push(l.report);
     }
     let config = std::fs::read_to_string(dir.join("config.toml")).unwrap_or_default();
+    let parsed = toml::from_str::<super::config::EvalConfig>(&config).ok();
+    // The scheme constants the replans are judged by (the defaults when config.toml is unreadable).
+    let core = parsed.as_ref().map(|c| c.core.clone()).unwrap_or_default();
     // Tables follow the config's order (not the workers'): the first scheme is each backbone's baseline.
-    if let Ok(cfg) = toml::from_str::<super::config::EvalConfig>(&config) {
+    if let Some(cfg) = &parsed {
         let pos = |list: &[String], x: &str| list.iter().position(|y| y == x).unwrap_or(usize::MAX);
         let settings: Vec<String> = cfg.settings.iter().map(|s| s.name().to_string()).collect();
         for ((backbone, _), reports) in by.iter_mut() {
@@ -134,7 +136,7 @@ pub fn write_report_with_results(dir: &Path) -> Result<(String, Vec<BackboneResu
             groups_markdown(&summary, &groups),
             frontier_markdown(backbone, &frontier)
         ));
-        let replans = replan_rows(reports, |scheme| rule_constants(&config, scheme));
+        let replans = replan_rows(reports, |scheme| rule_constants(&core, scheme));
         if !replans.is_empty() {
             md.push_str(&format!("\n{}", replans_markdown(&replans)));
         }
