@@ -118,12 +118,11 @@ pub struct PrivilegedEnv {
     obs: Observation,
 }
 
-impl PrivilegedEnv {
-    fn sync(&mut self, env: &BenchEnv) {
-        let o = env.observation();
-        self.obs.state.copy_from_slice(&o.state);
-        self.obs.step = o.step;
-    }
+/// Copies `env`'s observation into `obs` (same task, so same sizes: no allocation).
+fn sync(obs: &mut Observation, env: &BenchEnv) {
+    let o = env.observation();
+    obs.state.copy_from_slice(&o.state);
+    obs.step = o.step;
 }
 
 impl Environment for PrivilegedEnv {
@@ -132,10 +131,9 @@ impl Environment for PrivilegedEnv {
     }
 
     fn reset(&mut self, seed: u64) -> Result<()> {
-        let env = self.env.clone();
-        let mut env = lock(&env);
+        let mut env = lock(&self.env);
         env.reset(seed)?;
-        self.sync(&env);
+        sync(&mut self.obs, &env);
         Ok(())
     }
 
@@ -144,11 +142,10 @@ impl Environment for PrivilegedEnv {
     }
 
     fn step(&mut self, action: &[f32]) -> Result<StepOutcome> {
-        let env = self.env.clone();
-        let mut env = lock(&env);
+        let mut env = lock(&self.env);
         let _ = env.expert_action();
         let out = env.step(action)?;
-        self.sync(&env);
+        sync(&mut self.obs, &env);
         Ok(out)
     }
 }
